@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Set up the test bed on a fresh Debian/Ubuntu machine and run it.
+#   server/bootstrap.sh run  [uastb simulate options]   set up, then fly the bundled Kabul mission
+#   server/bootstrap.sh test [pytest options]           set up, then run the whole test suite
+#   server/bootstrap.sh setup                           only set up (.venv with the package and tools)
+# Idempotent: a second call skips what is already there.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$(pwd)
+VENV="$ROOT/.venv"
+
+as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
+
+apt_packages=(python3 python3-venv python3-dev gcc)
+missing=()
+for p in "${apt_packages[@]}"; do
+    dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
+done
+# A Python 3.11+ already on PATH (e.g. pyenv) makes Debian's python3 optional.
+if python3 -c 'import sys, venv; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
+    missing=("${missing[@]/python3}"); missing=("${missing[@]/python3-venv}"); missing=("${missing[@]/python3-dev}")
+fi
+missing=($(printf '%s\n' "${missing[@]}" | grep -v '^$' || true))
+if [ ${#missing[@]} -gt 0 ] && command -v apt-get >/dev/null; then
+    echo "[bootstrap] installing system packages: ${missing[*]}"
+    as_root apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "${missing[@]}"
+fi
+
+if [ ! -x "$VENV/bin/python" ]; then
+    echo "[bootstrap] creating $VENV"
+    python3 -m venv "$VENV"
+fi
+if [ ! -x "$VENV/bin/uv" ]; then
+    "$VENV/bin/python" -m pip install -q --disable-pip-version-check uv
+fi
+stamp="$VENV/.installed-$(sha1sum pyproject.toml | cut -c1-12)"
+if [ ! -f "$stamp" ]; then
+    echo "[bootstrap] installing the uastb package and its dependencies"
+    VIRTUAL_ENV="$VENV" "$VENV/bin/uv" pip install -q --python "$VENV/bin/python" -e ".[dev]"
+    rm -f "$VENV"/.installed-*; touch "$stamp"
+fi
+
+cmd=${1:-run}; shift || true
+case "$cmd" in
+    setup) echo "[bootstrap] ready: $VENV/bin/uastb" ;;
+    run)   exec "$VENV/bin/uastb" simulate scenarios/kabul.xml --out runs/kabul "$@" ;;
+    test)  exec "$VENV/bin/python" -m pytest "$@" ;;
+    *)     echo "usage: server/bootstrap.sh {run|test|setup} [args...]" >&2; exit 2 ;;
+esac

@@ -1,0 +1,1 @@
+"""Scenario schema (pydantic) and XML loaders for scenarios/ and xml_routes/."""

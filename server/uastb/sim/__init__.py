@@ -1,0 +1,1 @@
+"""Simulation: world (ground truth), UAV agents, mission phases, headless runner, outputs."""
