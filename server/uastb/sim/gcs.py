@@ -1,0 +1,300 @@
+"""The GCS's mission logic: sequences the scenario's phases and commands the swarm.
+
+It plans the coverage search (circle cover, Voronoi assignment, nearest-unvisited tours; seed
+§4.2), decides when the search is over, assigns UAVs to the found targets and loiter circles,
+and issues formation routes with their timing. It also plays the virtual leader of the
+formation (node 0): it tells the UAVs that hold the route reference (b_i(t) = 1) so.
+What it knows of the UAVs is only what their reports brought.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uastb.autonomy.coverage import (
+    adjust_for_obstacles,
+    assign_balanced,
+    assign_voronoi,
+    circle_cover,
+    improve_two_opt,
+    tour_nearest_unvisited,
+)
+from uastb.autonomy.formation import SensingSchedule
+from uastb.autonomy.targets import assign_uavs_to_targets, loiter_slots, safe_loiter_radius
+from uastb.scenario.schema import PhaseSpec, Scenario
+from uastb.sim.formation_task import FormationTask
+from uastb.sim.messages import (
+    FormationCommand,
+    LoiterCommand,
+    Message,
+    ReferenceBeacon,
+    SearchCommand,
+    StateReport,
+    TargetReport,
+    TourComplete,
+)
+
+
+class PhaseState(enum.Enum):
+    PENDING = "pending"
+    ACTIVE = "active"
+    DONE = "done"
+
+
+@dataclass
+class PhaseRecord:
+    """What happened in one mission phase (for metrics and plots)."""
+
+    spec: PhaseSpec
+    index: int
+    started_s: float | None = None
+    ended_s: float | None = None
+    state: PhaseState = PhaseState.PENDING
+    detail: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GcsConfig:
+    assignment: str = "voronoi"  # the seed's method; "balanced" = capacity-limited
+    accept_fraction: float = 0.2  # a coverage waypoint counts as visited within 0.2 r
+    two_opt: bool = True
+    lead_in_min_m: float = 1500.0
+    lead_in_max_m: float = 12000.0
+
+
+class MissionController:
+    """Runs the scenario's phase list; emits commands as (destination id, message) pairs."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        area_m: np.ndarray,
+        obstacles_m: np.ndarray,
+        routes_m: dict[str, np.ndarray],
+        schedule: SensingSchedule | None,
+        config: GcsConfig | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.cfg = config or GcsConfig()
+        self.area_m = area_m
+        self.static_obstacles = obstacles_m  # (m, 3) x, y, radius of obstacles known at planning
+        self.routes_m = routes_m
+        self.schedule = schedule
+        self.uav_ids = tuple(u.id for u in scenario.uavs)
+        self.phases = [PhaseRecord(p, k) for k, p in enumerate(scenario.phases)]
+        self.current = -1
+        self.states: dict[int, StateReport] = {}
+        self.found: dict[str, tuple[float, float, float, int]] = {}  # id → x, y, t, reporter
+        self.tours_done: set[int] = set()
+        self.search_centres: np.ndarray = np.zeros((0, 2))
+        self.search_labels: np.ndarray = np.zeros(0, dtype=int)
+        self.formation_command: FormationCommand | None = None
+        self.outbox: list[tuple[int, Message]] = []
+        self.finished_s: float | None = None
+        self.lost: set[int] = set()
+
+    # -- inputs --------------------------------------------------------------------------------
+    def receive(self, t_s: float, msg: Message) -> None:
+        if isinstance(msg, StateReport):
+            self.states[msg.uav_id] = msg
+        elif isinstance(msg, TargetReport):
+            if msg.target_id not in self.found:
+                self.found[msg.target_id] = (msg.x_m, msg.y_m, t_s, msg.reporter_id)
+                relay = TargetReport(msg.reporter_id, t_s, msg.target_id, msg.x_m, msg.y_m)
+                for uid in self.uav_ids:
+                    if uid != msg.reporter_id:
+                        self.outbox.append((uid, relay))
+        elif isinstance(msg, TourComplete):
+            self.tours_done.add(msg.uav_id)
+
+    @property
+    def done(self) -> bool:
+        return self.finished_s is not None
+
+    @property
+    def phase(self) -> PhaseRecord | None:
+        return self.phases[self.current] if 0 <= self.current < len(self.phases) else None
+
+    # -- the phase machine ---------------------------------------------------------------------
+    def tick(self, t_s: float) -> None:
+        """Advance the phase machine; queue commands and the virtual-leader beacons."""
+        if self.done:
+            return
+        ph = self.phase
+        if ph is None or ph.state is PhaseState.DONE:
+            self._start_next(t_s)
+            ph = self.phase
+            if ph is None:
+                return
+        if self._phase_complete(ph, t_s):
+            ph.state = PhaseState.DONE
+            ph.ended_s = t_s
+            self._start_next(t_s)
+        self._beacons(t_s)
+
+    def _start_next(self, t_s: float) -> None:
+        nxt = self.current + 1
+        if nxt >= len(self.phases):
+            self.finished_s = t_s
+            self.current = len(self.phases)
+            return
+        ph = self.phases[nxt]
+        if ph.spec.start_at_s is not None and t_s < ph.spec.start_at_s:
+            return
+        self.current = nxt
+        ph.state = PhaseState.ACTIVE
+        ph.started_s = t_s
+        kind = ph.spec.kind
+        if kind == "search":
+            self._command_search(t_s, ph)
+        elif kind == "loiter":
+            self._command_loiter(t_s, ph)
+        elif kind == "formation":
+            self._command_formation(t_s, ph)
+
+    def _phase_complete(self, ph: PhaseRecord, t_s: float) -> bool:
+        kind = ph.spec.kind
+        if kind == "search":
+            alive = [u for u in self.uav_ids if u not in self.lost]
+            searched = all(u in self.tours_done for u in alive)
+            all_found = len(self.found) >= len(self.scenario.targets)
+            until = ph.spec.until
+            if until == "area_searched":
+                return searched
+            if until == "targets_found":
+                return all_found or searched
+            return searched or all_found
+        if kind == "loiter":
+            return ph.spec.duration_s is not None and t_s - ph.started_s >= ph.spec.duration_s
+        if kind == "formation":
+            return t_s >= ph.detail["end_s"]
+        return True
+
+    def _positions(self) -> dict[int, np.ndarray]:
+        return {
+            uid: np.array([s.x_m, s.y_m]) for uid, s in self.states.items() if uid not in self.lost
+        }
+
+    # -- search (seed §4.2) --------------------------------------------------------------------
+    def _command_search(self, t_s: float, ph: PhaseRecord) -> None:
+        radius = min(u.sensor_radius_m for u in self.scenario.uavs)
+        margin = self.scenario.planner.safety_margin_m
+        body = max(u.body_radius_m for u in self.scenario.uavs)
+        centres = circle_cover(self.area_m, radius)
+        if len(self.static_obstacles):
+            centres = adjust_for_obstacles(
+                centres, self.static_obstacles, margin + body + 60.0, radius_m=radius
+            )
+        pos = self._positions()
+        ids = sorted(pos)
+        uav_xy = np.array([pos[u] for u in ids])
+        assign = assign_balanced if self.cfg.assignment == "balanced" else assign_voronoi
+        labels = assign(centres, uav_xy)
+        self.search_centres, self.search_labels = centres, labels
+        ph.detail.update(centres=len(centres), per_uav={})
+        for k, uid in enumerate(ids):
+            mine = centres[labels == k]
+            if len(mine):
+                order = tour_nearest_unvisited(uav_xy[k], mine)
+                if self.cfg.two_opt:
+                    order = improve_two_opt(uav_xy[k], mine, order)
+                wps = tuple((float(x), float(y)) for x, y in mine[order])
+            else:
+                wps = ()
+            ph.detail["per_uav"][uid] = len(wps)
+            self.outbox.append((uid, SearchCommand(t_s, wps, self.cfg.accept_fraction * radius)))
+
+    # -- loiter over the found targets ---------------------------------------------------------
+    def _command_loiter(self, t_s: float, ph: PhaseRecord) -> None:
+        pos = self._positions()
+        ids = sorted(pos)
+        if not self.found or not ids:
+            return
+        tids = sorted(self.found)
+        target_xy = np.array([self.found[t][:2] for t in tids])
+        uav_xy = np.array([pos[u] for u in ids])
+        assignment = assign_uavs_to_targets(uav_xy, target_xy)
+        base = self.scenario.control.loiter_radius_m
+        slots = loiter_slots(assignment, base)
+        body = max(u.body_radius_m for u in self.scenario.uavs)
+        clearance = self.scenario.planner.safety_margin_m + body + 20.0
+        min_r = 1.3 * min(u.limits.min_turn_radius_m for u in self.scenario.uavs)
+        ph.detail["assignment"] = {}
+        for uid, (tk, radius, direction) in zip(ids, slots, strict=True):
+            centre = target_xy[tk]
+            if len(self.static_obstacles):
+                safe = safe_loiter_radius(
+                    centre, radius, self.static_obstacles, clearance, min_radius_m=min_r
+                )
+                radius = safe if safe is not None else radius
+            ph.detail["assignment"][uid] = tids[tk]
+            cmd = LoiterCommand(t_s, (float(centre[0]), float(centre[1])), float(radius),
+                                int(direction), tids[tk])
+            self.outbox.append((uid, cmd))
+
+    # -- formation along a route ---------------------------------------------------------------
+    def _command_formation(self, t_s: float, ph: PhaseRecord) -> None:
+        spec = ph.spec
+        route = next(r for r in self.scenario.routes if r.id == spec.route)
+        formation = next(f for f in self.scenario.formations if f.id == spec.formation)
+        wps = self.routes_m[route.id]
+        speed = route.speed_mps
+        pos = self._positions()
+        start = wps[0]
+        cruise = min(u.limits.cruise_mps for u in self.scenario.uavs)
+        far = max((float(np.hypot(*(p - start))) for p in pos.values()), default=0.0)
+        # Lead-in long enough that the farthest UAV meets its slot before the route proper.
+        lead_in = float(np.clip(far * speed / cruise * 1.15 + 600.0, self.cfg.lead_in_min_m,
+                                self.cfg.lead_in_max_m))
+        slots = tuple((s.uav_id, s.along_m, s.cross_m) for s in formation.slots)
+        cmd = FormationCommand(
+            t_s=t_s,
+            route_id=route.id,
+            waypoints_m=tuple((float(x), float(y)) for x, y in wps),
+            closed=route.closed,
+            laps=spec.laps,
+            lead_in_m=lead_in,
+            t_start_s=t_s,
+            speed_mps=speed,
+            slots=slots,
+        )
+        task = FormationTask.from_command(cmd)
+        ph.detail.update(route=route.id, lead_in_m=lead_in, t_start_s=t_s, end_s=task.end_time_s,
+                         task=task)
+        self.formation_command = cmd
+        for uid in self.uav_ids:
+            if uid not in self.lost:
+                self.outbox.append((uid, cmd))
+
+    def _beacons(self, t_s: float) -> None:
+        """The virtual leader tells the UAVs with b_i(t) = 1 that they hold the reference."""
+        ph = self.phase
+        if ph is None or ph.spec.kind != "formation" or self.schedule is None:
+            return
+        b = self.schedule.leader_at(t_s)
+        for k, uid in enumerate(self.uav_ids):
+            if b[k] and uid not in self.lost:
+                self.outbox.append((uid, ReferenceBeacon(t_s)))
+
+
+def route_arrays(scenario: Scenario, frame) -> dict[str, np.ndarray]:
+    """Every route's waypoints in local metres."""
+    out = {}
+    for r in scenario.routes:
+        pts = np.array([frame.to_local(w.lon_deg, w.lat_deg) for w in r.waypoints], dtype=float)
+        out[r.id] = pts
+    return out
+
+
+def static_obstacle_array(scenario: Scenario, frame) -> np.ndarray:
+    """(m, 3) x, y, radius of the obstacles present at t = 0 and not moving (planning input)."""
+    rows = []
+    for o in scenario.obstacles:
+        if o.appears_at_s is None and math.hypot(o.velocity_east_mps, o.velocity_north_mps) == 0:
+            x, y = frame.to_local(o.center.lon_deg, o.center.lat_deg)
+            rows.append((x, y, o.radius_m))
+    return np.array(rows, dtype=float).reshape(-1, 3)

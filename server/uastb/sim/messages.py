@@ -1,0 +1,158 @@
+"""Domain messages exchanged by the UAV agents, the GCS and the environment (wire-format free).
+
+These are the test bed's *domain* types. The STANAG 4586 adapters map them to and from wire
+messages; inside the simulation they travel through a link model that decides what arrives.
+All positions are local ENU metres about the scenario origin, headings θ counter-clockwise from
+east in radians, times in simulation seconds.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+GCS_ID = 0
+"""Address of the ground control station (the UAVs are 1..N, as in the scenario)."""
+
+
+class FlightMode(enum.Enum):
+    """What a UAV agent is doing; transitions are driven by GCS commands and its own progress."""
+
+    IDLE = "idle"
+    SEARCH = "search"
+    TRANSIT = "transit"
+    LOITER = "loiter"
+    FORMATION_JOIN = "formation_join"
+    FORMATION = "formation"
+    AVOID = "avoid"
+    LOST = "lost"
+
+
+@dataclass(frozen=True, slots=True)
+class StateReport:
+    """A UAV's own inertial state as it sends it (STANAG #4000 in wire form)."""
+
+    uav_id: int
+    t_s: float
+    x_m: float
+    y_m: float
+    theta_rad: float
+    speed_mps: float
+    turn_rate_rps: float
+    mode: FlightMode
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleTrack:
+    """One tracked obstacle or other aircraft, as the environment's sensing reports it."""
+
+    track_id: str
+    t_s: float
+    x_m: float
+    y_m: float
+    vx_mps: float
+    vy_mps: float
+    radius_m: float
+    is_uav: bool
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleTracks:
+    """Everything one UAV's obstacle sensing holds at one instant (environment → UAV)."""
+
+    t_s: float
+    tracks: tuple[ObstacleTrack, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class TargetDetection:
+    """The environment tells a UAV that a target lies inside its sensor footprint."""
+
+    t_s: float
+    target_id: str
+    x_m: float
+    y_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class TargetReport:
+    """A UAV (or the GCS relaying it) reports a found target."""
+
+    reporter_id: int
+    t_s: float
+    target_id: str
+    x_m: float
+    y_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class SearchCommand:
+    """GCS → UAV: fly this ordered list of coverage waypoints (a mission upload)."""
+
+    t_s: float
+    waypoints_m: tuple[tuple[float, float], ...]
+    accept_radius_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class TourComplete:
+    """UAV → GCS: every waypoint of the search tour has been visited."""
+
+    uav_id: int
+    t_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class LoiterCommand:
+    """GCS → UAV: go to and orbit a circle (a loiter waypoint)."""
+
+    t_s: float
+    centre_m: tuple[float, float]
+    radius_m: float
+    direction: int  # +1 counter-clockwise, −1 clockwise
+    target_id: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class FormationCommand:
+    """GCS → all UAVs: fly a route in formation.
+
+    The reference point moves along ``waypoints_m`` (with a straight lead-in of ``lead_in_m``
+    before the first waypoint) at ``speed_mps``, starting at the lead-in's start at ``t_start_s``.
+    ``slots`` maps UAV id → (along-track, cross-track) offsets in the path's Frenet frame.
+    """
+
+    t_s: float
+    route_id: str
+    waypoints_m: tuple[tuple[float, float], ...]
+    closed: bool
+    laps: int
+    lead_in_m: float
+    t_start_s: float
+    speed_mps: float
+    slots: tuple[tuple[int, float, float], ...]
+
+    def waypoint_array(self) -> np.ndarray:
+        return np.asarray(self.waypoints_m, dtype=float)
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceBeacon:
+    """GCS (the virtual leader, node 0) → UAV i while b_i(t) = 1: 'you hold the route reference'."""
+
+    t_s: float
+
+
+Message = (
+    StateReport
+    | ObstacleTracks
+    | TargetDetection
+    | TargetReport
+    | SearchCommand
+    | TourComplete
+    | LoiterCommand
+    | FormationCommand
+    | ReferenceBeacon
+)

@@ -1,0 +1,414 @@
+"""One UAV's onboard autonomy: turns what arrived in its inbox into speed and turn-rate commands.
+
+The agent holds only what reached it: its own measured state, the latest state reports of the
+neighbours that S(t) let through, the environment's obstacle tracks and the GCS's commands. Its
+behaviour per flight mode:
+
+- SEARCH: visit the uploaded coverage waypoints in order with the replanning quartic planner
+  (seed §2), which avoids obstacles and the other UAVs (moving obstacles); report targets.
+- LOITER / IDLE: fly to a loiter circle (tangent entry via the planner) and orbit it.
+- FORMATION_JOIN: plan a rendezvous with the moving formation slot (position, heading and time).
+- FORMATION: consensus control under S(t) (eqs. 9–10) with look-ahead feedback linearisation;
+  when the slot's path ahead conflicts with an obstacle or another UAV, AVOID: plan around it to
+  the slot's position just past the conflict, then resume consensus (the formation deforms and
+  re-forms).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uastb.autonomy.formation import consensus_correction, slot_reference
+from uastb.autonomy.guidance import GuidanceCommand, TrajectoryFollower
+from uastb.autonomy.kinematics import UavLimits, lookahead_controls, saturate, wrap_angle
+from uastb.autonomy.targets import loiter_guidance
+from uastb.autonomy.trajectory import PlannerConfig
+from uastb.sim.messages import (
+    GCS_ID,
+    FlightMode,
+    FormationCommand,
+    LoiterCommand,
+    Message,
+    ObstacleTracks,
+    ReferenceBeacon,
+    SearchCommand,
+    StateReport,
+    TargetDetection,
+    TargetReport,
+    TourComplete,
+)
+from uastb.sim.formation_task import FormationTask
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Everything an agent needs to know about itself and its control laws."""
+
+    limits: UavLimits
+    planner: PlannerConfig
+    planner_period_s: float = 1.0
+    body_radius_m: float = 1.5
+    sensor_radius_m: float = 750.0
+    safety_margin_m: float = 100.0
+    uav_separation_m: float = 150.0
+    lookahead_m: float = 150.0
+    consensus_gain_per_s: float = 0.2
+    correction_max_mps: float = 10.0
+    kc: np.ndarray = field(default_factory=lambda: np.eye(2))
+    loiter_radius_m: float = 450.0
+    neighbour_fresh_s: float = 0.6
+    reference_fresh_s: float = 0.6
+    avoid_horizon_s: float = 75.0
+    join_capture_m: float = 150.0
+
+
+class UavAgent:
+    """Decentralised controller of one UAV; pure (no I/O): messages in, controls and messages out."""
+
+    def __init__(self, uav_id: int, config: AgentConfig) -> None:
+        self.uav_id = uav_id
+        self.cfg = config
+        self.mode = FlightMode.IDLE
+        self.follower = TrajectoryFollower(
+            config.limits, config.planner, period_s=config.planner_period_s
+        )
+        self.neighbours: dict[int, tuple[float, StateReport]] = {}  # id → (arrival t, report)
+        self._tracks = np.zeros((0, 6))  # x, y, vx, vy, rho, t_s
+        self._reference_seen_s = -math.inf
+        self.known_targets: dict[str, tuple[float, float]] = {}
+        self._reported: set[str] = set()
+        self.outbox: list[tuple[int, Message]] = []
+        # search
+        self._tour: list[tuple[float, float]] = []
+        self._tour_index = 0
+        self._accept_m = 150.0
+        # loiter / hold
+        self._loiter: tuple[np.ndarray, float, int] | None = None
+        # formation
+        self.formation: FormationTask | None = None
+        self._avoid_until_s = -math.inf
+        self._last_threat_check_s = -math.inf
+        self._frame_cache: dict[float, tuple] = {}
+        self.status = "idle"
+        self.fallbacks = 0
+        self._last_fallback = False
+
+    # -- inbox ----------------------------------------------------------------------------------
+    def receive(self, t_s: float, msg: Message) -> None:
+        """Take one delivered message into the inbox (and act on commands)."""
+        if isinstance(msg, StateReport):
+            if msg.uav_id != self.uav_id:
+                self.neighbours[msg.uav_id] = (t_s, msg)
+        elif isinstance(msg, ObstacleTracks):
+            self._set_tracks(msg)
+        elif isinstance(msg, ReferenceBeacon):
+            self._reference_seen_s = t_s
+        elif isinstance(msg, TargetDetection):
+            self.known_targets[msg.target_id] = (msg.x_m, msg.y_m)
+            if msg.target_id not in self._reported:
+                self._reported.add(msg.target_id)
+                report = TargetReport(self.uav_id, t_s, msg.target_id, msg.x_m, msg.y_m)
+                self.outbox.append((GCS_ID, report))
+        elif isinstance(msg, TargetReport):
+            self.known_targets[msg.target_id] = (msg.x_m, msg.y_m)
+            self._reported.add(msg.target_id)
+        elif isinstance(msg, SearchCommand):
+            self._start_search(msg)
+        elif isinstance(msg, LoiterCommand):
+            self._start_loiter(msg)
+        elif isinstance(msg, FormationCommand):
+            self._start_formation(msg)
+
+    def _set_tracks(self, msg: ObstacleTracks) -> None:
+        own = self.cfg.body_radius_m
+        rows = [
+            (
+                tr.x_m,
+                tr.y_m,
+                tr.vx_mps,
+                tr.vy_mps,
+                self.cfg.uav_separation_m if tr.is_uav else tr.radius_m + own + self.cfg.safety_margin_m,
+                tr.t_s,
+            )
+            for tr in msg.tracks
+        ]
+        self._tracks = np.array(rows, dtype=float).reshape(-1, 6)
+
+    def obstacles_at(self, t_s: float, *, uavs: bool = True) -> np.ndarray:
+        """Tracked obstacles predicted to ``t_s``: (k, 5) rows x, y, vx, vy, rho (planner input)."""
+        tr = self._tracks
+        if not uavs:
+            tr = tr[tr[:, 4] != self.cfg.uav_separation_m]
+        out = tr[:, :5].copy()
+        dt = t_s - tr[:, 5]
+        out[:, 0] += tr[:, 2] * dt
+        out[:, 1] += tr[:, 3] * dt
+        return out
+
+    # -- commands ------------------------------------------------------------------------------
+    def _start_search(self, cmd: SearchCommand) -> None:
+        self._tour = list(cmd.waypoints_m)
+        self._tour_index = 0
+        self._accept_m = cmd.accept_radius_m
+        self.formation = None
+        self._loiter = None
+        self.mode = FlightMode.SEARCH
+        self._aim_next_waypoint()
+
+    def _start_loiter(self, cmd: LoiterCommand) -> None:
+        self._loiter = (np.asarray(cmd.centre_m, dtype=float), cmd.radius_m, cmd.direction)
+        self.formation = None
+        self.mode = FlightMode.TRANSIT
+        self._goal_set = False
+
+    def _start_formation(self, cmd: FormationCommand) -> None:
+        if self.uav_id not in {uid for uid, _, _ in cmd.slots}:
+            return
+        self.formation = FormationTask.from_command(cmd)
+        self._frame_cache.clear()
+        self._loiter = None
+        self.mode = FlightMode.FORMATION_JOIN
+        self._join_goal_s = -math.inf
+
+    # -- control -------------------------------------------------------------------------------
+    def control(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
+        """Speed and turn-rate command for this tick (eq. 1 inputs), within the limits."""
+        if self.mode is FlightMode.LOST:
+            return 0.0, 0.0
+        if self.mode is FlightMode.SEARCH:
+            v1, v2 = self._search(t_s, x, y, theta)
+        elif self.mode in (FlightMode.TRANSIT, FlightMode.LOITER):
+            v1, v2 = self._fly_loiter(t_s, x, y, theta)
+        elif self.mode is FlightMode.FORMATION_JOIN:
+            v1, v2 = self._join(t_s, x, y, theta)
+        elif self.mode in (FlightMode.FORMATION, FlightMode.AVOID):
+            v1, v2 = self._formation(t_s, x, y, theta)
+        else:  # IDLE: hold over the current position
+            self._hold_here(x, y)
+            v1, v2 = self._fly_loiter(t_s, x, y, theta)
+        v1, v2 = saturate(v1, v2, self.cfg.limits)
+        return float(v1), float(v2)
+
+    def state_report(self, t_s: float, x: float, y: float, theta: float, v1: float, v2: float):
+        return StateReport(self.uav_id, t_s, x, y, theta, v1, v2, self.mode)
+
+    def _follow(self, t_s: float, state: tuple[float, float, float]) -> tuple[float, float]:
+        cmd: GuidanceCommand = self.follower.update(t_s, state, self.obstacles_at(t_s))
+        self.status = cmd.status
+        if cmd.fallback and not self._last_fallback:
+            self.fallbacks += 1
+        self._last_fallback = cmd.fallback
+        return cmd.v1_mps, cmd.v2_rps
+
+    # search ----------------------------------------------------------------------------------
+    def _aim_next_waypoint(self) -> None:
+        if self._tour_index < len(self._tour):
+            gx, gy = self._tour[self._tour_index]
+            self.follower.set_goal(gx, gy, None, None, self.cfg.limits.cruise_mps)
+
+    def _search(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
+        while self._tour_index < len(self._tour):
+            gx, gy = self._tour[self._tour_index]
+            if math.hypot(gx - x, gy - y) > self._accept_m:
+                break
+            self._tour_index += 1
+            self._aim_next_waypoint()
+        if self._tour_index >= len(self._tour):
+            self.outbox.append((GCS_ID, TourComplete(self.uav_id, t_s)))
+            self.mode = FlightMode.IDLE
+            self._loiter = None
+            self._hold_here(x, y)
+            return self._fly_loiter(t_s, x, y, theta)
+        return self._follow(t_s, (x, y, theta))
+
+    @property
+    def tour_progress(self) -> tuple[int, int]:
+        return self._tour_index, len(self._tour)
+
+    # loiter ----------------------------------------------------------------------------------
+    def _hold_here(self, x: float, y: float) -> None:
+        if self._loiter is None:
+            r = max(self.cfg.loiter_radius_m * 0.6, 1.3 * self.cfg.limits.min_turn_radius_m)
+            centre = self._clear_centre(np.array([x, y]), r)
+            self._loiter = (centre, r, 1)
+            self.mode = FlightMode.LOITER if self.mode is not FlightMode.IDLE else self.mode
+
+    def _clear_centre(self, centre: np.ndarray, radius: float) -> np.ndarray:
+        """Shift a circle centre away from static obstacles until the circle clears them."""
+        obs = self.obstacles_at(0.0, uavs=False)
+        c = centre.astype(float)
+        for _ in range(4):
+            moved = False
+            for ox, oy, _vx, _vy, rho in obs:
+                d_vec = c - (ox, oy)
+                d = float(np.hypot(*d_vec))
+                need = rho + radius + 20.0
+                if d < need:
+                    direction = d_vec / d if d > 1e-6 else np.array([1.0, 0.0])
+                    c = np.array([ox, oy]) + direction * need
+                    moved = True
+            if not moved:
+                break
+        return c
+
+    def _fly_loiter(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
+        centre, radius, direction = self._loiter
+        d_vec = np.array([x, y]) - centre
+        d = float(np.hypot(*d_vec))
+        if self.mode is FlightMode.TRANSIT and d > radius + 350.0:
+            if not getattr(self, "_goal_set", False) or t_s - getattr(self, "_goal_t", -1e9) > 20:
+                phi0 = math.atan2(d_vec[1], d_vec[0])
+                alpha = math.acos(min(1.0, radius / d))
+                phi_t = phi0 + direction * alpha
+                gx = centre[0] + radius * math.cos(phi_t)
+                gy = centre[1] + radius * math.sin(phi_t)
+                self.follower.set_goal(gx, gy, phi_t + direction * math.pi / 2, None, None)
+                self._goal_set, self._goal_t = True, t_s
+            return self._follow(t_s, (x, y, theta))
+        if self.mode is FlightMode.TRANSIT:
+            self.mode = FlightMode.LOITER
+        self.status = "loiter"
+        wx, wy = loiter_guidance(
+            x, y, theta, centre, radius, direction, self.cfg.limits.cruise_mps, self.cfg.lookahead_m
+        )
+        return lookahead_controls(wx, wy, theta, self.cfg.lookahead_m)
+
+    # formation -------------------------------------------------------------------------------
+    def _frame(self, t_s: float):
+        """Path frame at the reference arc length for time t (cached: neighbours share ticks)."""
+        key = round(t_s, 6)
+        hit = self._frame_cache.get(key)
+        if hit is None:
+            task = self.formation
+            hit = task.path.frame(task.arc_at(t_s))
+            if len(self._frame_cache) > 64:
+                self._frame_cache.clear()
+            self._frame_cache[key] = hit
+        return hit
+
+    def slot_error(self, t_s: float, uav_id: int, x: float, y: float, theta: float) -> np.ndarray:
+        """x_i = φ_i − ψ_i^d (eq. 8): look-ahead point minus its slot reference at time t."""
+        task = self.formation
+        slot = task.slots[uav_id]
+        psi, _ = slot_reference(self._frame(t_s), slot, task.command.speed_mps, self.cfg.lookahead_m)
+        L = self.cfg.lookahead_m
+        return np.array([x + L * math.cos(theta), y + L * math.sin(theta)]) - psi
+
+    def slot_position(self, t_s: float) -> tuple[np.ndarray, float]:
+        """Where the aircraft itself should be at time t and the path heading there."""
+        task = self.formation
+        f = self._frame(t_s)
+        sl = task.slots[self.uav_id]
+        pos = np.asarray(f.p) + sl.along_m * np.asarray(f.T) + sl.cross_m * np.asarray(f.N)
+        return pos, math.atan2(f.T[1], f.T[0])
+
+    def _slot_track(self, t_s: float, taus: np.ndarray) -> np.ndarray:
+        """Aircraft slot positions at t + τ for many τ (vectorised path evaluation)."""
+        return self.formation.slot_positions(t_s + taus, self.uav_id)
+
+    def _rendezvous_time(self, t_s: float, x: float, y: float, theta: float) -> float:
+        """Earliest time at which the UAV, at cruise, can meet its moving slot (join-up)."""
+        lim = self.cfg.limits
+        taus = np.arange(5.0, 2400.0, 5.0)
+        q = self._slot_track(t_s, taus)
+        d = np.hypot(q[:, 0] - x, q[:, 1] - y)
+        turn = np.abs(wrap_angle(np.arctan2(q[:, 1] - y, q[:, 0] - x) - theta))
+        need = (1.1 * d + turn * lim.min_turn_radius_m * 1.5) / lim.cruise_mps + 10.0
+        ok = np.nonzero(taus >= need)[0]
+        return t_s + float(taus[ok[0]] if len(ok) else taus[-1])
+
+    def _join(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
+        task = self.formation
+        pos, heading = self.slot_position(t_s)
+        if t_s >= task.command.t_start_s and np.hypot(pos[0] - x, pos[1] - y) < self.cfg.join_capture_m:
+            self.mode = FlightMode.FORMATION
+            return self._formation(t_s, x, y, theta)
+        if t_s >= self._join_goal_s - 1.0:
+            t_r = self._rendezvous_time(t_s, x, y, theta)
+            goal, g_heading = self.slot_position(t_r)
+            self.follower.set_goal(goal[0], goal[1], g_heading, t_r, None)
+            self._join_goal_s = t_r
+        v1, v2 = self._follow(t_s, (x, y, theta))
+        self.status = "join"
+        return v1, v2
+
+    def _formation(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
+        if t_s - self._last_threat_check_s >= self.cfg.planner_period_s:
+            self._last_threat_check_s = t_s
+            self._check_threats(t_s, x, y, theta)
+        if self.mode is FlightMode.AVOID:
+            if t_s < self._avoid_until_s:
+                v1, v2 = self._follow(t_s, (x, y, theta))
+                self.status = "avoid"
+                return v1, v2
+            self.mode = FlightMode.FORMATION
+        return self._consensus(t_s, x, y, theta)
+
+    def _consensus(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
+        """Eqs. (9)–(10): w_i = ψ̇_i^d + k_c(−x_i + u_i) from the neighbours' states that arrived."""
+        task = self.formation
+        cfg = self.cfg
+        psi, psi_dot = slot_reference(self._frame(t_s), task.slots[self.uav_id], task.command.speed_mps, cfg.lookahead_m)
+        own = np.array([x + cfg.lookahead_m * math.cos(theta), y + cfg.lookahead_m * math.sin(theta)]) - psi
+        errs = []
+        for uid, (arrived, rep) in self.neighbours.items():
+            if t_s - arrived > cfg.neighbour_fresh_s or uid not in task.slots:
+                continue
+            if rep.mode not in (FlightMode.FORMATION, FlightMode.AVOID, FlightMode.FORMATION_JOIN):
+                continue
+            errs.append(self.slot_error(rep.t_s, uid, rep.x_m, rep.y_m, rep.theta_rad))
+        has_ref = t_s - self._reference_seen_s <= cfg.reference_fresh_s
+        e = consensus_correction(
+            own, errs, has_ref, cfg.kc, cfg.consensus_gain_per_s, cfg.correction_max_mps
+        )
+        w = np.asarray(psi_dot) + e
+        self.status = "formation"
+        return lookahead_controls(w[0], w[1], theta, cfg.lookahead_m)
+
+    def _check_threats(self, t_s: float, x: float, y: float, theta: float) -> None:
+        """Switch to AVOID when the slot's path ahead, or this UAV's own course, meets a threat."""
+        cfg = self.cfg
+        obs = self.obstacles_at(t_s, uavs=False)
+        taus = np.arange(0.0, cfg.avoid_horizon_s + 1e-9, 2.5)
+        conflict = np.zeros(len(taus), dtype=bool)
+        if len(obs):
+            q = self._slot_track(t_s, taus)
+            ox = obs[None, :, 0] + obs[None, :, 2] * taus[:, None]
+            oy = obs[None, :, 1] + obs[None, :, 3] * taus[:, None]
+            dist = np.hypot(q[:, None, 0] - ox, q[:, None, 1] - oy)
+            conflict = (dist < obs[None, :, 4] + 30.0).any(axis=1)
+        uav_conflict = self._uav_conflict(t_s, x, y, theta)
+        if not conflict.any() and not uav_conflict:
+            return
+        if conflict.any():
+            last = int(np.nonzero(conflict)[0][-1])
+            if last == len(taus) - 1:  # conflict runs past the horizon: aim at its end anyway
+                tau_goal = float(taus[-1])
+            else:
+                tau_goal = min(float(taus[last]) + 15.0, float(taus[-1]))
+        else:
+            tau_goal = 30.0
+        t_goal = t_s + tau_goal
+        if self.mode is FlightMode.AVOID and t_goal <= self._avoid_until_s + 1e-6:
+            return
+        goal, heading = self.slot_position(t_goal)
+        self.follower.set_goal(goal[0], goal[1], heading, t_goal, None)
+        self._avoid_until_s = t_goal
+        self.mode = FlightMode.AVOID
+
+    def _uav_conflict(self, t_s: float, x: float, y: float, theta: float) -> bool:
+        """Closest approach to any tracked UAV within 20 s below the separation distance."""
+        tr = self.obstacles_at(t_s)
+        tr = tr[tr[:, 4] == self.cfg.uav_separation_m]
+        if not len(tr):
+            return False
+        v = self.cfg.limits.cruise_mps
+        rel_p = tr[:, :2] - (x, y)
+        rel_v = tr[:, 2:4] - (v * math.cos(theta), v * math.sin(theta))
+        vv = np.einsum("ij,ij->i", rel_v, rel_v)
+        t_cpa = np.clip(-np.einsum("ij,ij->i", rel_p, rel_v) / np.maximum(vv, 1e-9), 0.0, 20.0)
+        cpa = rel_p + rel_v * t_cpa[:, None]
+        return bool((np.hypot(cpa[:, 0], cpa[:, 1]) < self.cfg.uav_separation_m * 0.9).any())

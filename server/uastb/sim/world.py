@@ -1,0 +1,109 @@
+"""Ground truth of one simulated mission: UAV states, obstacles, targets, sensor coverage.
+
+The world owns time. ``World.advance(dt, v1, v2)`` integrates every UAV with the unicycle model
+(eq. 1), moves the obstacles and targets, and marks what the sensors saw. It knows nothing of
+agents, messages or missions; the simulation composes those around it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from uastb.autonomy.coverage import CoverageGrid
+from uastb.autonomy.kinematics import integrate_unicycle
+from uastb.geo import LocalFrame, bearing_deg_to_theta_rad
+from uastb.scenario.schema import Scenario
+
+
+@dataclass
+class WorldArrays:
+    """Per-UAV truth, one row per UAV in scenario order."""
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    theta_rad: np.ndarray
+    speed_mps: np.ndarray
+    turn_rate_rps: np.ndarray
+    alive: np.ndarray
+
+
+class World:
+    """The environment's truth: advances at fixed dt in simulation time only."""
+
+    def __init__(self, scenario: Scenario, frame: LocalFrame | None = None) -> None:
+        self.scenario = scenario
+        self.frame = frame or scenario.frame()
+        self.t_s = 0.0
+        self.uav_ids = tuple(u.id for u in scenario.uavs)
+        starts = np.array([self.frame.to_local(u.start.lon_deg, u.start.lat_deg) for u in scenario.uavs])
+        self.uav = WorldArrays(
+            x_m=starts[:, 0].astype(float),
+            y_m=starts[:, 1].astype(float),
+            theta_rad=np.array([bearing_deg_to_theta_rad(u.bearing_deg) for u in scenario.uavs]),
+            speed_mps=np.array([u.speed_mps for u in scenario.uavs], dtype=float),
+            turn_rate_rps=np.zeros(len(scenario.uavs)),
+            alive=np.ones(len(scenario.uavs), dtype=bool),
+        )
+        self.sensor_radius_m = np.array([u.sensor_radius_m for u in scenario.uavs], dtype=float)
+        self.body_radius_m = np.array([u.body_radius_m for u in scenario.uavs], dtype=float)
+        self.obstacle_ids = tuple(o.id for o in scenario.obstacles)
+        obs = [
+            (*self.frame.to_local(o.center.lon_deg, o.center.lat_deg), o.velocity_east_mps,
+             o.velocity_north_mps, o.radius_m)
+            for o in scenario.obstacles
+        ]
+        self.obstacles = np.array(obs, dtype=float).reshape(-1, 5)  # x, y, vx, vy, radius
+        self.obstacle_appears_s = np.array(
+            [o.appears_at_s if o.appears_at_s is not None else 0.0 for o in scenario.obstacles]
+        )
+        self.target_ids = tuple(t.id for t in scenario.targets)
+        tgt = [
+            (*self.frame.to_local(t.position.lon_deg, t.position.lat_deg), t.velocity_east_mps,
+             t.velocity_north_mps)
+            for t in scenario.targets
+        ]
+        self.targets = np.array(tgt, dtype=float).reshape(-1, 4)
+        self.area_m = np.array(
+            [self.frame.to_local(p.lon_deg, p.lat_deg) for p in scenario.area.polygon], dtype=float
+        )
+        self.coverage = CoverageGrid(self.area_m, cell_m=50.0)
+        self.mark_coverage()
+
+    # -- queries -------------------------------------------------------------------------------
+    def positions(self) -> np.ndarray:
+        """(n, 2) UAV positions in metres."""
+        return np.column_stack([self.uav.x_m, self.uav.y_m])
+
+    def active_obstacles(self) -> np.ndarray:
+        """Obstacles present now: (m, 5) rows x, y, vx, vy, radius."""
+        return self.obstacles[self.obstacle_appears_s <= self.t_s + 1e-9]
+
+    def active_obstacle_mask(self) -> np.ndarray:
+        return self.obstacle_appears_s <= self.t_s + 1e-9
+
+    # -- evolution ------------------------------------------------------------------------------
+    def advance(self, dt_s: float, v1_mps: np.ndarray, v2_rps: np.ndarray) -> None:
+        """Integrate one step of eq. (1) for every live UAV and move obstacles and targets."""
+        u = self.uav
+        v1 = np.where(u.alive, v1_mps, 0.0)
+        v2 = np.where(u.alive, v2_rps, 0.0)
+        u.x_m, u.y_m, u.theta_rad = integrate_unicycle(u.x_m, u.y_m, u.theta_rad, v1, v2, dt_s)
+        u.speed_mps = np.asarray(v1, dtype=float)
+        u.turn_rate_rps = np.asarray(v2, dtype=float)
+        if len(self.obstacles):
+            self.obstacles[:, 0:2] += self.obstacles[:, 2:4] * dt_s
+        if len(self.targets):
+            self.targets[:, 0:2] += self.targets[:, 2:4] * dt_s
+        self.t_s += dt_s
+        self.mark_coverage()
+
+    def mark_coverage(self) -> None:
+        alive = self.uav.alive
+        if not alive.any():
+            return
+        pos = self.positions()[alive]
+        radii = self.sensor_radius_m[alive]
+        for r in np.unique(radii):
+            self.coverage.mark_discs(pos[radii == r], float(r))

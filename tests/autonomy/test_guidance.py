@@ -1,0 +1,165 @@
+"""Closed-loop replanning guidance (seed §2, algorithms §1.8) flown with the exact unicycle."""
+
+import math
+
+import numpy as np
+import pytest
+
+from uastb.autonomy.guidance import GuidanceCommand, TrajectoryFollower
+from uastb.autonomy.kinematics import UavLimits, integrate_unicycle
+from uastb.autonomy.trajectory import PlannerConfig
+
+LIM = UavLimits()
+KABUL_CENTRES = np.array(
+    [[4209.6, 2479.3], [3291.6, -1958.0], [-4052.3, -848.7], [-380.3, -1403.3]]
+)
+KABUL_RHO = 600.0 + 1.5 + 100.0
+
+
+def static(centres: np.ndarray, rho: float) -> np.ndarray:
+    return np.column_stack([centres, np.zeros((len(centres), 2)), np.full(len(centres), rho)])
+
+
+def fly(follower, state, obstacles, dt, t_max=900.0):
+    """Closed loop; returns (final state, arrival time, trace of (t, x, y, command))."""
+    t, trace = 0.0, []
+    while t < t_max:
+        cmd = follower.update(t, state, obstacles)
+        trace.append((t, state[0], state[1], cmd))
+        assert LIM.v_min_mps <= cmd.v1_mps <= LIM.v_max_mps
+        assert abs(cmd.v2_rps) <= LIM.omega_max_rps + 1e-12
+        if cmd.status == "arrived":
+            return state, t, trace
+        state = integrate_unicycle(*state, cmd.v1_mps, cmd.v2_rps, dt)
+        t += dt
+    return state, None, trace
+
+
+def clearance(trace, obstacles) -> float:
+    xy = np.array([(x, y) for _, x, y, _ in trace])
+    d = np.hypot(xy[:, None, 0] - obstacles[:, 0], xy[:, None, 1] - obstacles[:, 1])
+    return float(np.min(d - obstacles[:, 4]))
+
+
+@pytest.mark.parametrize("dt", [0.1, 0.25])
+def test_kabul_single_uav_clears_obstacles(dt):
+    obs = static(KABUL_CENTRES, KABUL_RHO)
+    f = TrajectoryFollower(LIM, PlannerConfig(), period_s=1.0)
+    f.set_goal(5708.0, 0.0, None)
+    state, t_arr, trace = fly(f, (-5729.1, 0.0, math.radians(-15.0)), obs, dt)
+    assert t_arr is not None and f.distance_to_goal(state) < 50.0
+    assert 11437.0 / LIM.v_max_mps < t_arr < 1.2 * 11437.0 / LIM.cruise_mps
+    assert clearance(trace, obs) >= -5.0  # measured ≈ −4e-5 m
+    assert f.fallback_count == 0
+    statuses = {c.status for *_, c in trace}
+    assert statuses == {"track", "final_approach", "arrived"}
+
+
+def test_turn_first_then_arrival():
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(0.0, -6000.0, None)
+    _, t_arr, trace = fly(f, (0.0, 0.0, math.pi / 2), np.empty((0, 5)), 0.1)
+    first = trace[0][3]
+    assert first.status == "turn_first" and not first.fallback
+    assert abs(first.v2_rps) == pytest.approx(LIM.omega_max_rps)
+    n_turn = sum(c.status == "turn_first" for *_, c in trace)
+    # turn until |θ − β| ≤ 0.75·70°: (180° − 52.5°)/ω_max ≈ 11.8 s
+    assert n_turn * 0.1 == pytest.approx(math.radians(127.5) / LIM.omega_max_rps, abs=0.3)
+    assert t_arr is not None and f.fallback_count == 0
+
+
+def test_head_on_pair_keeps_separation():
+    rho_uav, dt = 150.0, 0.1
+    fs = [TrajectoryFollower(LIM, PlannerConfig()) for _ in range(2)]
+    fs[0].set_goal(5000.0, 0.0, None)
+    fs[1].set_goal(-5000.0, 0.0, None)
+    states = [(-5000.0, 0.0, 0.0), (5000.0, 0.0, math.pi)]
+    vel = [np.array([30.0, 0.0]), np.array([-30.0, 0.0])]
+    t, sep, done = 0.0, math.inf, False
+    while t < 600.0 and not done:
+        cmds = []
+        for i in (0, 1):
+            j = 1 - i
+            other = np.array([[*states[j][:2], *vel[j], rho_uav]])
+            cmds.append(fs[i].update(t, states[i], other))
+        done = all(c.status == "arrived" for c in cmds)
+        for i in (0, 1):
+            new = integrate_unicycle(*states[i], cmds[i].v1_mps, cmds[i].v2_rps, dt)
+            vel[i] = (np.array(new[:2]) - np.array(states[i][:2])) / dt
+            states[i] = new
+        sep = min(sep, math.hypot(states[0][0] - states[1][0], states[0][1] - states[1][1]))
+        t += dt
+    assert done
+    assert sep >= rho_uav - 1.0  # measured ≈ 150.02 m
+    assert sep < rho_uav + 50.0  # they do come close: the avoidance is what kept them apart
+
+
+@pytest.mark.parametrize("dt", [0.1, 0.25])
+def test_infeasible_goal_triggers_detour_fallback(dt):
+    d = 6000.0
+    obs = np.array([[400.0, 650.0, 0.0, 0.0, 700.0], [d - 400.0, -650.0, 0.0, 0.0, 700.0]])
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(d, 0.0, 0.0)
+    state, t_arr, trace = fly(f, (0.0, 0.0, 0.0), obs, dt)
+    first = trace[0][3]
+    assert first.status == "fallback_detour" and first.fallback
+    assert f.fallback_count >= 1
+    assert clearance(trace, obs) >= -5.0
+    radius = 700.0 - 1.5 - 100.0
+    xy = np.array([(x, y) for _, x, y, _ in trace])
+    assert np.all(np.hypot(xy[:, None, 0] - obs[:, 0], xy[:, None, 1] - obs[:, 1]) > radius)
+    assert t_arr is not None and f.distance_to_goal(state) < 50.0
+
+
+def test_goal_inside_obstacle_fallback_turn_away():
+    obs = np.array([[9000.0, 300.0, 0.0, 0.0, 700.0]])
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(9000.0, 0.0, None)
+    cmd = f.update(0.0, (0.0, 0.0, 0.0), obs)
+    assert cmd == GuidanceCommand(LIM.cruise_mps, -LIM.omega_max_rps, "fallback_turn", True)
+    assert f.fallback_count == 1
+    _, _, trace = fly(f, (0.0, 0.0, 0.0), obs, 0.25, t_max=120.0)
+    assert clearance(trace, obs) > 0.0
+
+
+def test_replans_every_period_and_freezes_near_goal():
+    f = TrajectoryFollower(LIM, PlannerConfig(), period_s=1.0)
+    f.set_goal(3000.0, 0.0, None)
+    state, t, plans = (0.0, 0.0, 0.2), 0.0, []
+    while t < 200.0:
+        cmd = f.update(t, state, np.empty((0, 5)))
+        if cmd.status == "arrived":
+            break
+        if not plans or plans[-1][1] is not f.plan:
+            plans.append((t, f.plan, cmd.status))
+        state = integrate_unicycle(*state, cmd.v1_mps, cmd.v2_rps, 0.25)
+        t += 0.25
+    times = np.array([p[0] for p in plans])
+    assert np.allclose(np.diff(times), 1.0)
+    frozen_from = 3000.0 - 2 * LIM.min_turn_radius_m
+    last_plan = plans[-1][1]
+    assert last_plan.x0_m < frozen_from + LIM.v_max_mps + 1.0
+    assert t - times[-1] > 5.0  # the final approach flew one frozen plan
+
+
+def test_arrive_time_sets_speed():
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(9000.0, 0.0, None, arrive_s=360.0)
+    _, t_arr, trace = fly(f, (0.0, 0.0, 0.3), np.empty((0, 5)), 0.1)
+    assert t_arr == pytest.approx(360.0 - 50.0 / 25.0, abs=2.0)
+    assert np.median([c.v1_mps for *_, c in trace]) == pytest.approx(25.0, abs=0.5)
+
+
+def test_idle_and_goal_change():
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    assert f.update(0.0, (0.0, 0.0, 0.0), np.empty((0, 5))).status == "idle"
+    assert f.distance_to_goal((0.0, 0.0, 0.0)) == math.inf
+    f.set_goal(5000.0, 0.0, None)
+    f.update(0.0, (0.0, 0.0, 0.0), np.empty((0, 5)))
+    first = f.plan
+    f.update(0.3, (9.0, 0.0, 0.0), np.empty((0, 5)))
+    assert f.plan is first  # within the period: no replan
+    f.set_goal(5000.0, 1000.0, None)
+    f.update(0.5, (15.0, 0.0, 0.0), np.empty((0, 5)))
+    assert f.plan is not first and f.plan.t0_s == 0.5
+    assert f.plan.state(f.plan.tf_s)[:2] == pytest.approx((5000.0, 1000.0))
