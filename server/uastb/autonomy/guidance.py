@@ -144,13 +144,18 @@ class TrajectoryFollower:
     def update(
         self, t_s: float, state: tuple[float, float, float], obstacles: np.ndarray
     ) -> GuidanceCommand:
-        """Command for the measured state (x_m, y_m, θ_rad) at t_s; obstacles (n, 5) world rows."""
+        """Command for the measured state (x_m, y_m, θ_rad) at t_s.
+
+        ``obstacles``: (n, 5) or (n, 6) world rows as for ``plan_trajectory`` (the optional 6th
+        column is the prediction trust horizon in seconds).
+        """
         if self._goal is None:
             return GuidanceCommand(self.limits.cruise_mps, 0.0, "idle", False)
         if self._arrived or self._check_arrival(t_s, state):
             self._arrived, self._mode = True, "arrived"
             return GuidanceCommand(self._goal.speed_mps, 0.0, "arrived", False)
-        obs = np.asarray(obstacles, dtype=float).reshape(-1, 5)
+        obs = np.asarray(obstacles, dtype=float)
+        obs = obs.reshape(-1, obs.shape[-1] if obs.ndim == 2 else 5)
         self._check_detour_reached(state)
         if self._mode == "turn_first" and not self._turn_done(state):
             return self._turn_command()
@@ -299,6 +304,8 @@ class TrajectoryFollower:
             t1 = leg.plan.tf_s
             moved = obs.copy()
             moved[:, :2] += obs[:, 2:4] * (t1 - t_s)
+            if moved.shape[1] > 5:
+                moved[:, 5] -= t1 - t_s
             onward = self._plan_to(t1, w, (g.x_m, g.y_m, g.theta_rad), moved, use_arrive=False)
             if onward.status is PlanStatus.INFEASIBLE:
                 continue

@@ -171,8 +171,12 @@ def _to_local(obstacles: np.ndarray, x0: float, y0: float, beta: float, d: float
     return out
 
 
-def _collision_windows(loc: np.ndarray, horizon_s: float):
-    """Potential-collision interval in τ = ξ (§1.6, linear x(t)): |Δ(τ)| < ρ, Δ = ξ − x_o(τ)."""
+def _collision_windows(loc: np.ndarray, horizon_s: float, trust: np.ndarray | None = None):
+    """Potential-collision interval in τ = ξ (§1.6, linear x(t)): |Δ(τ)| < ρ, Δ = ξ − x_o(τ).
+
+    ``trust`` (per obstacle, a fraction of the horizon) cuts each interval at the time up to which
+    that obstacle's constant-velocity prediction is believed (another UAV replans too).
+    """
     xo, vx, rho = loc[:, 0], loc[:, 2], loc[:, 4]
     cdot = 1.0 - vx * horizon_s
     moving = np.abs(cdot) > 1e-6
@@ -181,7 +185,8 @@ def _collision_windows(loc: np.ndarray, horizon_s: float):
     inside = np.abs(xo) < rho
     ta = np.where(moving, np.minimum(t1, t2), np.where(inside, 0.0, np.inf))
     tb = np.where(moving, np.maximum(t1, t2), np.where(inside, 1.0, -np.inf))
-    return np.maximum(ta, 0.0), np.minimum(tb, 1.0), cdot, inv, moving
+    tb = np.minimum(tb, 1.0) if trust is None else np.minimum(tb, np.minimum(trust, 1.0))
+    return np.maximum(ta, 0.0), tb, cdot, inv, moving
 
 
 def _bound_sampler(loc, ta, tb, cdot, inv, moving, horizon_s, m0, mf):
@@ -222,13 +227,13 @@ def _bracket(u: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:
     return left[:, None] + (right - left)[:, None] * np.linspace(0.0, 1.0, m)
 
 
-def _forbidden_alpha(loc, horizon_s, m0, mf, samples, refine=17):
+def _forbidden_alpha(loc, horizon_s, m0, mf, samples, refine=17, trust=None):
     """Per-obstacle forbidden open α-intervals from inequality (6), vectorised (§1.6).
 
     Pass 1 samples each potential-collision window at ``samples`` points; pass 2 resamples
     ``refine`` points around each extreme, and a parabola through the best three ends it.
     """
-    ta, tb, cdot, inv, moving = _collision_windows(loc, horizon_s)
+    ta, tb, cdot, inv, moving = _collision_windows(loc, horizon_s, trust)
     act = tb > ta
     if not act.any():
         return np.empty(0), np.empty(0)
@@ -322,11 +327,13 @@ def _local_slopes(th0_l: float, goal_heading_l: float, lim: float) -> tuple[floa
 def _select(base: Plan, obs: np.ndarray, config: PlannerConfig, reason: str) -> PlanResult:
     """Feasible α nearest α* over the merged forbidden set of all obstacles (§1.6–1.7)."""
     a_star, horizon = base.alpha, base.tf_s - base.t0_s
-    loc = _to_local(obs, base.x0_m, base.y0_m, base.beta_rad, base.d_m)
-    if obs.shape[0] and _goal_blocked(loc, horizon):
+    trust = obs[:, 5] / horizon if obs.shape[1] > 5 else None
+    loc = _to_local(obs[:, :5], base.x0_m, base.y0_m, base.beta_rad, base.d_m)
+    at_goal = loc if trust is None else loc[trust >= 1.0]
+    if at_goal.shape[0] and _goal_blocked(at_goal, horizon):
         return PlanResult(None, PlanStatus.INFEASIBLE, False, "goal inside an obstacle at tf")
     conflicts = _start_conflicts(loc) if obs.shape[0] else ()
-    lo, hi = _forbidden_alpha(loc, horizon, base.m0, base.mf, config.samples)
+    lo, hi = _forbidden_alpha(loc, horizon, base.m0, base.mf, config.samples, trust=trust)
     glo, ghi = _merge(lo, hi) if lo.size else (lo, hi)
     forbidden = tuple(zip(glo.tolist(), ghi.tolist(), strict=True))
     cands = _project(a_star, glo, ghi)
@@ -352,7 +359,8 @@ def plan_trajectory(
     """Plan start (x_m, y_m, θ_rad) → goal over [t0_s, tf_s] avoiding moving discs (seed eqs. 2–6).
 
     ``obstacles``: (n, 5) world rows [x_m, y_m, vx_mps, vy_mps, rho_m] at t0, rho = full collision
-    distance r + R + margin. Returns OK with a Plan, TURN_FIRST (|θ′_start| > heading limit, with
+    distance r + R + margin; an optional 6th column ``trust_s`` limits how far ahead (seconds from
+    t0) each obstacle's constant-velocity prediction is used (inf = the whole horizon). Returns OK with a Plan, TURN_FIRST (|θ′_start| > heading limit, with
     ``turn_sign``), or INFEASIBLE (merged forbidden set covers ℝ, or goal inside a disc at tf).
     """
     if not tf_s > t0_s:
@@ -370,5 +378,6 @@ def plan_trajectory(
     m0, mf, reason = _local_slopes(th0_l, thf_l, config.heading_limit_rad)
     a_star = alpha_star(m0, mf, config.index)
     base = Plan(x0, y0, beta, d, m0, mf, a_star, t0_s, tf_s)
-    obs = np.asarray(obstacles, dtype=float).reshape(-1, 5)
+    obs = np.asarray(obstacles, dtype=float)
+    obs = obs.reshape(-1, obs.shape[1] if obs.ndim == 2 else 5)
     return _select(base, obs, config, reason)

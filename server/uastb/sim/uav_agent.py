@@ -62,7 +62,8 @@ class AgentConfig:
     neighbour_fresh_s: float = 0.6
     reference_fresh_s: float = 0.6
     avoid_horizon_s: float = 75.0
-    join_capture_m: float = 150.0
+    join_capture_m: float = 250.0
+    uav_prediction_s: float = 20.0
 
 
 class UavAgent:
@@ -76,7 +77,7 @@ class UavAgent:
             config.limits, config.planner, period_s=config.planner_period_s
         )
         self.neighbours: dict[int, tuple[float, StateReport]] = {}  # id → (arrival t, report)
-        self._tracks = np.zeros((0, 6))  # x, y, vx, vy, rho, t_s
+        self._tracks = np.zeros((0, 7))  # x, y, vx, vy, rho, t_s, is_uav
         self._reference_seen_s = -math.inf
         self.known_targets: dict[str, tuple[float, float]] = {}
         self._reported: set[str] = set()
@@ -132,17 +133,26 @@ class UavAgent:
                 tr.vy_mps,
                 self.cfg.uav_separation_m if tr.is_uav else tr.radius_m + own + self.cfg.safety_margin_m,
                 tr.t_s,
+                1.0 if tr.is_uav else 0.0,
             )
             for tr in msg.tracks
         ]
-        self._tracks = np.array(rows, dtype=float).reshape(-1, 6)
+        self._tracks = np.array(rows, dtype=float).reshape(-1, 7)
 
     def obstacles_at(self, t_s: float, *, uavs: bool = True) -> np.ndarray:
-        """Tracked obstacles predicted to ``t_s``: (k, 5) rows x, y, vx, vy, rho (planner input)."""
+        """Tracked obstacles predicted to ``t_s``: (k, 6) rows x, y, vx, vy, rho, trust_s.
+
+        ``trust_s`` is how far ahead the constant-velocity prediction is used by the planner:
+        the whole horizon for obstacles, ``uav_prediction_s`` for other UAVs (they replan too).
+        """
         tr = self._tracks
+        is_uav = tr[:, 6] > 0
         if not uavs:
-            tr = tr[tr[:, 4] != self.cfg.uav_separation_m]
-        out = tr[:, :5].copy()
+            tr = tr[~is_uav]
+            is_uav = is_uav[~is_uav]
+        out = np.empty((len(tr), 6))
+        out[:, :5] = tr[:, :5]
+        out[:, 5] = np.where(is_uav, self.cfg.uav_prediction_s, np.inf)
         dt = t_s - tr[:, 5]
         out[:, 0] += tr[:, 2] * dt
         out[:, 1] += tr[:, 3] * dt
@@ -187,7 +197,7 @@ class UavAgent:
         elif self.mode in (FlightMode.FORMATION, FlightMode.AVOID):
             v1, v2 = self._formation(t_s, x, y, theta)
         else:  # IDLE: hold over the current position
-            self._hold_here(x, y)
+            self._hold_here(t_s, x, y)
             v1, v2 = self._fly_loiter(t_s, x, y, theta)
         v1, v2 = saturate(v1, v2, self.cfg.limits)
         return float(v1), float(v2)
@@ -220,7 +230,7 @@ class UavAgent:
             self.outbox.append((GCS_ID, TourComplete(self.uav_id, t_s)))
             self.mode = FlightMode.IDLE
             self._loiter = None
-            self._hold_here(x, y)
+            self._hold_here(t_s, x, y)
             return self._fly_loiter(t_s, x, y, theta)
         return self._follow(t_s, (x, y, theta))
 
@@ -229,20 +239,20 @@ class UavAgent:
         return self._tour_index, len(self._tour)
 
     # loiter ----------------------------------------------------------------------------------
-    def _hold_here(self, x: float, y: float) -> None:
+    def _hold_here(self, t_s: float, x: float, y: float) -> None:
         if self._loiter is None:
             r = max(self.cfg.loiter_radius_m * 0.6, 1.3 * self.cfg.limits.min_turn_radius_m)
-            centre = self._clear_centre(np.array([x, y]), r)
+            centre = self._clear_centre(t_s, np.array([x, y]), r)
             self._loiter = (centre, r, 1)
             self.mode = FlightMode.LOITER if self.mode is not FlightMode.IDLE else self.mode
 
-    def _clear_centre(self, centre: np.ndarray, radius: float) -> np.ndarray:
+    def _clear_centre(self, t_s: float, centre: np.ndarray, radius: float) -> np.ndarray:
         """Shift a circle centre away from static obstacles until the circle clears them."""
-        obs = self.obstacles_at(0.0, uavs=False)
+        obs = self.obstacles_at(t_s, uavs=False)
         c = centre.astype(float)
         for _ in range(4):
             moved = False
-            for ox, oy, _vx, _vy, rho in obs:
+            for ox, oy, _vx, _vy, rho, _trust in obs:
                 d_vec = c - (ox, oy)
                 d = float(np.hypot(*d_vec))
                 need = rho + radius + 20.0
@@ -402,7 +412,7 @@ class UavAgent:
     def _uav_conflict(self, t_s: float, x: float, y: float, theta: float) -> bool:
         """Closest approach to any tracked UAV within 20 s below the separation distance."""
         tr = self.obstacles_at(t_s)
-        tr = tr[tr[:, 4] == self.cfg.uav_separation_m]
+        tr = tr[np.isfinite(tr[:, 5])]
         if not len(tr):
             return False
         v = self.cfg.limits.cruise_mps
