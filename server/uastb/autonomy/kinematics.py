@@ -67,6 +67,12 @@ def saturate(
     v1: ArrayLike, v2: ArrayLike, limits: UavLimits
 ) -> tuple[float | np.ndarray, float | np.ndarray]:
     """Clip v1 to [v_min, v_max] (m/s) and v2 to [−ω_max, ω_max] (rad/s)."""
+    if isinstance(v1, float | int) and isinstance(v2, float | int):  # scalar fast path
+        w = limits.omega_max_rps
+        return (
+            float(min(max(v1, limits.v_min_mps), limits.v_max_mps)),
+            float(min(max(v2, -w), w)),
+        )
     v1c = np.clip(np.asarray(v1, dtype=float), limits.v_min_mps, limits.v_max_mps)
     v2c = np.clip(np.asarray(v2, dtype=float), -limits.omega_max_rps, limits.omega_max_rps)
     return _out(v1c), _out(v2c)

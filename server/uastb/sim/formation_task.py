@@ -52,3 +52,9 @@ class FormationTask:
         f = self.path.frame(self.arc_at(t_s))
         sl = self.slots[uav_id]
         return np.asarray(f.p) + sl.along_m * np.asarray(f.T) + sl.cross_m * np.asarray(f.N)
+
+    def slot_positions_at(self, t_s: float, uav_ids) -> np.ndarray:
+        """(n, 2) slot positions of several UAVs at one time (one path evaluation)."""
+        f = self.path.frame(self.arc_at(t_s))
+        offs = np.array([(self.slots[u].along_m, self.slots[u].cross_m) for u in uav_ids])
+        return np.asarray(f.p) + offs[:, :1] * np.asarray(f.T) + offs[:, 1:] * np.asarray(f.N)

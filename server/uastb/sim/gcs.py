@@ -63,7 +63,8 @@ class GcsConfig:
     accept_fraction: float = 0.2  # a coverage waypoint counts as visited within 0.2 r
     two_opt: bool = True
     lead_in_min_m: float = 1500.0
-    lead_in_max_m: float = 12000.0
+    lead_in_max_m: float = 15000.0
+    converge_allowance_s: float = 150.0
 
 
 class MissionController:
@@ -247,9 +248,11 @@ class MissionController:
         start = wps[0]
         cruise = min(u.limits.cruise_mps for u in self.scenario.uavs)
         far = max((float(np.hypot(*(p - start))) for p in pos.values()), default=0.0)
-        # Lead-in long enough that the farthest UAV meets its slot before the route proper.
-        lead_in = float(np.clip(far * speed / cruise * 1.15 + 600.0, self.cfg.lead_in_min_m,
-                                self.cfg.lead_in_max_m))
+        # Lead-in long enough that the farthest UAV meets its slot (at the join speed) and the
+        # formation has converged before the route proper begins.
+        v_join = min(0.9 * max(u.limits.v_max_mps for u in self.scenario.uavs), 1.2 * cruise)
+        join_s = far * 1.15 / v_join + self.cfg.converge_allowance_s
+        lead_in = float(np.clip(speed * join_s, self.cfg.lead_in_min_m, self.cfg.lead_in_max_m))
         slots = tuple((s.uav_id, s.along_m, s.cross_m) for s in formation.slots)
         cmd = FormationCommand(
             t_s=t_s,

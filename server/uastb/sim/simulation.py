@@ -29,6 +29,10 @@ from uastb.sim.metrics import FormationTrace, MetricsCollector
 from uastb.sim.uav_agent import AgentConfig, UavAgent
 
 
+SENSING_PERIOD_S = 0.5
+"""How often the environment refreshes each UAV's obstacle tracks (they are predicted between)."""
+
+
 @dataclass
 class TrackLog:
     """Sampled truth for outputs: rows of (t, uav id, x, y, θ, speed, mode)."""
@@ -72,6 +76,7 @@ class Simulation:
         self.tracks = TrackLog()
         self._track_every = max(1, round(1.0 / (track_rate_hz * self.dt)))
         self._state_every = max(1, round(1.0 / (scenario.sim.state_rate_hz * self.dt)))
+        self._sense_every = max(1, round(SENSING_PERIOD_S / self.dt))
         self._tick = 0
         self._formation_trace: FormationTrace | None = None
         self._formation_phase = -1
@@ -118,8 +123,9 @@ class Simulation:
                 self.gcs.receive(t, msg)
             else:
                 by_id[dest].receive(t, msg)
-        for agent, tracks in zip(self.agents, self.environment.obstacle_tracks(), strict=True):
-            agent.receive(t, tracks)
+        if self._tick % self._sense_every == 0:
+            for agent, tracks in zip(self.agents, self.environment.obstacle_tracks(), strict=True):
+                agent.receive(t, tracks)
         for row, det in self.environment.new_detections():
             self.agents[row].receive(t, det)
             self.events.append((t, f"UAV {self.uav_ids[row]} detected {det.target_id}"))
@@ -192,18 +198,18 @@ class Simulation:
         if tr is not None:
             ph = self.gcs.phases[self._formation_phase]
             task = ph.detail["task"]
-            pos = w.positions()
-            errs = [
-                float(np.hypot(*(pos[k] - task.slot_positions(t, uid))))
-                for k, uid in enumerate(self.uav_ids)
-                if w.uav.alive[k] and uid in task.slots
-            ]
+            rows = [k for k, uid in enumerate(self.uav_ids) if w.uav.alive[k] and uid in task.slots]
+            want = task.slot_positions_at(t, [self.uav_ids[k] for k in rows])
+            errs = np.hypot(*(w.positions()[rows] - want).T)
             joined = all(
-                a.mode in (FlightMode.FORMATION, FlightMode.AVOID) for a in self.agents
+                a.mode in (FlightMode.FORMATION, FlightMode.AVOID)
+                and a.formation is not None
+                and a.formation.command is task.command
+                for a in self.agents
                 if a.mode is not FlightMode.LOST
             )
-            if joined and errs:
-                self.metrics.observe_formation(tr, t, np.asarray(errs))
+            if joined and len(errs):
+                self.metrics.observe_formation(tr, t, errs)
 
     # -- whole run -----------------------------------------------------------------------------
     def run(self, until_s: float | None = None, progress=None) -> RunSummary:

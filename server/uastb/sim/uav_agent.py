@@ -62,8 +62,10 @@ class AgentConfig:
     neighbour_fresh_s: float = 0.6
     reference_fresh_s: float = 0.6
     avoid_horizon_s: float = 75.0
-    join_capture_m: float = 250.0
+    join_capture_m: float = 600.0
     uav_prediction_s: float = 20.0
+    reflex_range_m: float = 700.0
+    reflex_horizon_s: float = 12.0
 
 
 class UavAgent:
@@ -95,6 +97,7 @@ class UavAgent:
         self._frame_cache: dict[float, tuple] = {}
         self.status = "idle"
         self.fallbacks = 0
+        self.reflex_count = 0
         self._last_fallback = False
 
     # -- inbox ----------------------------------------------------------------------------------
@@ -200,7 +203,54 @@ class UavAgent:
             self._hold_here(t_s, x, y)
             v1, v2 = self._fly_loiter(t_s, x, y, theta)
         v1, v2 = saturate(v1, v2, self.cfg.limits)
+        evasive = self._collision_reflex(t_s, x, y, theta, float(v1), float(v2))
+        if evasive is not None:
+            self.status = "collision_avoidance"
+            self.reflex_count += 1
+            return evasive
         return float(v1), float(v2)
+
+    def _collision_reflex(
+        self, t_s: float, x: float, y: float, theta: float, v1: float, v2: float
+    ) -> tuple[float, float] | None:
+        """Last-resort separation keeping, whatever the mode (an ACAS-like reflex).
+
+        When another UAV is near and the current command, with the intruder flying straight,
+        would bring it inside the separation distance within ``reflex_horizon_s``, pick among
+        {current, straight, hard left, hard right} the command that keeps the largest margin to
+        the intruders and to the static obstacles.
+        """
+        cfg = self.cfg
+        tr = self.obstacles_at(t_s)
+        if not len(tr):
+            return None
+        uav = np.isfinite(tr[:, 5])
+        near = uav & (np.hypot(tr[:, 0] - x, tr[:, 1] - y) < cfg.reflex_range_m)
+        if not near.any():
+            return None
+        intr = tr[near]
+        w = cfg.limits.omega_max_rps
+        cands = np.array([[v1, v2], [v1, 0.0], [v1, w], [v1, -w]])
+        taus = np.arange(0.5, cfg.reflex_horizon_s + 1e-9, 0.5)
+        half = 0.5 * cands[:, 1:2] * taus[None, :]
+        step = cands[:, 0:1] * taus[None, :] * np.sinc(half / np.pi)
+        px = x + step * np.cos(theta + half)
+        py = y + step * np.sin(theta + half)
+        ix = intr[:, 0][None, None, :] + intr[:, 2][None, None, :] * taus[None, :, None]
+        iy = intr[:, 1][None, None, :] + intr[:, 3][None, None, :] * taus[None, :, None]
+        d_uav = np.hypot(px[:, :, None] - ix, py[:, :, None] - iy).min(axis=(1, 2))
+        score = d_uav - cfg.uav_separation_m
+        if score[0] >= 0.0:
+            return None
+        obs = tr[~uav]
+        if len(obs):
+            rho = obs[:, 4] - 0.5 * cfg.safety_margin_m
+            ox = obs[:, 0][None, None, :] + obs[:, 2][None, None, :] * taus[None, :, None]
+            oy = obs[:, 1][None, None, :] + obs[:, 3][None, None, :] * taus[None, :, None]
+            d_obs = np.hypot(px[:, :, None] - ox, py[:, :, None] - oy) - rho
+            score = np.minimum(score, d_obs.min(axis=(1, 2)))
+        best = int(np.argmax(score + 1e-6 * (np.arange(4) == 3)))  # ties: turn right
+        return float(cands[best, 0]), float(cands[best, 1])
 
     def state_report(self, t_s: float, x: float, y: float, theta: float, v1: float, v2: float):
         return StateReport(self.uav_id, t_s, x, y, theta, v1, v2, self.mode)
@@ -326,7 +376,8 @@ class UavAgent:
         q = self._slot_track(t_s, taus)
         d = np.hypot(q[:, 0] - x, q[:, 1] - y)
         turn = np.abs(wrap_angle(np.arctan2(q[:, 1] - y, q[:, 0] - x) - theta))
-        need = (1.1 * d + turn * lim.min_turn_radius_m * 1.5) / lim.cruise_mps + 10.0
+        v_join = min(0.9 * lim.v_max_mps, 1.2 * lim.cruise_mps)  # must be able to catch a slot
+        need = (1.1 * d + turn * lim.min_turn_radius_m * 1.5) / v_join + 10.0
         ok = np.nonzero(taus >= need)[0]
         return t_s + float(taus[ok[0]] if len(ok) else taus[-1])
 
@@ -367,7 +418,7 @@ class UavAgent:
         for uid, (arrived, rep) in self.neighbours.items():
             if t_s - arrived > cfg.neighbour_fresh_s or uid not in task.slots:
                 continue
-            if rep.mode not in (FlightMode.FORMATION, FlightMode.AVOID, FlightMode.FORMATION_JOIN):
+            if rep.mode not in (FlightMode.FORMATION, FlightMode.AVOID):
                 continue
             errs.append(self.slot_error(rep.t_s, uid, rep.x_m, rep.y_m, rep.theta_rad))
         has_ref = t_s - self._reference_seen_s <= cfg.reference_fresh_s
@@ -389,7 +440,9 @@ class UavAgent:
             ox = obs[None, :, 0] + obs[None, :, 2] * taus[:, None]
             oy = obs[None, :, 1] + obs[None, :, 3] * taus[:, None]
             dist = np.hypot(q[:, None, 0] - ox, q[:, None, 1] - oy)
-            conflict = (dist < obs[None, :, 4] + 30.0).any(axis=1)
+            slot_now, _ = self.slot_position(t_s)
+            lag = float(np.hypot(slot_now[0] - x, slot_now[1] - y))  # the UAV may be off its slot
+            conflict = (dist < obs[None, :, 4] + 30.0 + lag).any(axis=1)
         uav_conflict = self._uav_conflict(t_s, x, y, theta)
         if not conflict.any() and not uav_conflict:
             return

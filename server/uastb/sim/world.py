@@ -29,6 +29,10 @@ class WorldArrays:
     alive: np.ndarray
 
 
+COVERAGE_EVERY = 2
+"""Sensor footprints are marked on the coverage grid every this many steps (0.5 s at dt 0.25)."""
+
+
 class World:
     """The environment's truth: advances at fixed dt in simulation time only."""
 
@@ -37,7 +41,9 @@ class World:
         self.frame = frame or scenario.frame()
         self.t_s = 0.0
         self.uav_ids = tuple(u.id for u in scenario.uavs)
-        starts = np.array([self.frame.to_local(u.start.lon_deg, u.start.lat_deg) for u in scenario.uavs])
+        starts = np.array(
+            [self.frame.to_local(u.start.lon_deg, u.start.lat_deg) for u in scenario.uavs]
+        )
         self.uav = WorldArrays(
             x_m=starts[:, 0].astype(float),
             y_m=starts[:, 1].astype(float),
@@ -69,6 +75,7 @@ class World:
             [self.frame.to_local(p.lon_deg, p.lat_deg) for p in scenario.area.polygon], dtype=float
         )
         self.coverage = CoverageGrid(self.area_m, cell_m=50.0)
+        self._steps = 0
         self.mark_coverage()
 
     # -- queries -------------------------------------------------------------------------------
@@ -97,7 +104,9 @@ class World:
         if len(self.targets):
             self.targets[:, 0:2] += self.targets[:, 2:4] * dt_s
         self.t_s += dt_s
-        self.mark_coverage()
+        self._steps += 1
+        if self._steps % COVERAGE_EVERY == 0:
+            self.mark_coverage()
 
     def mark_coverage(self) -> None:
         alive = self.uav.alive
