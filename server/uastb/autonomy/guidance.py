@@ -186,7 +186,8 @@ class TrajectoryFollower:
         if math.hypot(dx, dy) < self.arrive_radius_m:
             return True
         behind = dx * math.cos(state[2]) + dy * math.sin(state[2]) <= 0.0
-        return behind and self._detour is None and self._frozen(t_s, state)
+        near = self._near(state, (g.x_m, g.y_m))  # a late plan ending far away is no arrival
+        return behind and near and self._detour is None and self._frozen(t_s, state)
 
     def _check_detour_reached(self, state) -> None:
         if self._detour is not None and self._near(state, self._detour):

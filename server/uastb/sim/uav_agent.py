@@ -63,6 +63,8 @@ class AgentConfig:
     reference_fresh_s: float = 0.6
     avoid_horizon_s: float = 75.0
     join_capture_m: float = 600.0
+    join_approach_deg: float = 180.0
+    join_align_deg: float = 180.0
     uav_prediction_s: float = 20.0
     reflex_range_m: float = 700.0
     reflex_horizon_s: float = 12.0
@@ -370,30 +372,48 @@ class UavAgent:
         return self.formation.slot_positions(t_s + taus, self.uav_id)
 
     def _rendezvous_time(self, t_s: float, x: float, y: float, theta: float) -> float:
-        """Earliest time at which the UAV, at cruise, can meet its moving slot (join-up)."""
+        """Earliest time at which the UAV can meet its moving slot, arriving along the path.
+
+        A candidate meeting point must be approachable with the path's heading: the line of
+        sight to it within ``join_approach_deg`` of the path tangent there (the planner honours
+        goal headings only within its heading limit of the line of sight). Flight time is
+        estimated at the join speed with a turn allowance at the start.
+        """
         lim = self.cfg.limits
+        task = self.formation
         taus = np.arange(5.0, 2400.0, 5.0)
-        q = self._slot_track(t_s, taus)
+        f = task.path.frame(task.arc_at(t_s + taus))
+        sl = task.slots[self.uav_id]
+        tan = np.asarray(f.T)
+        q = np.asarray(f.p) + sl.along_m * tan + sl.cross_m * np.asarray(f.N)
         d = np.hypot(q[:, 0] - x, q[:, 1] - y)
-        turn = np.abs(wrap_angle(np.arctan2(q[:, 1] - y, q[:, 0] - x) - theta))
+        los = np.arctan2(q[:, 1] - y, q[:, 0] - x)
+        turn = np.abs(wrap_angle(los - theta))
+        approach = np.abs(wrap_angle(np.arctan2(tan[:, 1], tan[:, 0]) - los))
         v_join = min(0.9 * lim.v_max_mps, 1.2 * lim.cruise_mps)  # must be able to catch a slot
         need = (1.1 * d + turn * lim.min_turn_radius_m * 1.5) / v_join + 10.0
-        ok = np.nonzero(taus >= need)[0]
+        good = (taus >= need) & (approach <= math.radians(self.cfg.join_approach_deg))
+        ok = np.nonzero(good)[0]
+        if not len(ok):
+            ok = np.nonzero(taus >= need)[0]
         return t_s + float(taus[ok[0]] if len(ok) else taus[-1])
 
     def _join(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
         task = self.formation
         pos, heading = self.slot_position(t_s)
-        if t_s >= task.command.t_start_s and np.hypot(pos[0] - x, pos[1] - y) < self.cfg.join_capture_m:
+        aligned = abs(wrap_angle(theta - heading)) < math.radians(self.cfg.join_align_deg)
+        near = np.hypot(pos[0] - x, pos[1] - y) < self.cfg.join_capture_m
+        if t_s >= task.command.t_start_s and near and aligned:
             self.mode = FlightMode.FORMATION
             return self._formation(t_s, x, y, theta)
-        if t_s >= self._join_goal_s - 1.0:
+        if t_s >= self._join_goal_s - 1.0 or self.status == "arrived":
             t_r = self._rendezvous_time(t_s, x, y, theta)
             goal, g_heading = self.slot_position(t_r)
             self.follower.set_goal(goal[0], goal[1], g_heading, t_r, None)
             self._join_goal_s = t_r
         v1, v2 = self._follow(t_s, (x, y, theta))
-        self.status = "join"
+        if self.status != "arrived":
+            self.status = "join"
         return v1, v2
 
     def _formation(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
