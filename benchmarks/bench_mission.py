@@ -1,6 +1,6 @@
 """Whole-mission speed: real-time factor of headless Kabul runs (prints figures; no assertions).
 
-    python benchmarks/bench_mission.py [--runs 3] [--scenario scenarios/kabul.xml]
+python benchmarks/bench_mission.py [--runs 3] [--scenario scenarios/kabul.xml]
 """
 
 from __future__ import annotations
@@ -32,13 +32,22 @@ def main() -> None:
         factors.append(m["sim_seconds"] / wall)
         walls.append(wall)
         sims.append(m["sim_seconds"])
-        print(f"run {k + 1}: {m['sim_seconds']:.0f} sim s in {wall:.2f} s wall "
-              f"= {m['sim_seconds'] / wall:.0f}x real time")
+        print(
+            f"run {k + 1}: {m['sim_seconds']:.0f} sim s in {wall:.2f} s wall "
+            f"= {m['sim_seconds'] / wall:.0f}x real time"
+        )
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"scenario          {scenario.name} ({len(scenario.uavs)} UAVs, dt {scenario.sim.dt_s} s)")
-    print(f"median wall       {statistics.median(walls):.2f} s for {statistics.median(sims):.0f} sim s")
-    print(f"median real-time  {statistics.median(factors):.0f}x  (min {min(factors):.0f}x, "
-          f"max {max(factors):.0f}x)")
+    print(
+        f"scenario          {scenario.name} ({len(scenario.uavs)} UAVs, dt {scenario.sim.dt_s} s)"
+    )
+    print(
+        f"median wall       {statistics.median(walls):.2f} s "
+        f"for {statistics.median(sims):.0f} sim s"
+    )
+    print(
+        f"median real-time  {statistics.median(factors):.0f}x  (min {min(factors):.0f}x, "
+        f"max {max(factors):.0f}x)"
+    )
     print(f"peak RSS          {peak_mb:.0f} MiB")
 
 

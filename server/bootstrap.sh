@@ -32,6 +32,7 @@ if [ ! -x "$VENV/bin/python" ]; then
     python3 -m venv "$VENV"
 fi
 if [ ! -x "$VENV/bin/uv" ]; then
+    "$VENV/bin/python" -m pip --version >/dev/null 2>&1 || "$VENV/bin/python" -m ensurepip >/dev/null
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check uv
 fi
 stamp="$VENV/.installed-$(sha1sum pyproject.toml | cut -c1-12)"

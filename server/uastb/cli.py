@@ -39,10 +39,20 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         bar.close()
     paths = write_outputs(sim, summary.metrics, Path(args.out))
     if not args.quiet:
-        keys = ("coverage_fraction", "min_uav_separation_m", "min_obstacle_clearance_m",
-                "targets_found", "targets_total", "formation_rms_error_m", "formation_converge_s",
-                "planner_fallbacks", "sim_seconds", "wall_seconds", "real_time_factor",
-                "mission_complete")
+        keys = (
+            "coverage_fraction",
+            "min_uav_separation_m",
+            "min_obstacle_clearance_m",
+            "targets_found",
+            "targets_total",
+            "formation_rms_error_m",
+            "formation_converge_s",
+            "planner_fallbacks",
+            "sim_seconds",
+            "wall_seconds",
+            "real_time_factor",
+            "mission_complete",
+        )
         print(json.dumps({k: summary.metrics[k] for k in keys}, indent=2))
         for p in paths:
             print(f"wrote {p}")
@@ -52,7 +62,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uastb", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    sim = sub.add_parser("simulate", help="fly a scenario headless and write metrics, tracks, plots")
+    sim = sub.add_parser(
+        "simulate", help="fly a scenario headless and write metrics, tracks, plots"
+    )
     sim.add_argument("scenario", help="scenario XML file (e.g. scenarios/kabul.xml)")
     sim.add_argument("--out", required=True, help="output directory")
     sim.add_argument("--until", type=float, default=None, help="stop at this sim time (s)")

@@ -1,1 +1,1 @@
-"""Pure autonomy core: kinematics, trajectory planning, paths, formation, coverage, targets (no I/O)."""
+"""Pure autonomy core (no I/O): kinematics, planning, paths, formation, coverage, targets."""

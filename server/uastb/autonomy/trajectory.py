@@ -360,7 +360,8 @@ def plan_trajectory(
 
     ``obstacles``: (n, 5) world rows [x_m, y_m, vx_mps, vy_mps, rho_m] at t0, rho = full collision
     distance r + R + margin; an optional 6th column ``trust_s`` limits how far ahead (seconds from
-    t0) each obstacle's constant-velocity prediction is used (inf = the whole horizon). Returns OK with a Plan, TURN_FIRST (|θ′_start| > heading limit, with
+    t0) each obstacle's constant-velocity prediction is used (inf = the whole horizon).
+    Returns OK with a Plan, TURN_FIRST (|θ′_start| > heading limit, with
     ``turn_sign``), or INFEASIBLE (merged forbidden set covers ℝ, or goal inside a disc at tf).
     """
     if not tf_s > t0_s:

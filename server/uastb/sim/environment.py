@@ -30,7 +30,9 @@ class Environment:
         obs = w.obstacles
         active = w.active_obstacle_mask()
         u = w.uav
-        vel = np.column_stack([u.speed_mps * np.cos(u.theta_rad), u.speed_mps * np.sin(u.theta_rad)])
+        vel = np.column_stack(
+            [u.speed_mps * np.cos(u.theta_rad), u.speed_mps * np.sin(u.theta_rad)]
+        )
         r2 = self.sensing_range_m**2
         out = []
         for i in range(len(pos)):
@@ -49,8 +51,14 @@ class Environment:
                     continue
                 tracks.append(
                     ObstacleTrack(
-                        f"uav{w.uav_ids[j]}", t, pos[j, 0], pos[j, 1], vel[j, 0], vel[j, 1],
-                        w.body_radius_m[j], is_uav=True,
+                        f"uav{w.uav_ids[j]}",
+                        t,
+                        pos[j, 0],
+                        pos[j, 1],
+                        vel[j, 0],
+                        vel[j, 1],
+                        w.body_radius_m[j],
+                        is_uav=True,
                     )
                 )
             out.append(ObstacleTracks(t, tuple(tracks)))

@@ -1,4 +1,4 @@
-"""A formation route being flown: reference path, timing and slots (shared by agents, GCS, metrics)."""
+"""A formation route being flown: reference path, timing and slots (agents, GCS, metrics)."""
 
 from __future__ import annotations
 
@@ -38,13 +38,15 @@ class FormationTask:
 
     def arc_at(self, t_s: float | np.ndarray) -> float | np.ndarray:
         """Arc length on the path of the reference point at time t (laps wrap on closed routes)."""
-        travelled = np.clip(self.command.speed_mps * (np.asarray(t_s) - self.command.t_start_s),
-                            0.0, self.end_s)
+        travelled = np.clip(
+            self.command.speed_mps * (np.asarray(t_s) - self.command.t_start_s), 0.0, self.end_s
+        )
         if self.path.closed:
             start = self.path.route_start_s
             loop = self.path.length_m - start
-            travelled = np.where(travelled > start, start + np.mod(travelled - start, loop),
-                                 travelled)
+            travelled = np.where(
+                travelled > start, start + np.mod(travelled - start, loop), travelled
+            )
         return travelled if np.ndim(travelled) else float(travelled)
 
     def slot_positions(self, t_s: float | np.ndarray, uav_id: int) -> np.ndarray:

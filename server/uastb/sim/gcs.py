@@ -233,8 +233,9 @@ class MissionController:
                 )
                 radius = safe if safe is not None else radius
             ph.detail["assignment"][uid] = tids[tk]
-            cmd = LoiterCommand(t_s, (float(centre[0]), float(centre[1])), float(radius),
-                                int(direction), tids[tk])
+            cmd = LoiterCommand(
+                t_s, (float(centre[0]), float(centre[1])), float(radius), int(direction), tids[tk]
+            )
             self.outbox.append((uid, cmd))
 
     # -- formation along a route ---------------------------------------------------------------
@@ -266,8 +267,9 @@ class MissionController:
             slots=slots,
         )
         task = FormationTask.from_command(cmd)
-        ph.detail.update(route=route.id, lead_in_m=lead_in, t_start_s=t_s, end_s=task.end_time_s,
-                         task=task)
+        ph.detail.update(
+            route=route.id, lead_in_m=lead_in, t_start_s=t_s, end_s=task.end_time_s, task=task
+        )
         self.formation_command = cmd
         for uid in self.uav_ids:
             if uid not in self.lost:

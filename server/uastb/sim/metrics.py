@@ -72,8 +72,14 @@ class MetricsCollector:
         self.coverage_t: list[float] = []
         self.coverage: list[float] = []
 
-    def observe(self, t_s: float, pos: np.ndarray, alive: np.ndarray, obstacles: np.ndarray,
-                obstacle_ids: list[str]) -> None:
+    def observe(
+        self,
+        t_s: float,
+        pos: np.ndarray,
+        alive: np.ndarray,
+        obstacles: np.ndarray,
+        obstacle_ids: list[str],
+    ) -> None:
         """Separation and clearance at one instant (obstacles: (m, 5) active rows)."""
         p = pos[alive]
         ids = np.nonzero(alive)[0]
@@ -86,7 +92,9 @@ class MetricsCollector:
                 self.min_separation_m = float(d[i, j])
                 self.min_separation_at = (t_s, int(ids[i]), int(ids[j]))
         if len(obstacles) and len(p):
-            c = np.hypot(p[:, None, 0] - obstacles[None, :, 0], p[:, None, 1] - obstacles[None, :, 1])
+            c = np.hypot(
+                p[:, None, 0] - obstacles[None, :, 0], p[:, None, 1] - obstacles[None, :, 1]
+            )
             c -= obstacles[None, :, 4]
             k = int(np.argmin(c))
             i, j = divmod(k, c.shape[1])

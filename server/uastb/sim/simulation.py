@@ -28,7 +28,6 @@ from uastb.sim.messages import GCS_ID, FlightMode
 from uastb.sim.metrics import FormationTrace, MetricsCollector
 from uastb.sim.uav_agent import AgentConfig, UavAgent
 
-
 SENSING_PERIOD_S = 0.5
 """How often the environment refreshes each UAV's obstacle tracks (they are predicted between)."""
 
@@ -43,8 +42,14 @@ class TrackLog:
 class Simulation:
     """Composition root of a headless mission (synchronous; the async engine wraps it)."""
 
-    def __init__(self, scenario: Scenario, *, seed: int | None = None,
-                 gcs_config: GcsConfig | None = None, track_rate_hz: float = 1.0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        seed: int | None = None,
+        gcs_config: GcsConfig | None = None,
+        track_rate_hz: float = 1.0,
+    ) -> None:
         from uastb.sim.world import World
 
         self.scenario = scenario
@@ -58,8 +63,11 @@ class Simulation:
         self.schedule = None
         if sensing is not None:
             self.schedule = SensingSchedule(
-                sensing.matrix_arrays(), sensing.leader_arrays(), sensing.switch_period_s,
-                sensing.schedule, np.random.default_rng(self.rng.integers(2**32)),
+                sensing.matrix_arrays(),
+                sensing.leader_arrays(),
+                sensing.switch_period_s,
+                sensing.schedule,
+                np.random.default_rng(self.rng.integers(2**32)),
             )
         self.links = LinkModel(
             self.uav_ids,
@@ -69,8 +77,12 @@ class Simulation:
         self.environment = Environment(self.world, scenario.planner.sensing_range_m)
         self.agents = [self._make_agent(u) for u in scenario.uavs]
         self.gcs = MissionController(
-            scenario, self.world.area_m, static_obstacle_array(scenario, self.frame),
-            route_arrays(scenario, self.frame), self.schedule, gcs_config,
+            scenario,
+            self.world.area_m,
+            static_obstacle_array(scenario, self.frame),
+            route_arrays(scenario, self.frame),
+            self.schedule,
+            gcs_config,
         )
         self.metrics = MetricsCollector(len(self.uav_ids))
         self.tracks = TrackLog()
@@ -90,8 +102,10 @@ class Simulation:
         sc = self.scenario
         lim = spec.limits
         limits = UavLimits(
-            v_min_mps=lim.v_min_mps, v_max_mps=lim.v_max_mps,
-            omega_max_rps=lim.omega_max_rps, cruise_mps=lim.cruise_mps,
+            v_min_mps=lim.v_min_mps,
+            v_max_mps=lim.v_max_mps,
+            omega_max_rps=lim.omega_max_rps,
+            cruise_mps=lim.cruise_mps,
         )
         planner = PlannerConfig(
             heading_limit_rad=math.radians(sc.planner.heading_limit_deg),
@@ -99,11 +113,17 @@ class Simulation:
         )
         kc = sc.sensing.kc_array() if sc.sensing is not None else np.eye(2)
         cfg = AgentConfig(
-            limits=limits, planner=planner, planner_period_s=sc.planner.period_s,
-            body_radius_m=spec.body_radius_m, sensor_radius_m=spec.sensor_radius_m,
-            safety_margin_m=sc.planner.safety_margin_m, uav_separation_m=sc.planner.uav_separation_m,
-            lookahead_m=sc.control.lookahead_m, consensus_gain_per_s=sc.control.consensus_gain_per_s,
-            correction_max_mps=sc.control.correction_max_mps, kc=kc,
+            limits=limits,
+            planner=planner,
+            planner_period_s=sc.planner.period_s,
+            body_radius_m=spec.body_radius_m,
+            sensor_radius_m=spec.sensor_radius_m,
+            safety_margin_m=sc.planner.safety_margin_m,
+            uav_separation_m=sc.planner.uav_separation_m,
+            lookahead_m=sc.control.lookahead_m,
+            consensus_gain_per_s=sc.control.consensus_gain_per_s,
+            correction_max_mps=sc.control.correction_max_mps,
+            kc=kc,
             loiter_radius_m=sc.control.loiter_radius_m,
             neighbour_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
             reference_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
@@ -173,8 +193,12 @@ class Simulation:
             if not u.alive[k]:
                 continue
             rep = agent.state_report(
-                t, float(u.x_m[k]), float(u.y_m[k]), float(u.theta_rad[k]),
-                float(self._v1[k]), float(self._v2[k]),
+                t,
+                float(u.x_m[k]),
+                float(u.y_m[k]),
+                float(u.theta_rad[k]),
+                float(self._v1[k]),
+                float(self._v2[k]),
             )
             self.links.broadcast_state(t, rep, positions)
 
@@ -183,7 +207,10 @@ class Simulation:
         t = w.t_s
         mask = w.active_obstacle_mask()
         self.metrics.observe(
-            t, w.positions(), w.uav.alive, w.obstacles[mask],
+            t,
+            w.positions(),
+            w.uav.alive,
+            w.obstacles[mask],
             [i for i, m in zip(w.obstacle_ids, mask, strict=True) if m],
         )
         if self._tick % self._track_every == 0:
@@ -191,8 +218,15 @@ class Simulation:
             u = w.uav
             for k, agent in enumerate(self.agents):
                 self.tracks.rows.append(
-                    (t, self.uav_ids[k], float(u.x_m[k]), float(u.y_m[k]), float(u.theta_rad[k]),
-                     float(u.speed_mps[k]), agent.mode.value)
+                    (
+                        t,
+                        self.uav_ids[k],
+                        float(u.x_m[k]),
+                        float(u.y_m[k]),
+                        float(u.theta_rad[k]),
+                        float(u.speed_mps[k]),
+                        agent.mode.value,
+                    )
                 )
         tr = self._formation_trace
         if tr is not None:
@@ -213,7 +247,7 @@ class Simulation:
 
     # -- whole run -----------------------------------------------------------------------------
     def run(self, until_s: float | None = None, progress=None) -> RunSummary:
-        """Fly until the mission is done, ``until_s`` or the scenario's duration, whichever first."""
+        """Fly until the mission is done, ``until_s`` or the scenario's duration (first wins)."""
         limit = self.scenario.sim.duration_s if until_s is None else until_s
         wall0 = time.perf_counter()
         last_report = 0.0
@@ -244,21 +278,29 @@ class Simulation:
             "min_uav_separation_m": round(m.min_separation_m, 2),
             "min_uav_separation_at": m.min_separation_at,
             "min_obstacle_clearance_m": round(m.min_clearance_m, 2)
-            if math.isfinite(m.min_clearance_m) else None,
+            if math.isfinite(m.min_clearance_m)
+            else None,
             "min_obstacle_clearance_at": m.min_clearance_at,
             "targets_found": len(self.gcs.found),
             "targets_total": len(self.scenario.targets),
             "target_found_s": found_t,
             "formation_rms_error_m": round(max(rms), 3) if rms else None,
             "formation_converge_s": round(max(conv), 2) if conv else None,
+            "formations_converged": f"{len(conv)}/{len(formations)}",
             "formations": formations,
             "search_complete_s": search.ended_s if search is not None else None,
             "search_waypoints": search.detail.get("centres") if search is not None else None,
-            "search_waypoints_per_uav": search.detail.get("per_uav") if search is not None else None,
+            "search_waypoints_per_uav": search.detail.get("per_uav")
+            if search is not None
+            else None,
             "mission_complete": self.gcs.done,
             "phases": [
-                {"kind": p.spec.kind, "route": p.spec.route, "started_s": p.started_s,
-                 "ended_s": p.ended_s}
+                {
+                    "kind": p.spec.kind,
+                    "route": p.spec.route,
+                    "started_s": p.started_s,
+                    "ended_s": p.ended_s,
+                }
                 for p in self.gcs.phases
             ],
             "sim_seconds": round(self.world.t_s, 3),

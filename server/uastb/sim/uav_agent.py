@@ -26,6 +26,7 @@ from uastb.autonomy.guidance import GuidanceCommand, TrajectoryFollower
 from uastb.autonomy.kinematics import UavLimits, lookahead_controls, saturate, wrap_angle
 from uastb.autonomy.targets import loiter_guidance
 from uastb.autonomy.trajectory import PlannerConfig
+from uastb.sim.formation_task import FormationTask
 from uastb.sim.messages import (
     GCS_ID,
     FlightMode,
@@ -40,7 +41,6 @@ from uastb.sim.messages import (
     TargetReport,
     TourComplete,
 )
-from uastb.sim.formation_task import FormationTask
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class AgentConfig:
 
 
 class UavAgent:
-    """Decentralised controller of one UAV; pure (no I/O): messages in, controls and messages out."""
+    """Decentralised controller of one UAV; pure (no I/O): messages in, controls out."""
 
     def __init__(self, uav_id: int, config: AgentConfig) -> None:
         self.uav_id = uav_id
@@ -82,6 +82,10 @@ class UavAgent:
         )
         self.neighbours: dict[int, tuple[float, StateReport]] = {}  # id → (arrival t, report)
         self._tracks = np.zeros((0, 7))  # x, y, vx, vy, rho, t_s, is_uav
+        self._track_is_uav = np.zeros(0, dtype=bool)
+        self._track_t = np.zeros(0)
+        self._track_rows = np.zeros((0, 6))
+        self._pred, self._pred_t = np.zeros((0, 6)), None
         self._reference_seen_s = -math.inf
         self.known_targets: dict[str, tuple[float, float]] = {}
         self._reported: set[str] = set()
@@ -136,32 +140,37 @@ class UavAgent:
                 tr.y_m,
                 tr.vx_mps,
                 tr.vy_mps,
-                self.cfg.uav_separation_m if tr.is_uav else tr.radius_m + own + self.cfg.safety_margin_m,
+                self.cfg.uav_separation_m
+                if tr.is_uav
+                else tr.radius_m + own + self.cfg.safety_margin_m,
                 tr.t_s,
                 1.0 if tr.is_uav else 0.0,
             )
             for tr in msg.tracks
         ]
         self._tracks = np.array(rows, dtype=float).reshape(-1, 7)
+        self._track_is_uav = self._tracks[:, 6] > 0
+        self._track_t = self._tracks[:, 5]
+        self._track_rows = np.empty((len(self._tracks), 6))
+        self._track_rows[:, :5] = self._tracks[:, :5]
+        self._track_rows[:, 5] = np.where(self._track_is_uav, self.cfg.uav_prediction_s, np.inf)
+        self._pred_t = None
 
     def obstacles_at(self, t_s: float, *, uavs: bool = True) -> np.ndarray:
         """Tracked obstacles predicted to ``t_s``: (k, 6) rows x, y, vx, vy, rho, trust_s.
 
         ``trust_s`` is how far ahead the constant-velocity prediction is used by the planner:
         the whole horizon for obstacles, ``uav_prediction_s`` for other UAVs (they replan too).
+        Cached per instant (the planner, threat check and reflex ask at the same t).
         """
-        tr = self._tracks
-        is_uav = tr[:, 6] > 0
-        if not uavs:
-            tr = tr[~is_uav]
-            is_uav = is_uav[~is_uav]
-        out = np.empty((len(tr), 6))
-        out[:, :5] = tr[:, :5]
-        out[:, 5] = np.where(is_uav, self.cfg.uav_prediction_s, np.inf)
-        dt = t_s - tr[:, 5]
-        out[:, 0] += tr[:, 2] * dt
-        out[:, 1] += tr[:, 3] * dt
-        return out
+        if self._pred_t != t_s:
+            base = self._track_rows
+            out = base.copy()
+            dt = t_s - self._track_t
+            out[:, 0] += base[:, 2] * dt
+            out[:, 1] += base[:, 3] * dt
+            self._pred, self._pred_t = out, t_s
+        return self._pred if uavs else self._pred[~self._track_is_uav]
 
     # -- commands ------------------------------------------------------------------------------
     def _start_search(self, cmd: SearchCommand) -> None:
@@ -223,10 +232,10 @@ class UavAgent:
         the intruders and to the static obstacles.
         """
         cfg = self.cfg
-        tr = self.obstacles_at(t_s)
-        if not len(tr):
+        if not self._track_is_uav.any():
             return None
-        uav = np.isfinite(tr[:, 5])
+        tr = self.obstacles_at(t_s)
+        uav = self._track_is_uav
         near = uav & (np.hypot(tr[:, 0] - x, tr[:, 1] - y) < cfg.reflex_range_m)
         if not near.any():
             return None
@@ -355,7 +364,9 @@ class UavAgent:
         """x_i = φ_i − ψ_i^d (eq. 8): look-ahead point minus its slot reference at time t."""
         task = self.formation
         slot = task.slots[uav_id]
-        psi, _ = slot_reference(self._frame(t_s), slot, task.command.speed_mps, self.cfg.lookahead_m)
+        psi, _ = slot_reference(
+            self._frame(t_s), slot, task.command.speed_mps, self.cfg.lookahead_m
+        )
         L = self.cfg.lookahead_m
         return np.array([x + L * math.cos(theta), y + L * math.sin(theta)]) - psi
 
@@ -432,8 +443,13 @@ class UavAgent:
         """Eqs. (9)–(10): w_i = ψ̇_i^d + k_c(−x_i + u_i) from the neighbours' states that arrived."""
         task = self.formation
         cfg = self.cfg
-        psi, psi_dot = slot_reference(self._frame(t_s), task.slots[self.uav_id], task.command.speed_mps, cfg.lookahead_m)
-        own = np.array([x + cfg.lookahead_m * math.cos(theta), y + cfg.lookahead_m * math.sin(theta)]) - psi
+        psi, psi_dot = slot_reference(
+            self._frame(t_s), task.slots[self.uav_id], task.command.speed_mps, cfg.lookahead_m
+        )
+        own = (
+            np.array([x + cfg.lookahead_m * math.cos(theta), y + cfg.lookahead_m * math.sin(theta)])
+            - psi
+        )
         errs = []
         for uid, (arrived, rep) in self.neighbours.items():
             if t_s - arrived > cfg.neighbour_fresh_s or uid not in task.slots:
@@ -484,8 +500,7 @@ class UavAgent:
 
     def _uav_conflict(self, t_s: float, x: float, y: float, theta: float) -> bool:
         """Closest approach to any tracked UAV within 20 s below the separation distance."""
-        tr = self.obstacles_at(t_s)
-        tr = tr[np.isfinite(tr[:, 5])]
+        tr = self.obstacles_at(t_s)[self._track_is_uav]
         if not len(tr):
             return False
         v = self.cfg.limits.cruise_mps

@@ -56,8 +56,12 @@ class World:
         self.body_radius_m = np.array([u.body_radius_m for u in scenario.uavs], dtype=float)
         self.obstacle_ids = tuple(o.id for o in scenario.obstacles)
         obs = [
-            (*self.frame.to_local(o.center.lon_deg, o.center.lat_deg), o.velocity_east_mps,
-             o.velocity_north_mps, o.radius_m)
+            (
+                *self.frame.to_local(o.center.lon_deg, o.center.lat_deg),
+                o.velocity_east_mps,
+                o.velocity_north_mps,
+                o.radius_m,
+            )
             for o in scenario.obstacles
         ]
         self.obstacles = np.array(obs, dtype=float).reshape(-1, 5)  # x, y, vx, vy, radius
@@ -66,8 +70,11 @@ class World:
         )
         self.target_ids = tuple(t.id for t in scenario.targets)
         tgt = [
-            (*self.frame.to_local(t.position.lon_deg, t.position.lat_deg), t.velocity_east_mps,
-             t.velocity_north_mps)
+            (
+                *self.frame.to_local(t.position.lon_deg, t.position.lat_deg),
+                t.velocity_east_mps,
+                t.velocity_north_mps,
+            )
             for t in scenario.targets
         ]
         self.targets = np.array(tgt, dtype=float).reshape(-1, 4)
