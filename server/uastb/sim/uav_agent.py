@@ -68,6 +68,7 @@ class AgentConfig:
     uav_prediction_s: float = 20.0
     reflex_range_m: float = 700.0
     reflex_horizon_s: float = 12.0
+    reflex_period_s: float = 0.5
 
 
 class UavAgent:
@@ -104,6 +105,8 @@ class UavAgent:
         self.status = "idle"
         self.fallbacks = 0
         self.reflex_count = 0
+        self._reflex_t = -math.inf
+        self._evading = False
         self._last_fallback = False
 
     # -- inbox ----------------------------------------------------------------------------------
@@ -214,7 +217,11 @@ class UavAgent:
             self._hold_here(t_s, x, y)
             v1, v2 = self._fly_loiter(t_s, x, y, theta)
         v1, v2 = saturate(v1, v2, self.cfg.limits)
-        evasive = self._collision_reflex(t_s, x, y, theta, float(v1), float(v2))
+        evasive = None
+        if self._evading or t_s - self._reflex_t >= self.cfg.reflex_period_s - 1e-9:
+            self._reflex_t = t_s
+            evasive = self._collision_reflex(t_s, x, y, theta, float(v1), float(v2))
+            self._evading = evasive is not None
         if evasive is not None:
             self.status = "collision_avoidance"
             self.reflex_count += 1
