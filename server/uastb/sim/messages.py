@@ -15,6 +15,8 @@ import numpy as np
 
 GCS_ID = 0
 """Address of the ground control station (the UAVs are 1..N, as in the scenario)."""
+ENV_ID = 0xFFFF
+"""Address of the environment entity (truth-based sensing: obstacle tracks, detections)."""
 
 
 class FlightMode(enum.Enum):

@@ -24,7 +24,7 @@ from uastb.scenario.schema import Scenario
 from uastb.sim.environment import Environment
 from uastb.sim.gcs import GcsConfig, MissionController, route_arrays, static_obstacle_array
 from uastb.sim.links import LinkModel
-from uastb.sim.messages import GCS_ID, FlightMode
+from uastb.sim.messages import ENV_ID, GCS_ID, FlightMode
 from uastb.sim.metrics import FormationTrace, MetricsCollector
 from uastb.sim.uav_agent import AgentConfig, UavAgent
 
@@ -76,6 +76,7 @@ class Simulation:
         )
         self.environment = Environment(self.world, scenario.planner.sensing_range_m)
         self.agents = [self._make_agent(u) for u in scenario.uavs]
+        self._by_id = {a.uav_id: a for a in self.agents}
         self.gcs = MissionController(
             scenario,
             self.world.area_m,
@@ -136,19 +137,33 @@ class Simulation:
 
     # -- one tick ------------------------------------------------------------------------------
     def step(self) -> None:
+        """One tick (see the module docstring); in-process links deliver immediately."""
+        self.sense()
+        self.deliver()
+        self.act()
+
+    def sense(self) -> None:
+        """The environment reports obstacle tracks and new detections to the UAVs (its link)."""
         t = self.world.t_s
-        by_id = {a.uav_id: a for a in self.agents}
+        if self._tick % self._sense_every == 0:
+            for uid, tracks in zip(self.uav_ids, self.environment.obstacle_tracks(), strict=True):
+                self.links.send(t, ENV_ID, uid, tracks)
+        for row, det in self.environment.new_detections():
+            self.links.send(t, ENV_ID, self.uav_ids[row], det)
+            self.events.append((t, f"UAV {self.uav_ids[row]} detected {det.target_id}"))
+
+    def deliver(self) -> None:
+        """Hand every message that has arrived by now to its addressee."""
+        t = self.world.t_s
         for dest, msg in self.links.due(t):
             if dest == GCS_ID:
                 self.gcs.receive(t, msg)
             else:
-                by_id[dest].receive(t, msg)
-        if self._tick % self._sense_every == 0:
-            for agent, tracks in zip(self.agents, self.environment.obstacle_tracks(), strict=True):
-                agent.receive(t, tracks)
-        for row, det in self.environment.new_detections():
-            self.agents[row].receive(t, det)
-            self.events.append((t, f"UAV {self.uav_ids[row]} detected {det.target_id}"))
+                self._by_id[dest].receive(t, msg)
+
+    def act(self) -> None:
+        """GCS and agents decide, the world moves, and the agents report."""
+        t = self.world.t_s
         self._gcs_tick(t)
         u = self.world.uav
         for k, agent in enumerate(self.agents):
