@@ -1,4 +1,4 @@
-"""Control authority of a vehicle-side VSM: who holds which station at which level of interoperability.
+"""Control authority of a VSM: who holds which station of a UAV, at which level of interoperability.
 
 STANAG 4586 authorisation semantics (reference §5; the #1 CUCS Authorisation Request / #21 VSM
 Authorisation Response exchange), as an explicit state machine with no I/O:
