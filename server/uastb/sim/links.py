@@ -48,7 +48,14 @@ class LinkModel:
         if self.loss > 0.0 and self.rng.random() < self.loss:
             self.dropped += 1
             return
-        heapq.heappush(self._queue, (t_s + self.latency_s, next(self._seq), dest, msg))
+        self.carry(t_s, source, dest, msg)
+
+    def carry(self, t_s: float, source: int, dest: int, msg: Message) -> None:
+        """Move an admitted message to its addressee (in process: straight into the queue)."""
+        self.enqueue(t_s + self.latency_s, dest, msg)
+
+    def enqueue(self, deliver_s: float, dest: int, msg: Message) -> None:
+        heapq.heappush(self._queue, (deliver_s, next(self._seq), dest, msg))
 
     def broadcast_state(
         self, t_s: float, report: StateReport, positions: dict[int, tuple[float, float]]

@@ -49,7 +49,10 @@ class Simulation:
         seed: int | None = None,
         gcs_config: GcsConfig | None = None,
         track_rate_hz: float = 1.0,
+        link_factory: type[LinkModel] | None = None,
     ) -> None:
+        """``link_factory`` builds the link model (LinkModel's signature); a subclass carries the
+        admitted messages over a real data link (uastb.comms.wire)."""
         from uastb.sim.world import World
 
         self.scenario = scenario
@@ -69,7 +72,7 @@ class Simulation:
                 sensing.schedule,
                 np.random.default_rng(self.rng.integers(2**32)),
             )
-        self.links = LinkModel(
+        self.links = (link_factory or LinkModel)(
             self.uav_ids,
             self.schedule.matrix_at if self.schedule is not None else None,
             np.random.default_rng(self.rng.integers(2**32)),

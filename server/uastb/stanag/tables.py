@@ -36,6 +36,8 @@ Every message is encoded the Ed 3 way (presence vector first, field 1 = Time Sta
                              leader_access U1 flag (receiver holds the route reference)
   50006  Tour Complete       uav_id U4
   50007  Reference Beacon    (time stamp only)
+  50008  Search Parameters   accept_radius_m U3×0.02, waypoint_count U2 (leads a search tour upload)
+  50009  Obstacle Track Set  track_count U2 (leads a full set of 50004 tracks; 0 = none in range)
   =====  ==================  ======================================================================
 
 Angles named ``heading``/``course``/``bearing`` are bearings (clockwise from true north) as on
@@ -585,6 +587,23 @@ TOUR_COMPLETE = _msg(50006, "Tour Complete", PRIV, integer("uav_id", U4), doc="S
 
 REFERENCE_BEACON = _msg(50007, "Reference Beacon", PRIV, doc="Route-reference holder's tick.")
 
+SEARCH_PARAMETERS = _msg(
+    50008,
+    "Search Parameters",
+    PRIV,
+    scaled("accept_radius_m", U3, 0.02, "m"),
+    integer("waypoint_count", U2),
+    doc="Leads a coverage tour upload (#800 + #802 …): the waypoint acceptance radius.",
+)
+
+OBSTACLE_TRACK_SET = _msg(
+    50009,
+    "Obstacle Track Set",
+    PRIV,
+    integer("track_count", U2),
+    doc="Leads a complete set of #50004 tracks for one UAV; 0 = nothing within sensing range.",
+)
+
 ALL_MESSAGES: tuple[MessageDef, ...] = (
     CUCS_AUTHORISATION_REQUEST,
     VEHICLE_ID,
@@ -613,4 +632,6 @@ ALL_MESSAGES: tuple[MessageDef, ...] = (
     SENSING_LINK_STATE,
     TOUR_COMPLETE,
     REFERENCE_BEACON,
+    SEARCH_PARAMETERS,
+    OBSTACLE_TRACK_SET,
 )

@@ -1,0 +1,324 @@
+"""The one place where domain messages (uastb.sim.messages) become STANAG 4586 datagrams and back.
+
+Each domain message travels as one datagram of one or more STANAG messages (Ed 3 §3.3.1.6):
+
+=====================  ==============================================================================
+domain message         STANAG messages in the datagram
+=====================  ==============================================================================
+StateReport            #4000 Inertial States + #3002 Vehicle Operating States (AV State 10+ = mode)
+ObstacleTracks         #50009 Obstacle Track Set + one #50004 Obstacle Track per track
+TargetDetection        #50003 Target Report sent by the environment (its source ID marks detection)
+TargetReport           #50003 Target Report from a UAV or relayed by the GCS
+SearchCommand          #800 Mission Upload (load) + #50008 Search Parameters + #802 per waypoint
+LoiterCommand          #800 Mission Upload (load) + #802 (loiter centre) + #803 AV Loiter Waypoint
+FormationCommand       #50001 Formation Command + #801 AV Route + #802 per route waypoint + #50002 per slot
+TourComplete           #50006 Tour Complete
+ReferenceBeacon        #50007 Reference Beacon
+=====================  ==============================================================================
+
+Local ENU metres and θ (counter-clockwise from east) become WGS-84 latitude/longitude and
+bearings here, through the scenario's LocalFrame and uastb.geo; simulation seconds become Ed 3
+time stamps (seconds since 2000) offset by ``SIM_EPOCH_S2000``. Entity IDs: UAV k ↔ STANAG ID
+1:0.0.k, the GCS ↔ 1:0.255.0, the environment ↔ 1:0.255.255.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from uastb.geo import LocalFrame
+from uastb.sim.messages import (
+    ENV_ID,
+    GCS_ID,
+    FlightMode,
+    FormationCommand,
+    LoiterCommand,
+    Message,
+    ObstacleTrack,
+    ObstacleTracks,
+    ReferenceBeacon,
+    SearchCommand,
+    StateReport,
+    TargetDetection,
+    TargetReport,
+    TourComplete,
+)
+from uastb.stanag.codec import StanagDecodeError
+from uastb.stanag.wrapper import Envelope, compose_id, decode_datagram, encode_datagram
+
+SIM_EPOCH_S2000 = 852_076_800.0
+"""Simulation t = 0 is 2027-01-01T00:00:00Z on the wire (seconds since 2000-01-01)."""
+OWNING_ID = 1
+GCS_STANAG_ID = compose_id(OWNING_ID, 0x00FF00)
+ENV_STANAG_ID = compose_id(OWNING_ID, 0x00FFFF)
+AV_STATE_MODE_BASE = 10  # #3002 AV State 10–255 are VSM specific: 10 + index of the FlightMode
+_MODES = tuple(FlightMode)
+_LOAD_MISSION = 2
+_LOITER_CIRCULAR = 1
+_CLOCKWISE, _COUNTER_CLOCKWISE = 1, 2
+_WGS84 = 3
+
+
+def stanag_id(entity: int) -> int:
+    """Domain entity id (UAV 1…N, GCS_ID, ENV_ID) → 32-bit STANAG ID."""
+    if entity == GCS_ID:
+        return GCS_STANAG_ID
+    if entity == ENV_ID:
+        return ENV_STANAG_ID
+    return compose_id(OWNING_ID, entity)
+
+
+def entity_id(stanag: int) -> int:
+    """32-bit STANAG ID → domain entity id (inverse of ``stanag_id``)."""
+    if stanag == GCS_STANAG_ID:
+        return GCS_ID
+    if stanag == ENV_STANAG_ID:
+        return ENV_ID
+    if stanag >> 24 != OWNING_ID or not 0 < stanag & 0xFFFFFF < 0xFF00:
+        raise StanagDecodeError(f"STANAG ID {stanag:#010x} names no entity of this test bed")
+    return stanag & 0xFFFFFF
+
+
+@dataclass(frozen=True)
+class Delivered:
+    """A decoded datagram: who sent it, to whom, and the domain message it carried."""
+
+    source: int
+    destination: int
+    message: Message
+
+
+class WireAdapter:
+    """Encodes and decodes domain messages for one scenario (its local frame and altitudes)."""
+
+    def __init__(self, frame: LocalFrame, altitude_m: dict[int, float] | None = None) -> None:
+        self.frame = frame
+        self.altitude_m = altitude_m or {}
+
+    # -- geometry -------------------------------------------------------------------------------
+    def _latlon(self, x_m: float, y_m: float) -> dict[str, float]:
+        lon, lat = self.frame.to_geodetic(x_m, y_m)
+        return {"latitude_rad": math.radians(lat), "longitude_rad": math.radians(lon)}
+
+    def _xy(self, lat_rad: float, lon_rad: float) -> tuple[float, float]:
+        x, y = self.frame.to_local(math.degrees(lon_rad), math.degrees(lat_rad))
+        return float(x), float(y)
+
+    @staticmethod
+    def _ts(t_s: float) -> float:
+        return SIM_EPOCH_S2000 + t_s
+
+    @staticmethod
+    def _t(ts: float) -> float:
+        return round(ts - SIM_EPOCH_S2000, 3)
+
+    # -- encode ---------------------------------------------------------------------------------
+    def encode(self, source: int, destination: int, msg: Message) -> bytes:
+        """One domain message → one STANAG datagram (2-byte checksums)."""
+        src, dst = stanag_id(source), stanag_id(destination)
+        bodies = self._bodies(msg)
+        return encode_datagram([Envelope(src, dst, n, v) for n, v in bodies])
+
+    def _bodies(self, msg: Message) -> list[tuple[int, dict]]:
+        enc = getattr(self, f"_enc_{type(msg).__name__}", None)
+        if enc is None:
+            raise TypeError(f"no STANAG mapping for {type(msg).__name__}")
+        return enc(msg)
+
+    def _enc_StateReport(self, m: StateReport) -> list[tuple[int, dict]]:
+        ts = self._ts(m.t_s)
+        inertial = {
+            "time_stamp_s": ts,
+            **self._latlon(m.x_m, m.y_m),
+            "altitude_m": self.altitude_m.get(m.uav_id, 1000.0),
+            "altitude_type": _WGS84,
+            "u_speed_mps": m.speed_mps * math.sin(m.theta_rad),  # north
+            "v_speed_mps": m.speed_mps * math.cos(m.theta_rad),  # east
+            "w_speed_mps": 0.0,
+            "heading_rad": math.pi / 2 - m.theta_rad,  # bearing; BAM wraps it
+            "turn_rate_radps": -m.turn_rate_rps,  # clockwise positive on the wire
+        }
+        operating = {"time_stamp_s": ts, "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode)}
+        return [(4000, inertial), (3002, operating)]
+
+    def _enc_ObstacleTracks(self, m: ObstacleTracks) -> list[tuple[int, dict]]:
+        ts = self._ts(m.t_s)
+        out = [(50009, {"time_stamp_s": ts, "track_count": len(m.tracks)})]
+        for tr in m.tracks:
+            out.append((50004, {
+                "time_stamp_s": self._ts(tr.t_s),
+                "track_id": tr.track_id,
+                **self._latlon(tr.x_m, tr.y_m),
+                "velocity_north_mps": tr.vy_mps,
+                "velocity_east_mps": tr.vx_mps,
+                "radius_m": tr.radius_m,
+                "is_uav": int(tr.is_uav),
+            }))
+        return out
+
+    def _target(self, reporter: int, t_s: float, target_id: str, x: float, y: float):
+        return [(50003, {
+            "time_stamp_s": self._ts(t_s),
+            "reporter_id": reporter,
+            "target_id": target_id,
+            **self._latlon(x, y),
+        })]
+
+    def _enc_TargetDetection(self, m: TargetDetection) -> list[tuple[int, dict]]:
+        return self._target(ENV_STANAG_ID, m.t_s, m.target_id, m.x_m, m.y_m)
+
+    def _enc_TargetReport(self, m: TargetReport) -> list[tuple[int, dict]]:
+        return self._target(stanag_id(m.reporter_id), m.t_s, m.target_id, m.x_m, m.y_m)
+
+    def _waypoint(self, ts: float, number: int, x: float, y: float, next_wp: int) -> dict:
+        return {
+            "time_stamp_s": ts,
+            "waypoint_number": number,
+            "waypoint_to_latitude_rad": self._latlon(x, y)["latitude_rad"],
+            "waypoint_to_longitude_rad": self._latlon(x, y)["longitude_rad"],
+            "location_type": 0,
+            "next_waypoint": next_wp,
+        }
+
+    def _enc_SearchCommand(self, m: SearchCommand) -> list[tuple[int, dict]]:
+        ts = self._ts(m.t_s)
+        n = len(m.waypoints_m)
+        out = [
+            (800, {"time_stamp_s": ts, "mission_plan_mode": _LOAD_MISSION, "waypoint_number": n}),
+            (50008, {"time_stamp_s": ts, "accept_radius_m": m.accept_radius_m,
+                     "waypoint_count": n}),
+        ]
+        for k, (x, y) in enumerate(m.waypoints_m, start=1):
+            out.append((802, self._waypoint(ts, k, x, y, k + 1 if k < n else 0)))
+        return out
+
+    def _enc_LoiterCommand(self, m: LoiterCommand) -> list[tuple[int, dict]]:
+        ts = self._ts(m.t_s)
+        direction = _COUNTER_CLOCKWISE if m.direction > 0 else _CLOCKWISE
+        return [
+            (800, {"time_stamp_s": ts, "mission_plan_mode": _LOAD_MISSION, "waypoint_number": 1}),
+            (802, self._waypoint(ts, 1, *m.centre_m, 0)),
+            (803, {"time_stamp_s": ts, "waypoint_number": 1, "waypoint_loiter_type": _LOITER_CIRCULAR,
+                   "loiter_radius_m": m.radius_m, "loiter_direction": direction}),
+        ]
+
+    def _enc_FormationCommand(self, m: FormationCommand) -> list[tuple[int, dict]]:
+        ts = self._ts(m.t_s)
+        n = len(m.waypoints_m)
+        out = [
+            (50001, {
+                "time_stamp_s": ts,
+                "route_id": m.route_id,
+                "initial_waypoint_number": 1,
+                "closed": int(m.closed),
+                "laps": m.laps,
+                "lead_in_m": m.lead_in_m,
+                "reference_start_time_s": self._ts(m.t_start_s),
+                "speed_mps": m.speed_mps,
+                "slot_count": len(m.slots),
+            }),
+            (801, {"time_stamp_s": ts, "initial_waypoint_number": 1, "route_id": m.route_id,
+                   "route_type": 2}),
+        ]
+        for k, (x, y) in enumerate(m.waypoints_m, start=1):
+            nxt = k + 1 if k < n else (1 if m.closed else 0)
+            out.append((802, self._waypoint(ts, k, x, y, nxt)))
+        for k, (uid, along, cross) in enumerate(m.slots, start=1):
+            out.append((50002, {"time_stamp_s": ts, "uav_id": uid, "slot_index": k,
+                                "along_m": along, "cross_m": cross}))
+        return out
+
+    def _enc_TourComplete(self, m: TourComplete) -> list[tuple[int, dict]]:
+        return [(50006, {"time_stamp_s": self._ts(m.t_s), "uav_id": m.uav_id})]
+
+    def _enc_ReferenceBeacon(self, m: ReferenceBeacon) -> list[tuple[int, dict]]:
+        return [(50007, {"time_stamp_s": self._ts(m.t_s)})]
+
+    # -- decode ---------------------------------------------------------------------------------
+    def decode(self, datagram: bytes) -> Delivered:
+        """One STANAG datagram → the domain message it carries; StanagDecodeError otherwise."""
+        envs = decode_datagram(datagram)
+        src, dst = envs[0].source_id, envs[0].destination_id
+        if any(e.source_id != src or e.destination_id != dst for e in envs):
+            raise StanagDecodeError("one datagram, one sender and one addressee expected")
+        try:
+            msg = self._message(envs)
+        except (KeyError, IndexError, ValueError) as exc:
+            raise StanagDecodeError(f"datagram does not form a test-bed message: {exc}") from exc
+        return Delivered(entity_id(src), entity_id(dst), msg)
+
+    def _message(self, envs: Sequence[Envelope]) -> Message:
+        first = envs[0]
+        v = first.values
+        kind = first.number
+        if kind == 4000:
+            op = next(e.values for e in envs if e.number == 3002)
+            theta = math.remainder(math.pi / 2 - v["heading_rad"], 2 * math.pi)
+            x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
+            mode = _MODES[op["av_state"] - AV_STATE_MODE_BASE]
+            speed = math.hypot(v["u_speed_mps"], v["v_speed_mps"])
+            return StateReport(entity_id(first.source_id), self._t(v["time_stamp_s"]), x, y,
+                               theta, speed, -v["turn_rate_radps"], mode)
+        if kind == 50009:
+            tracks = [self._track(e.values) for e in envs[1:] if e.number == 50004]
+            if len(tracks) != v["track_count"]:
+                raise StanagDecodeError("obstacle track set incomplete")
+            return ObstacleTracks(self._t(v["time_stamp_s"]), tuple(tracks))
+        if kind == 50003:
+            x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
+            t = self._t(v["time_stamp_s"])
+            if v["reporter_id"] == ENV_STANAG_ID:
+                return TargetDetection(t, v["target_id"], x, y)
+            return TargetReport(entity_id(v["reporter_id"]), t, v["target_id"], x, y)
+        if kind == 800:
+            return self._mission(envs)
+        if kind == 50001:
+            return self._formation(envs)
+        if kind == 50006:
+            return TourComplete(v["uav_id"], self._t(v["time_stamp_s"]))
+        if kind == 50007:
+            return ReferenceBeacon(self._t(v["time_stamp_s"]))
+        raise StanagDecodeError(f"#{kind} does not start a test-bed message")
+
+    def _track(self, v: dict) -> ObstacleTrack:
+        x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
+        return ObstacleTrack(v["track_id"], self._t(v["time_stamp_s"]), x, y,
+                             v["velocity_east_mps"], v["velocity_north_mps"], v["radius_m"],
+                             bool(v["is_uav"]))
+
+    def _points(self, envs: Sequence[Envelope]) -> tuple[tuple[float, float], ...]:
+        wps = sorted((e.values for e in envs if e.number == 802), key=lambda w: w["waypoint_number"])
+        return tuple(self._xy(w["waypoint_to_latitude_rad"], w["waypoint_to_longitude_rad"])
+                     for w in wps)
+
+    def _mission(self, envs: Sequence[Envelope]) -> Message:
+        t = self._t(envs[0].values["time_stamp_s"])
+        numbers = [e.number for e in envs]
+        points = self._points(envs)
+        if 803 in numbers:
+            lw = next(e.values for e in envs if e.number == 803)
+            direction = 1 if lw.get("loiter_direction") == _COUNTER_CLOCKWISE else -1
+            return LoiterCommand(t, points[0], lw["loiter_radius_m"], direction, None)
+        params = next(e.values for e in envs if e.number == 50008)
+        if len(points) != params["waypoint_count"]:
+            raise StanagDecodeError("search tour upload incomplete")
+        return SearchCommand(t, points, params["accept_radius_m"])
+
+    def _formation(self, envs: Sequence[Envelope]) -> FormationCommand:
+        v = envs[0].values
+        slots = sorted((e.values for e in envs if e.number == 50002), key=lambda s: s["slot_index"])
+        if len(slots) != v["slot_count"]:
+            raise StanagDecodeError("formation slots incomplete")
+        return FormationCommand(
+            t_s=self._t(v["time_stamp_s"]),
+            route_id=v["route_id"],
+            waypoints_m=self._points(envs),
+            closed=bool(v["closed"]),
+            laps=v["laps"],
+            lead_in_m=v["lead_in_m"],
+            t_start_s=self._t(v["reference_start_time_s"]),
+            speed_mps=v["speed_mps"],
+            slots=tuple((s["uav_id"], s["along_m"], s["cross_m"]) for s in slots),
+        )
