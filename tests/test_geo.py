@@ -145,3 +145,22 @@ def test_conversions_vectorise():
     b = np.array([0.0, 90.0, 180.0, 270.0])
     np.testing.assert_allclose(bearing_deg_to_theta_rad(b), [math.pi / 2, 0, -math.pi / 2, math.pi])
     np.testing.assert_allclose(theta_rad_to_bearing_deg(bearing_deg_to_theta_rad(b)), b, atol=1e-9)
+
+
+def test_fast_local_map_matches_the_exact_frame_and_falls_back_outside():
+    import numpy as np
+
+    from uastb.geo import FastLocalMap, LocalFrame
+
+    frame = LocalFrame(69.184143, 34.537651)
+    fast = FastLocalMap(frame, radius_m=100_000.0)
+    assert fast.max_error_m < 1e-6
+    rng = np.random.default_rng(4)
+    for e, n in rng.uniform(-99_000, 99_000, size=(50, 2)):
+        lon, lat = frame.to_geodetic(e, n)
+        flon, flat = fast.to_geodetic(e, n)
+        assert abs(flon - lon) < 1e-10 and abs(flat - lat) < 1e-10
+        fe, fn = fast.to_local(lon, lat)
+        assert abs(fe - e) < 1e-5 and abs(fn - n) < 1e-5
+    far = fast.to_geodetic(250_000.0, 0.0)  # beyond the fitted radius: exact path
+    assert far == frame.to_geodetic(250_000.0, 0.0)

@@ -18,7 +18,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     except (ScenarioError, OSError) as exc:
         print(f"uastb: {exc}", file=sys.stderr)
         return 2
-    sim = Simulation(scenario, seed=args.seed)
     limit = args.until if args.until is not None else scenario.sim.duration_s
     bar = None
     progress = None
@@ -33,7 +32,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             bar.set_postfix_str(ph.spec.kind if ph is not None else "done", refresh=False)
             bar.refresh()
 
-    summary = sim.run(until_s=args.until, progress=progress)
+    if args.transport == "direct":
+        if args.capture:
+            print("uastb: --capture needs --transport inproc or xmpp", file=sys.stderr)
+            return 2
+        sim = Simulation(scenario, seed=args.seed)
+        summary = sim.run(until_s=args.until, progress=progress)
+    else:
+        sim, summary = _simulate_on_wire(args, scenario, progress)
     if bar is not None:
         bar.n = round(sim.t_s)
         bar.close()
@@ -59,6 +65,78 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
+    import asyncio
+
+    from uastb.comms.prosody import prosody_available
+    from uastb.runtime import ExternalXmpp, run_mission
+
+    transport = args.transport
+    external = None
+    if transport == "xmpp" and args.xmpp_host:
+        external = ExternalXmpp(
+            args.xmpp_host, args.xmpp_port, args.xmpp_domain, args.xmpp_password or ""
+        )
+    elif transport == "xmpp" and not prosody_available():
+        print(
+            "uastb: Prosody is not installed (Debian package 'prosody'); "
+            "using the in-process bus instead",
+            file=sys.stderr,
+        )
+        transport = "inproc"
+    sim, summary, info = asyncio.run(
+        run_mission(
+            scenario,
+            transport=transport,
+            seed=args.seed,
+            until_s=args.until,
+            capture=Path(args.capture) if args.capture else None,
+            external=external,
+            progress=progress,
+        )
+    )
+    if not args.quiet and info.get("server"):
+        print(
+            f"XMPP server {info['server']} ({'managed' if info.get('managed') else 'external'})",
+            file=sys.stderr,
+        )
+    return sim, summary
+
+
+def _cmd_stanag_decode(args: argparse.Namespace) -> int:
+    from uastb.stanag.codec import StanagError
+    from uastb.stanag.pcap import read_pcap
+    from uastb.stanag.wrapper import decode_datagram, format_id
+
+    try:
+        records = read_pcap(Path(args.pcap).read_bytes())
+    except (OSError, StanagError) as exc:
+        print(f"uastb: {args.pcap}: {exc}", file=sys.stderr)
+        return 2
+    bad = 0
+    for rec in records:
+        try:
+            envs = decode_datagram(rec.datagram)
+        except StanagError as exc:
+            bad += 1
+            print(json.dumps({"t_s": rec.t_s, "error": str(exc)}))
+            continue
+        for env in envs:
+            print(
+                json.dumps(
+                    {
+                        "t_s": rec.t_s,
+                        "source": format_id(env.source_id),
+                        "destination": format_id(env.destination_id),
+                        "message": env.number,
+                        "values": env.values,
+                    },
+                    default=str,
+                )
+            )
+    return 1 if bad else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uastb", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -70,13 +148,34 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--until", type=float, default=None, help="stop at this sim time (s)")
     sim.add_argument("--seed", type=int, default=None, help="random seed (default: scenario's)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    sim.add_argument(
+        "--transport",
+        choices=("direct", "inproc", "xmpp"),
+        default="direct",
+        help="direct: in-memory domain messages (fastest); inproc: STANAG datagrams on an "
+        "in-process bus; xmpp: STANAG datagrams over XMPP (a managed Prosody unless --xmpp-host)",
+    )
+    sim.add_argument("--capture", help="write every STANAG datagram to this pcap file")
+    sim.add_argument("--xmpp-host", help="use this external XMPP server instead of a managed one")
+    sim.add_argument("--xmpp-port", type=int, default=5222)
+    sim.add_argument("--xmpp-domain", default="localhost")
+    sim.add_argument("--xmpp-password", help="password of every entity account (uav1…, gcs, env)")
     sim.set_defaults(func=_cmd_simulate)
+    stanag = sub.add_parser("stanag", help="STANAG 4586 tools")
+    ssub = stanag.add_subparsers(dest="stanag_command", required=True)
+    dec = ssub.add_parser("decode", help="print the messages of a pcap capture as JSON lines")
+    dec.add_argument("pcap")
+    dec.set_defaults(func=_cmd_stanag_decode)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except BrokenPipeError:  # output piped into head & co.
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -81,6 +81,94 @@ _EARTH_RADIUS_M = 6_371_000.0
 _UP_ITERATIONS = 2
 
 
+class FastLocalMap:
+    """Fast scalar local ↔ geodetic mapping of a LocalFrame within ``radius_m`` of its origin.
+
+    ``LocalFrame.to_local``/``to_geodetic`` (pymap3d, exact, with an iterative inverse) cost
+    ~0.1–0.5 ms per scalar call; the wire adapters convert every position of every message.
+    This map fits 2-D polynomials of degree ``degree`` in normalised coordinates to the exact mapping on a
+    grid once (pymap3d stays the truth) and evaluates them in microseconds. The fit is checked
+    on an offset grid; if its worst error exceeds ``tolerance_m`` construction raises.
+    """
+
+    def __init__(
+        self,
+        frame: LocalFrame,
+        radius_m: float = 60_000.0,
+        degree: int = 5,
+        tolerance_m: float = 1e-3,
+    ) -> None:
+        self.frame, self.radius_m, self.degree = frame, radius_m, degree
+        g = np.linspace(-1.0, 1.0, 3 * degree)
+        u, v = (a.ravel() for a in np.meshgrid(g, g))
+        lon, lat = frame.to_geodetic(u * radius_m, v * radius_m)
+        self._dlon0 = float(np.ptp(lon)) / 2 or 1.0
+        self._dlat0 = float(np.ptp(lat)) / 2 or 1.0
+        a, b = self._norm_geo(lon, lat)
+        vand_local = np.polynomial.polynomial.polyvander2d(u, v, (degree, degree))
+        vand_geo = np.polynomial.polynomial.polyvander2d(a, b, (degree, degree))
+        self._c_lon = np.linalg.lstsq(vand_local, lon - frame.lon0_deg, rcond=None)[0]
+        self._c_lat = np.linalg.lstsq(vand_local, lat - frame.lat0_deg, rcond=None)[0]
+        self._c_e = np.linalg.lstsq(vand_geo, u, rcond=None)[0]
+        self._c_n = np.linalg.lstsq(vand_geo, v, rcond=None)[0]
+        self._check(tolerance_m)
+
+    def _norm_geo(self, lon, lat):
+        return (
+            (np.asarray(lon) - self.frame.lon0_deg) / self._dlon0,
+            (np.asarray(lat) - self.frame.lat0_deg) / self._dlat0,
+        )
+
+    def _eval(self, coef: np.ndarray, a, b):
+        c = coef.reshape(self.degree + 1, self.degree + 1)
+        if np.ndim(a) == 0 and np.ndim(b) == 0:  # scalar fast path: Horner in both variables
+            a, b = float(a), float(b)
+            total = 0.0
+            for row in c[::-1].tolist():
+                inner = 0.0
+                for coef_ij in row[::-1]:
+                    inner = inner * b + coef_ij
+                total = total * a + inner
+            return total
+        return np.polynomial.polynomial.polyval2d(a, b, c)
+
+    def to_geodetic(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[ArrayLike, ArrayLike]:
+        """(east_m, north_m) → (lon_deg, lat_deg), as LocalFrame.to_geodetic."""
+        u, v = _arr(east_m) / self.radius_m, _arr(north_m) / self.radius_m
+        if np.max(np.abs(u), initial=0.0) > 1.0 or np.max(np.abs(v), initial=0.0) > 1.0:
+            return self.frame.to_geodetic(east_m, north_m)  # outside the fit: exact
+        lon = self.frame.lon0_deg + self._eval(self._c_lon, u, v)
+        lat = self.frame.lat0_deg + self._eval(self._c_lat, u, v)
+        return _out(lon), _out(lat)
+
+    def to_local(self, lon_deg: ArrayLike, lat_deg: ArrayLike) -> tuple[ArrayLike, ArrayLike]:
+        """(lon_deg, lat_deg) → (east_m, north_m), as LocalFrame.to_local at the frame height."""
+        a, b = self._norm_geo(lon_deg, lat_deg)
+        if np.max(np.abs(a), initial=0.0) > 1.0 or np.max(np.abs(b), initial=0.0) > 1.0:
+            return self.frame.to_local(lon_deg, lat_deg)  # outside the fit: exact
+        return _out(self._eval(self._c_e, a, b) * self.radius_m), _out(
+            self._eval(self._c_n, a, b) * self.radius_m
+        )
+
+    def _check(self, tolerance_m: float) -> None:
+        g = np.linspace(-0.97, 0.97, 3 * self.degree + 1) * self.radius_m
+        e, n = (a.ravel() for a in np.meshgrid(g, g))
+        lon, lat = self.frame.to_geodetic(e, n)
+        lon_f, lat_f = self.to_geodetic(e, n)
+        e_f, n_f = self.to_local(lon, lat)
+        m_per_deg = 111_320.0
+        err_geo = np.hypot(
+            (lon_f - lon) * m_per_deg * np.cos(np.radians(lat)), (lat_f - lat) * m_per_deg
+        ).max()
+        err_loc = np.hypot(e_f - e, n_f - n).max()
+        self.max_error_m = float(max(err_geo, err_loc))
+        if self.max_error_m > tolerance_m:
+            raise ValueError(
+                f"polynomial map error {self.max_error_m:.2e} m exceeds {tolerance_m} m; "
+                "use a higher degree or a smaller radius"
+            )
+
+
 def bearing_deg_to_theta_rad(bearing_deg: ArrayLike) -> ArrayLike:
     """Bearing ψ (deg, clockwise from north) → θ = π/2 − ψ (rad, CCW from east) in (−π, π]."""
     theta = np.pi / 2 - np.deg2rad(np.asarray(bearing_deg, dtype=float))

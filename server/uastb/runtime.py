@@ -117,7 +117,9 @@ async def _xmpp_settings(stack, ids, run_dir, external, info) -> XmppSettings:
     if external is not None:
         info.update(server=f"{external.host}:{external.port}", managed=False)
         return XmppSettings(
-            host=external.host, port=external.port, domain=external.domain,
+            host=external.host,
+            port=external.port,
+            domain=external.domain,
             password_for=lambda _n: external.password,
         )
     if not prosody_available():

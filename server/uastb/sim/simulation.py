@@ -24,7 +24,7 @@ from uastb.scenario.schema import Scenario
 from uastb.sim.environment import Environment
 from uastb.sim.gcs import GcsConfig, MissionController, route_arrays, static_obstacle_array
 from uastb.sim.links import LinkModel
-from uastb.sim.messages import ENV_ID, GCS_ID, FlightMode
+from uastb.sim.messages import ENV_ID, GCS_ID, FlightMode, FormationCommand
 from uastb.sim.metrics import FormationTrace, MetricsCollector
 from uastb.sim.uav_agent import AgentConfig, UavAgent
 
@@ -256,7 +256,7 @@ class Simulation:
             joined = all(
                 a.mode in (FlightMode.FORMATION, FlightMode.AVOID)
                 and a.formation is not None
-                and a.formation.command is task.command
+                and _same_task(a.formation.command, task.command)
                 for a in self.agents
                 if a.mode is not FlightMode.LOST
             )
@@ -329,6 +329,11 @@ class Simulation:
             "messages_dropped": self.links.dropped,
         }
         return RunSummary(metrics)
+
+
+def _same_task(a: FormationCommand, b: FormationCommand) -> bool:
+    """The agent flies the GCS's current formation command (its own decoded copy of it)."""
+    return a.route_id == b.route_id and abs(a.t_start_s - b.t_start_s) < 1e-3
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from uastb.geo import LocalFrame
+from uastb.geo import FastLocalMap, LocalFrame
 from uastb.sim.messages import (
     ENV_ID,
     GCS_ID,
@@ -95,15 +95,16 @@ class WireAdapter:
 
     def __init__(self, frame: LocalFrame, altitude_m: dict[int, float] | None = None) -> None:
         self.frame = frame
+        self.map = FastLocalMap(frame, radius_m=100_000.0)
         self.altitude_m = altitude_m or {}
 
     # -- geometry -------------------------------------------------------------------------------
     def _latlon(self, x_m: float, y_m: float) -> dict[str, float]:
-        lon, lat = self.frame.to_geodetic(x_m, y_m)
+        lon, lat = self.map.to_geodetic(x_m, y_m)
         return {"latitude_rad": math.radians(lat), "longitude_rad": math.radians(lon)}
 
     def _xy(self, lat_rad: float, lon_rad: float) -> tuple[float, float]:
-        x, y = self.frame.to_local(math.degrees(lon_rad), math.degrees(lat_rad))
+        x, y = self.map.to_local(math.degrees(lon_rad), math.degrees(lat_rad))
         return float(x), float(y)
 
     @staticmethod
@@ -147,24 +148,34 @@ class WireAdapter:
         ts = self._ts(m.t_s)
         out = [(50009, {"time_stamp_s": ts, "track_count": len(m.tracks)})]
         for tr in m.tracks:
-            out.append((50004, {
-                "time_stamp_s": self._ts(tr.t_s),
-                "track_id": tr.track_id,
-                **self._latlon(tr.x_m, tr.y_m),
-                "velocity_north_mps": tr.vy_mps,
-                "velocity_east_mps": tr.vx_mps,
-                "radius_m": tr.radius_m,
-                "is_uav": int(tr.is_uav),
-            }))
+            out.append(
+                (
+                    50004,
+                    {
+                        "time_stamp_s": self._ts(tr.t_s),
+                        "track_id": tr.track_id,
+                        **self._latlon(tr.x_m, tr.y_m),
+                        "velocity_north_mps": tr.vy_mps,
+                        "velocity_east_mps": tr.vx_mps,
+                        "radius_m": tr.radius_m,
+                        "is_uav": int(tr.is_uav),
+                    },
+                )
+            )
         return out
 
     def _target(self, reporter: int, t_s: float, target_id: str, x: float, y: float):
-        return [(50003, {
-            "time_stamp_s": self._ts(t_s),
-            "reporter_id": reporter,
-            "target_id": target_id,
-            **self._latlon(x, y),
-        })]
+        return [
+            (
+                50003,
+                {
+                    "time_stamp_s": self._ts(t_s),
+                    "reporter_id": reporter,
+                    "target_id": target_id,
+                    **self._latlon(x, y),
+                },
+            )
+        ]
 
     def _enc_TargetDetection(self, m: TargetDetection) -> list[tuple[int, dict]]:
         return self._target(ENV_STANAG_ID, m.t_s, m.target_id, m.x_m, m.y_m)
@@ -187,8 +198,10 @@ class WireAdapter:
         n = len(m.waypoints_m)
         out = [
             (800, {"time_stamp_s": ts, "mission_plan_mode": _LOAD_MISSION, "waypoint_number": n}),
-            (50008, {"time_stamp_s": ts, "accept_radius_m": m.accept_radius_m,
-                     "waypoint_count": n}),
+            (
+                50008,
+                {"time_stamp_s": ts, "accept_radius_m": m.accept_radius_m, "waypoint_count": n},
+            ),
         ]
         for k, (x, y) in enumerate(m.waypoints_m, start=1):
             out.append((802, self._waypoint(ts, k, x, y, k + 1 if k < n else 0)))
@@ -200,34 +213,62 @@ class WireAdapter:
         return [
             (800, {"time_stamp_s": ts, "mission_plan_mode": _LOAD_MISSION, "waypoint_number": 1}),
             (802, self._waypoint(ts, 1, *m.centre_m, 0)),
-            (803, {"time_stamp_s": ts, "waypoint_number": 1, "waypoint_loiter_type": _LOITER_CIRCULAR,
-                   "loiter_radius_m": m.radius_m, "loiter_direction": direction}),
+            (
+                803,
+                {
+                    "time_stamp_s": ts,
+                    "waypoint_number": 1,
+                    "waypoint_loiter_type": _LOITER_CIRCULAR,
+                    "loiter_radius_m": m.radius_m,
+                    "loiter_direction": direction,
+                },
+            ),
         ]
 
     def _enc_FormationCommand(self, m: FormationCommand) -> list[tuple[int, dict]]:
         ts = self._ts(m.t_s)
         n = len(m.waypoints_m)
         out = [
-            (50001, {
-                "time_stamp_s": ts,
-                "route_id": m.route_id,
-                "initial_waypoint_number": 1,
-                "closed": int(m.closed),
-                "laps": m.laps,
-                "lead_in_m": m.lead_in_m,
-                "reference_start_time_s": self._ts(m.t_start_s),
-                "speed_mps": m.speed_mps,
-                "slot_count": len(m.slots),
-            }),
-            (801, {"time_stamp_s": ts, "initial_waypoint_number": 1, "route_id": m.route_id,
-                   "route_type": 2}),
+            (
+                50001,
+                {
+                    "time_stamp_s": ts,
+                    "route_id": m.route_id,
+                    "initial_waypoint_number": 1,
+                    "closed": int(m.closed),
+                    "laps": m.laps,
+                    "lead_in_m": m.lead_in_m,
+                    "reference_start_time_s": self._ts(m.t_start_s),
+                    "speed_mps": m.speed_mps,
+                    "slot_count": len(m.slots),
+                },
+            ),
+            (
+                801,
+                {
+                    "time_stamp_s": ts,
+                    "initial_waypoint_number": 1,
+                    "route_id": m.route_id,
+                    "route_type": 2,
+                },
+            ),
         ]
         for k, (x, y) in enumerate(m.waypoints_m, start=1):
             nxt = k + 1 if k < n else (1 if m.closed else 0)
             out.append((802, self._waypoint(ts, k, x, y, nxt)))
         for k, (uid, along, cross) in enumerate(m.slots, start=1):
-            out.append((50002, {"time_stamp_s": ts, "uav_id": uid, "slot_index": k,
-                                "along_m": along, "cross_m": cross}))
+            out.append(
+                (
+                    50002,
+                    {
+                        "time_stamp_s": ts,
+                        "uav_id": uid,
+                        "slot_index": k,
+                        "along_m": along,
+                        "cross_m": cross,
+                    },
+                )
+            )
         return out
 
     def _enc_TourComplete(self, m: TourComplete) -> list[tuple[int, dict]]:
@@ -259,8 +300,16 @@ class WireAdapter:
             x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
             mode = _MODES[op["av_state"] - AV_STATE_MODE_BASE]
             speed = math.hypot(v["u_speed_mps"], v["v_speed_mps"])
-            return StateReport(entity_id(first.source_id), self._t(v["time_stamp_s"]), x, y,
-                               theta, speed, -v["turn_rate_radps"], mode)
+            return StateReport(
+                entity_id(first.source_id),
+                self._t(v["time_stamp_s"]),
+                x,
+                y,
+                theta,
+                speed,
+                -v["turn_rate_radps"],
+                mode,
+            )
         if kind == 50009:
             tracks = [self._track(e.values) for e in envs[1:] if e.number == 50004]
             if len(tracks) != v["track_count"]:
@@ -284,14 +333,24 @@ class WireAdapter:
 
     def _track(self, v: dict) -> ObstacleTrack:
         x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
-        return ObstacleTrack(v["track_id"], self._t(v["time_stamp_s"]), x, y,
-                             v["velocity_east_mps"], v["velocity_north_mps"], v["radius_m"],
-                             bool(v["is_uav"]))
+        return ObstacleTrack(
+            v["track_id"],
+            self._t(v["time_stamp_s"]),
+            x,
+            y,
+            v["velocity_east_mps"],
+            v["velocity_north_mps"],
+            v["radius_m"],
+            bool(v["is_uav"]),
+        )
 
     def _points(self, envs: Sequence[Envelope]) -> tuple[tuple[float, float], ...]:
-        wps = sorted((e.values for e in envs if e.number == 802), key=lambda w: w["waypoint_number"])
-        return tuple(self._xy(w["waypoint_to_latitude_rad"], w["waypoint_to_longitude_rad"])
-                     for w in wps)
+        wps = sorted(
+            (e.values for e in envs if e.number == 802), key=lambda w: w["waypoint_number"]
+        )
+        return tuple(
+            self._xy(w["waypoint_to_latitude_rad"], w["waypoint_to_longitude_rad"]) for w in wps
+        )
 
     def _mission(self, envs: Sequence[Envelope]) -> Message:
         t = self._t(envs[0].values["time_stamp_s"])
