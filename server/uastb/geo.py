@@ -84,9 +84,10 @@ _UP_ITERATIONS = 2
 class FastLocalMap:
     """Fast scalar local ↔ geodetic mapping of a LocalFrame within ``radius_m`` of its origin.
 
-    ``LocalFrame.to_local``/``to_geodetic`` (pymap3d, exact, with an iterative inverse) cost
+    ``LocalFrame.to_local``/``to_geodetic`` (pymap3d, exact, iterative inverse) cost
     ~0.1–0.5 ms per scalar call; the wire adapters convert every position of every message.
-    This map fits 2-D polynomials of degree ``degree`` in normalised coordinates to the exact mapping on a
+    This map fits 2-D polynomials of degree ``degree`` in normalised coordinates to the exact
+    mapping on a
     grid once (pymap3d stays the truth) and evaluates them in microseconds. The fit is checked
     on an offset grid; if its worst error exceeds ``tolerance_m`` construction raises.
     """

@@ -1,20 +1,20 @@
-"""The one place where domain messages (uastb.sim.messages) become STANAG 4586 datagrams and back.
+"""The one place where domain messages (uastb.sim.messages) become STANAG datagrams and back.
 
 Each domain message travels as one datagram of one or more STANAG messages (Ed 3 §3.3.1.6):
 
-=====================  ==============================================================================
-domain message         STANAG messages in the datagram
-=====================  ==============================================================================
-StateReport            #4000 Inertial States + #3002 Vehicle Operating States (AV State 10+ = mode)
-ObstacleTracks         #50009 Obstacle Track Set + one #50004 Obstacle Track per track
-TargetDetection        #50003 Target Report sent by the environment (its source ID marks detection)
-TargetReport           #50003 Target Report from a UAV or relayed by the GCS
-SearchCommand          #800 Mission Upload (load) + #50008 Search Parameters + #802 per waypoint
-LoiterCommand          #800 Mission Upload (load) + #802 (loiter centre) + #803 AV Loiter Waypoint
-FormationCommand       #50001 Formation Command + #801 AV Route + #802 per route waypoint + #50002 per slot
-TourComplete           #50006 Tour Complete
-ReferenceBeacon        #50007 Reference Beacon
-=====================  ==============================================================================
+=================  ==========================================================================
+domain message     STANAG messages in the datagram
+=================  ==========================================================================
+StateReport        #4000 Inertial States + #3002 Vehicle Operating States (AV State 10+ = mode)
+ObstacleTracks     #50009 Obstacle Track Set + one #50004 Obstacle Track per track
+TargetDetection    #50003 Target Report sent by the environment (its source ID marks detection)
+TargetReport       #50003 Target Report from a UAV or relayed by the GCS
+SearchCommand      #800 Mission Upload (load) + #50008 Search Parameters + #802 per waypoint
+LoiterCommand      #800 Mission Upload (load) + #802 (loiter centre) + #803 AV Loiter Waypoint
+FormationCommand   #50001 Formation Command + #801 AV Route + #802 per waypoint + #50002 per slot
+TourComplete       #50006 Tour Complete
+ReferenceBeacon    #50007 Reference Beacon
+=================  ==========================================================================
 
 Local ENU metres and θ (counter-clockwise from east) become WGS-84 latitude/longitude and
 bearings here, through the scenario's LocalFrame and uastb.geo; simulation seconds become Ed 3
