@@ -12,7 +12,7 @@ import asyncio
 import contextlib
 import secrets
 import tempfile
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,8 +55,13 @@ async def run_mission(
     run_dir: Path | None = None,
     external: ExternalXmpp | None = None,
     progress: Callable[[float, float, Simulation], None] | None = None,
+    tick_hook: Callable[[Simulation, dict], Awaitable[None]] | None = None,
 ) -> tuple[Simulation, RunSummary, dict]:
-    """Fly ``scenario`` with STANAG datagrams over ``transport`` ("inproc" or "xmpp")."""
+    """Fly ``scenario`` with STANAG datagrams over ``transport`` ("inproc" or "xmpp").
+
+    ``tick_hook(sim, link_info)`` is awaited after every tick (tests use it to inject faults;
+    ``link_info["server"]`` is the ManagedProsody when one was started).
+    """
     async with contextlib.AsyncExitStack() as stack:
         ids = entities(scenario)
         link_info: dict = {"transport": transport}
@@ -80,7 +85,7 @@ async def run_mission(
             adapter=WireAdapter(scenario.frame(), alt), transports=transports, capture=writer
         )
         sim = Simulation(scenario, seed=seed, link_factory=factory)
-        summary = await _lockstep(sim, until_s, progress)
+        summary = await _lockstep(sim, until_s, progress, tick_hook, link_info)
         links: WireLinks = sim.links  # type: ignore[assignment]
         summary.metrics.update(
             transport=transport,
@@ -92,7 +97,7 @@ async def run_mission(
         return sim, summary, link_info
 
 
-async def _lockstep(sim: Simulation, until_s, progress) -> RunSummary:
+async def _lockstep(sim: Simulation, until_s, progress, tick_hook=None, info=None) -> RunSummary:
     import time
 
     links: WireLinks = sim.links  # type: ignore[assignment]
@@ -106,6 +111,8 @@ async def _lockstep(sim: Simulation, until_s, progress) -> RunSummary:
         sim.deliver()
         sim.act()
         await links.flush(sim.t_s)
+        if tick_hook is not None:
+            await tick_hook(sim, info)
         if progress is not None and sim.t_s - last >= 10.0:
             progress(sim.t_s, limit, sim)
             last = sim.t_s
@@ -133,5 +140,5 @@ async def _xmpp_settings(stack, ids, run_dir, external, info) -> XmppSettings:
     passwords = {n: secrets.token_urlsafe(12) for n in names}
     await server.register_many(passwords)
     await stack.enter_async_context(server)
-    info.update(server=f"{server.host}:{server.port}", managed=True)
+    info.update(server=f"{server.host}:{server.port}", managed=True, prosody=server)
     return XmppSettings(port=server.port, domain=server.domain, password_for=passwords)
