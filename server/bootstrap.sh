@@ -11,7 +11,7 @@ VENV="$ROOT/.venv"
 
 as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
 
-apt_packages=(python3 python3-venv python3-dev gcc prosody)
+apt_packages=(python3 python3-venv python3-dev gcc prosody tcpdump)
 missing=()
 for p in "${apt_packages[@]}"; do
     dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
