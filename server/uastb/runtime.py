@@ -56,14 +56,16 @@ async def run_mission(
     external: ExternalXmpp | None = None,
     progress: Callable[[float, float, Simulation], None] | None = None,
     tick_hook: Callable[[Simulation, dict], Awaitable[None]] | None = None,
+    stations: dict[int, tuple[int, bool]] | None = None,
 ) -> tuple[Simulation, RunSummary, dict]:
     """Fly ``scenario`` with STANAG datagrams over ``transport`` ("inproc" or "xmpp").
 
     ``tick_hook(sim, link_info)`` is awaited after every tick (tests use it to inject faults;
-    ``link_info["server"]`` is the ManagedProsody when one was started).
+    ``link_info["prosody"]`` is the ManagedProsody when one was started). ``stations`` adds
+    control stations (entity id → (authorised LOI, may override)), each with its own endpoint.
     """
     async with contextlib.AsyncExitStack() as stack:
-        ids = entities(scenario)
+        ids = entities(scenario) + sorted(stations or {})
         link_info: dict = {"transport": transport}
         if transport == "xmpp":
             settings = await _xmpp_settings(stack, ids, run_dir, external, link_info)
@@ -84,7 +86,7 @@ async def run_mission(
         factory = WireLinks.factory(
             adapter=WireAdapter(scenario.frame(), alt), transports=transports, capture=writer
         )
-        sim = Simulation(scenario, seed=seed, link_factory=factory)
+        sim = Simulation(scenario, seed=seed, link_factory=factory, stations=stations)
         summary = await _lockstep(sim, until_s, progress, tick_hook, link_info)
         links: WireLinks = sim.links  # type: ignore[assignment]
         summary.metrics.update(

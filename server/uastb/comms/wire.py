@@ -19,7 +19,7 @@ import numpy as np
 
 from uastb.comms.transport import Transport
 from uastb.sim.links import LinkModel, SensingLookup
-from uastb.sim.messages import ENV_ID, GCS_ID, Message
+from uastb.sim.messages import ENV_ID, GCS_ID, STATION_BASE, Message
 from uastb.stanag.adapters import WireAdapter, stanag_id
 from uastb.stanag.codec import StanagError
 from uastb.stanag.pcap import PcapWriter
@@ -33,6 +33,8 @@ def entity_name(entity: int) -> str:
         return "gcs"
     if entity == ENV_ID:
         return "env"
+    if entity > STATION_BASE:
+        return f"cucs{entity - STATION_BASE}"
     return f"uav{entity}"
 
 
@@ -109,7 +111,9 @@ class WireLinks(LinkModel):
                 self._wake()
                 return
             if delivered.destination == entity:
-                self.enqueue(self.now_s + self.latency_s, entity, delivered.message)
+                self.enqueue(
+                    self.now_s + self.latency_s, delivered.source, entity, delivered.message
+                )
             self._wake()
 
         return receive

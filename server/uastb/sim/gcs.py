@@ -28,6 +28,9 @@ from uastb.autonomy.targets import assign_uavs_to_targets, loiter_slots, safe_lo
 from uastb.scenario.schema import PhaseSpec, Scenario
 from uastb.sim.formation_task import FormationTask
 from uastb.sim.messages import (
+    AuthorisationRequest,
+    AuthorisationResponse,
+    CommandAck,
     FormationCommand,
     LoiterCommand,
     Message,
@@ -97,6 +100,9 @@ class MissionController:
         self.outbox: list[tuple[int, Message]] = []
         self.finished_s: float | None = None
         self.lost: set[int] = set()
+        self.in_control: dict[int, bool] = {}
+        self.acks: list[tuple[float, CommandAck]] = []
+        self._asked_control = False
 
     # -- inputs --------------------------------------------------------------------------------
     def receive(self, t_s: float, msg: Message) -> None:
@@ -111,6 +117,10 @@ class MissionController:
                         self.outbox.append((uid, relay))
         elif isinstance(msg, TourComplete):
             self.tours_done.add(msg.uav_id)
+        elif isinstance(msg, AuthorisationResponse):
+            self.in_control[msg.vehicle_id] = msg.in_control
+        elif isinstance(msg, CommandAck):
+            self.acks.append((t_s, msg))
 
     @property
     def done(self) -> bool:
@@ -123,6 +133,10 @@ class MissionController:
     # -- the phase machine ---------------------------------------------------------------------
     def tick(self, t_s: float) -> None:
         """Advance the phase machine; queue commands and the virtual-leader beacons."""
+        if not self._asked_control:
+            self._asked_control = True
+            for uid in self.uav_ids:  # take control (LOI 4) of every UAV before commanding it
+                self.outbox.append((uid, AuthorisationRequest(t_s, uid, 0, 4, 1)))
         if self.done:
             return
         ph = self.phase

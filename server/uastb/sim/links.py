@@ -32,7 +32,7 @@ class LinkModel:
     loss: float = 0.0
     range_m: float | None = None
     cut_links: set[tuple[int, int]] = field(default_factory=set)  # (receiver, source), injected
-    _queue: list[tuple[float, int, int, Message]] = field(default_factory=list)
+    _queue: list[tuple[float, int, int, int, Message]] = field(default_factory=list)
     _seq: itertools.count = field(default_factory=itertools.count)
     delivered: int = 0
     dropped: int = 0
@@ -52,10 +52,10 @@ class LinkModel:
 
     def carry(self, t_s: float, source: int, dest: int, msg: Message) -> None:
         """Move an admitted message to its addressee (in process: straight into the queue)."""
-        self.enqueue(t_s + self.latency_s, dest, msg)
+        self.enqueue(t_s + self.latency_s, source, dest, msg)
 
-    def enqueue(self, deliver_s: float, dest: int, msg: Message) -> None:
-        heapq.heappush(self._queue, (deliver_s, next(self._seq), dest, msg))
+    def enqueue(self, deliver_s: float, source: int, dest: int, msg: Message) -> None:
+        heapq.heappush(self._queue, (deliver_s, next(self._seq), dest, source, msg))
 
     def broadcast_state(
         self, t_s: float, report: StateReport, positions: dict[int, tuple[float, float]]
@@ -78,11 +78,15 @@ class LinkModel:
             self.send(t_s, src, dest, report)
 
     def due(self, t_s: float) -> list[tuple[int, Message]]:
-        """Pop every message whose delivery time has come, in send order."""
-        out: list[tuple[int, Message]] = []
+        """Pop every message whose delivery time has come, in send order: (dest, message)."""
+        return [(dest, msg) for dest, _src, msg in self.due_from(t_s)]
+
+    def due_from(self, t_s: float) -> list[tuple[int, int, Message]]:
+        """As ``due``, with the sender: (dest, source, message)."""
+        out: list[tuple[int, int, Message]] = []
         q = self._queue
         while q and q[0][0] <= t_s + 1e-9:
-            _, _, dest, msg = heapq.heappop(q)
-            out.append((dest, msg))
+            _, _, dest, source, msg = heapq.heappop(q)
+            out.append((dest, source, msg))
         self.delivered += len(out)
         return out

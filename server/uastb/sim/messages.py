@@ -17,6 +17,12 @@ GCS_ID = 0
 """Address of the ground control station (the UAVs are 1..N, as in the scenario)."""
 ENV_ID = 0xFFFF
 """Address of the environment entity (truth-based sensing: obstacle tracks, detections)."""
+STATION_BASE = 0x10000
+"""Further control stations (CUCS) are STATION_BASE + k, k = 1…254 (the GCS is station 0)."""
+
+
+def is_control_station(entity: int) -> bool:
+    return entity == GCS_ID or STATION_BASE < entity < STATION_BASE + 255
 
 
 class FlightMode(enum.Enum):
@@ -147,6 +153,46 @@ class ReferenceBeacon:
     t_s: float
 
 
+@dataclass(frozen=True, slots=True)
+class AuthorisationRequest:
+    """Control station → UAV: request, release or override control (STANAG #1).
+
+    ``station`` 0 is the air vehicle, 1… its payload stations; ``mode`` 0 release, 1 request,
+    2 override; ``loi`` the level of interoperability asked for (2 monitor … 5).
+    """
+
+    t_s: float
+    vehicle_id: int
+    station: int
+    loi: int
+    mode: int
+
+
+@dataclass(frozen=True, slots=True)
+class AuthorisationResponse:
+    """UAV → control station: what it may have and what it now holds (STANAG #21)."""
+
+    t_s: float
+    vehicle_id: int
+    station: int
+    loi_authorised: int
+    loi_granted: int
+    in_control: bool
+
+
+@dataclass(frozen=True, slots=True)
+class CommandAck:
+    """UAV → control station: a command accepted or rejected (STANAG #17000).
+
+    ``result``: 0 accepted, 1 rejected, 2 not authorised (the station lacks the LOI), 3 malformed.
+    """
+
+    t_s: float
+    original_type: int
+    original_t_s: float
+    result: int
+
+
 Message = (
     StateReport
     | ObstacleTracks
@@ -157,4 +203,7 @@ Message = (
     | LoiterCommand
     | FormationCommand
     | ReferenceBeacon
+    | AuthorisationRequest
+    | AuthorisationResponse
+    | CommandAck
 )

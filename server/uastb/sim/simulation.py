@@ -50,9 +50,11 @@ class Simulation:
         gcs_config: GcsConfig | None = None,
         track_rate_hz: float = 1.0,
         link_factory: type[LinkModel] | None = None,
+        stations: dict[int, tuple[int, bool]] | None = None,
     ) -> None:
         """``link_factory`` builds the link model (LinkModel's signature); a subclass carries the
-        admitted messages over a real data link (uastb.comms.wire)."""
+        admitted messages over a real data link (uastb.comms.wire). ``stations`` adds control
+        stations besides the GCS: entity id → (highest LOI it is authorised for, may override)."""
         from uastb.sim.world import World
 
         self.scenario = scenario
@@ -78,8 +80,10 @@ class Simulation:
             np.random.default_rng(self.rng.integers(2**32)),
         )
         self.environment = Environment(self.world, scenario.planner.sensing_range_m)
+        self.stations = {GCS_ID: (5, True), **(stations or {})}
         self.agents = [self._make_agent(u) for u in scenario.uavs]
         self._by_id = {a.uav_id: a for a in self.agents}
+        self.inboxes: dict[int, list[tuple[float, int, object]]] = {}
         self.gcs = MissionController(
             scenario,
             self.world.area_m,
@@ -131,6 +135,8 @@ class Simulation:
             loiter_radius_m=sc.control.loiter_radius_m,
             neighbour_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
             reference_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
+            station_loi={sid: loi for sid, (loi, _) in self.stations.items()},
+            override_stations=frozenset(sid for sid, (_, ov) in self.stations.items() if ov),
         )
         return UavAgent(spec.id, cfg)
 
@@ -158,11 +164,13 @@ class Simulation:
     def deliver(self) -> None:
         """Hand every message that has arrived by now to its addressee."""
         t = self.world.t_s
-        for dest, msg in self.links.due(t):
+        for dest, source, msg in self.links.due_from(t):
             if dest == GCS_ID:
                 self.gcs.receive(t, msg)
-            else:
-                self._by_id[dest].receive(t, msg)
+            elif dest in self._by_id:
+                self._by_id[dest].receive(t, msg, source)
+            else:  # another control station (tests, operator positions): its inbox
+                self.inboxes.setdefault(dest, []).append((t, source, msg))
 
     def act(self) -> None:
         """GCS and agents decide, the world moves, and the agents report."""

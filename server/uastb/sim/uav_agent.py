@@ -26,9 +26,13 @@ from uastb.autonomy.guidance import GuidanceCommand, TrajectoryFollower
 from uastb.autonomy.kinematics import UavLimits, lookahead_controls, saturate, wrap_angle
 from uastb.autonomy.targets import loiter_guidance
 from uastb.autonomy.trajectory import PlannerConfig
+from uastb.sim.authority import AuthorityTable, StationMode
 from uastb.sim.formation_task import FormationTask
 from uastb.sim.messages import (
     GCS_ID,
+    AuthorisationRequest,
+    AuthorisationResponse,
+    CommandAck,
     FlightMode,
     FormationCommand,
     LoiterCommand,
@@ -41,6 +45,10 @@ from uastb.sim.messages import (
     TargetReport,
     TourComplete,
 )
+
+COMMAND_NUMBER = {SearchCommand: 800, LoiterCommand: 800, FormationCommand: 50001}
+"""STANAG message that carries each command (its LOI need: sim.authority.REQUIRED_LOI)."""
+ACK_ACCEPTED, ACK_NOT_AUTHORISED = 0, 2
 
 
 @dataclass(frozen=True)
@@ -69,6 +77,8 @@ class AgentConfig:
     reflex_range_m: float = 700.0
     reflex_horizon_s: float = 12.0
     reflex_period_s: float = 0.5
+    station_loi: dict[int, int] = field(default_factory=lambda: {GCS_ID: 5})
+    override_stations: frozenset[int] = frozenset({GCS_ID})
 
 
 class UavAgent:
@@ -91,6 +101,10 @@ class UavAgent:
         self.known_targets: dict[str, tuple[float, float]] = {}
         self._reported: set[str] = set()
         self.outbox: list[tuple[int, Message]] = []
+        self.authority = AuthorityTable(
+            {uav_id: 1}, config.station_loi, override=config.override_stations
+        )
+        self.rejected: list[tuple[float, int, int, str]] = []  # t, station, message, reason
         # search
         self._tour: list[tuple[float, float]] = []
         self._tour_index = 0
@@ -110,8 +124,23 @@ class UavAgent:
         self._last_fallback = False
 
     # -- inbox ----------------------------------------------------------------------------------
-    def receive(self, t_s: float, msg: Message) -> None:
-        """Take one delivered message into the inbox (and act on commands)."""
+    def receive(self, t_s: float, msg: Message, source: int = GCS_ID) -> None:
+        """Take one delivered message into the inbox (and act on commands).
+
+        As the vehicle's VSM it answers authorisation requests (#1 → #21) and accepts a command
+        only from the station holding the LOI it needs; others get a "not authorised" #17000.
+        """
+        if isinstance(msg, AuthorisationRequest):
+            self._authorise(t_s, msg, source)
+            return
+        number = COMMAND_NUMBER.get(type(msg))
+        if number is not None:
+            decision = self.authority.check_command(source, self.uav_id, number)
+            ack = ACK_ACCEPTED if decision.granted else ACK_NOT_AUTHORISED
+            self.outbox.append((source, CommandAck(t_s, number, msg.t_s, ack)))
+            if not decision.granted:
+                self.rejected.append((t_s, source, number, decision.reason))
+                return
         if isinstance(msg, StateReport):
             if msg.uav_id != self.uav_id:
                 self.neighbours[msg.uav_id] = (t_s, msg)
@@ -134,6 +163,39 @@ class UavAgent:
             self._start_loiter(msg)
         elif isinstance(msg, FormationCommand):
             self._start_formation(msg)
+
+    def _authorise(self, t_s: float, req: AuthorisationRequest, source: int) -> None:
+        if req.vehicle_id != self.uav_id:
+            return  # VSMs ignore requests for another vehicle (reference §5.2 item 6)
+        d = self.authority.request(source, self.uav_id, req.station, req.loi, StationMode(req.mode))
+        holds = self.authority.holder(self.uav_id, req.station) == source
+        self.outbox.append(
+            (
+                source,
+                AuthorisationResponse(
+                    t_s,
+                    self.uav_id,
+                    req.station,
+                    d.loi_authorised,
+                    d.loi_granted if holds else 0,
+                    holds,
+                ),
+            )
+        )
+        if d.revoked is not None and d.revoked != source:
+            self.outbox.append(
+                (
+                    d.revoked,
+                    AuthorisationResponse(
+                        t_s,
+                        self.uav_id,
+                        req.station,
+                        self.authority.authorised_loi(d.revoked),
+                        0,
+                        False,
+                    ),
+                )
+            )
 
     def _set_tracks(self, msg: ObstacleTracks) -> None:
         own = self.cfg.body_radius_m

@@ -14,12 +14,15 @@ LoiterCommand      #800 Mission Upload (load) + #802 (loiter centre) + #803 AV L
 FormationCommand   #50001 Formation Command + #801 AV Route + #802 per waypoint + #50002 per slot
 TourComplete       #50006 Tour Complete
 ReferenceBeacon    #50007 Reference Beacon
+AuthorisationReq.  #1 CUCS Authorisation Request (LOI as the bit map of levels 2…L)
+AuthorisationResp. #21 VSM Authorisation Response
+CommandAck         #17000 Message Acknowledgement
 =================  ==========================================================================
 
 Local ENU metres and θ (counter-clockwise from east) become WGS-84 latitude/longitude and
 bearings here, through the scenario's LocalFrame and uastb.geo; simulation seconds become Ed 3
 time stamps (seconds since 2000) offset by ``SIM_EPOCH_S2000``. Entity IDs: UAV k ↔ STANAG ID
-1:0.0.k, the GCS ↔ 1:0.255.0, the environment ↔ 1:0.255.255.
+1:0.0.k, the GCS ↔ 1:0.255.0, control station k ↔ 1:0.255.k, the environment ↔ 1:0.255.255.
 """
 
 from __future__ import annotations
@@ -32,6 +35,10 @@ from uastb.geo import FastLocalMap, LocalFrame
 from uastb.sim.messages import (
     ENV_ID,
     GCS_ID,
+    STATION_BASE,
+    AuthorisationRequest,
+    AuthorisationResponse,
+    CommandAck,
     FlightMode,
     FormationCommand,
     LoiterCommand,
@@ -62,11 +69,13 @@ _WGS84 = 3
 
 
 def stanag_id(entity: int) -> int:
-    """Domain entity id (UAV 1…N, GCS_ID, ENV_ID) → 32-bit STANAG ID."""
+    """Domain entity id (UAV 1…N, GCS_ID, control stations, ENV_ID) → 32-bit STANAG ID."""
     if entity == GCS_ID:
         return GCS_STANAG_ID
     if entity == ENV_ID:
         return ENV_STANAG_ID
+    if STATION_BASE < entity < STATION_BASE + 255:
+        return GCS_STANAG_ID + (entity - STATION_BASE)
     return compose_id(OWNING_ID, entity)
 
 
@@ -76,9 +85,26 @@ def entity_id(stanag: int) -> int:
         return GCS_ID
     if stanag == ENV_STANAG_ID:
         return ENV_ID
+    if GCS_STANAG_ID < stanag < ENV_STANAG_ID:
+        return STATION_BASE + (stanag - GCS_STANAG_ID)
     if stanag >> 24 != OWNING_ID or not 0 < stanag & 0xFFFFFF < 0xFF00:
         raise StanagDecodeError(f"STANAG ID {stanag:#010x} names no entity of this test bed")
     return stanag & 0xFFFFFF
+
+
+def loi_bits(level: int) -> int:
+    """LOI level L → bit map of every level 2…L (0x01 = LOI 2 … 0x08 = LOI 5; tables.LOI_BITS)."""
+    return sum(1 << (k - 2) for k in range(2, min(level, 5) + 1))
+
+
+def loi_level(bits: int) -> int:
+    """Highest LOI in a bit map (0 when none)."""
+    return max((k for k in range(2, 6) if bits & (1 << (k - 2))), default=0)
+
+
+def _station(bitmap: int) -> int:
+    """#1/#21 Controlled Station bit map → station number (0 = the air vehicle)."""
+    return 0 if bitmap == 0 else bitmap.bit_length()
 
 
 @dataclass(frozen=True)
@@ -277,6 +303,48 @@ class WireAdapter:
     def _enc_ReferenceBeacon(self, m: ReferenceBeacon) -> list[tuple[int, dict]]:
         return [(50007, {"time_stamp_s": self._ts(m.t_s)})]
 
+    def _enc_AuthorisationRequest(self, m: AuthorisationRequest) -> list[tuple[int, dict]]:
+        return [
+            (
+                1,
+                {
+                    "time_stamp_s": self._ts(m.t_s),
+                    "vsm_id": stanag_id(m.vehicle_id),
+                    "requested_handover_loi": loi_bits(m.loi),
+                    "controlled_station": 0 if m.station == 0 else 1 << (m.station - 1),
+                    "controlled_station_mode": m.mode,
+                },
+            )
+        ]
+
+    def _enc_AuthorisationResponse(self, m: AuthorisationResponse) -> list[tuple[int, dict]]:
+        return [
+            (
+                21,
+                {
+                    "time_stamp_s": self._ts(m.t_s),
+                    "vsm_id": stanag_id(m.vehicle_id),
+                    "loi_authorized": loi_bits(m.loi_authorised),
+                    "loi_granted": loi_bits(m.loi_granted),
+                    "controlled_station": 0 if m.station == 0 else 1 << (m.station - 1),
+                    "controlled_station_mode": int(m.in_control),
+                },
+            )
+        ]
+
+    def _enc_CommandAck(self, m: CommandAck) -> list[tuple[int, dict]]:
+        return [
+            (
+                17000,
+                {
+                    "time_stamp_s": self._ts(m.t_s),
+                    "original_message_time_stamp_s": self._ts(m.original_t_s),
+                    "original_message_type": m.original_type,
+                    "acknowledgement_type": m.result,
+                },
+            )
+        ]
+
     # -- decode ---------------------------------------------------------------------------------
     def decode(self, datagram: bytes) -> Delivered:
         """One STANAG datagram → the domain message it carries; StanagDecodeError otherwise."""
@@ -329,6 +397,30 @@ class WireAdapter:
             return TourComplete(v["uav_id"], self._t(v["time_stamp_s"]))
         if kind == 50007:
             return ReferenceBeacon(self._t(v["time_stamp_s"]))
+        if kind == 1:
+            return AuthorisationRequest(
+                self._t(v["time_stamp_s"]),
+                entity_id(v["vsm_id"]),
+                _station(v["controlled_station"]),
+                loi_level(v["requested_handover_loi"]),
+                v["controlled_station_mode"],
+            )
+        if kind == 21:
+            return AuthorisationResponse(
+                self._t(v["time_stamp_s"]),
+                entity_id(v["vsm_id"]),
+                _station(v["controlled_station"]),
+                loi_level(v["loi_authorized"]),
+                loi_level(v["loi_granted"]),
+                bool(v["controlled_station_mode"]),
+            )
+        if kind == 17000:
+            return CommandAck(
+                self._t(v["time_stamp_s"]),
+                v["original_message_type"],
+                self._t(v["original_message_time_stamp_s"]),
+                v["acknowledgement_type"],
+            )
         raise StanagDecodeError(f"#{kind} does not start a test-bed message")
 
     def _track(self, v: dict) -> ObstacleTrack:

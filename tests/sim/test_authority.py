@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uastb.stanag.authority import (
+from uastb.sim.authority import (
     VEHICLE_STATION,
     AuthorityError,
     AuthorityTable,
