@@ -62,7 +62,7 @@ def test_handoff_sequence(transport):
         (8.0, OPERATOR, 1, loiter),  # lost control: refused again
         (9.0, OPERATOR, 2, AuthorisationRequest(9.0, 2, 0, 5, REQUEST)),  # LOI 5 not authorised
     ]
-    sim, m, _ = asyncio.run(
+    sim, _, _ = asyncio.run(
         asyncio.wait_for(
             run_mission(
                 CROSSING,

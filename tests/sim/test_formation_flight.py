@@ -54,9 +54,10 @@ def _scenario_xml() -> str:
 def _run_formation(until_s: float):
     """Fly the diamond along the route (the GCS's formation command, injected at t = 0)."""
     sim = Simulation(parse_scenario(_scenario_xml(), "deform.xml"))
+    sim.step()  # the GCS takes control of the UAVs (#1/#21) before it commands them
     cmd = FormationCommand(0.0, "R", ROUTE, False, 1, LEAD_IN_M, 0.0, 30.0, SLOTS)
     for uid in sim.uav_ids:
-        sim.links.send(0.0, GCS_ID, uid, cmd)
+        sim.links.send(sim.t_s, GCS_ID, uid, cmd)
     errors, modes = [], []
     while sim.t_s < until_s:
         sim.links.send(sim.t_s, GCS_ID, 1, ReferenceBeacon(sim.t_s))  # b_1 = 1: UAV 1 has the path
@@ -97,9 +98,10 @@ def test_consensus_uses_only_delivered_states():
     """With every inter-UAV link cut, a UAV without the reference gets no consensus correction."""
     sim = Simulation(parse_scenario(_scenario_xml(), "deform.xml"))
     sim.links.cut_links = {(i, j) for i in sim.uav_ids for j in sim.uav_ids if i != j}
+    sim.step()  # the GCS takes control first
     cmd = FormationCommand(0.0, "R", ROUTE, False, 1, LEAD_IN_M, 0.0, 30.0, SLOTS)
     for uid in sim.uav_ids:
-        sim.links.send(0.0, GCS_ID, uid, cmd)
+        sim.links.send(sim.t_s, GCS_ID, uid, cmd)
     sim.world.uav.y_m[3] += 200.0  # UAV 4 displaced 200 m from its slot
     for _ in range(int(60.0 / sim.dt)):
         sim.step()
