@@ -84,6 +84,14 @@ def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
             file=sys.stderr,
         )
         transport = "inproc"
+    remote = {int(x) for x in args.remote_agents.split(",") if x.strip()}
+    if remote and not (transport == "xmpp" and external is not None):
+        print(
+            "uastb: --remote-agents needs --transport xmpp and --xmpp-host (the agent "
+            "processes must reach the same server)",
+            file=sys.stderr,
+        )
+        raise SystemExit(2)
     sim, summary, info = asyncio.run(
         run_mission(
             scenario,
@@ -93,6 +101,7 @@ def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
             capture=Path(args.capture) if args.capture else None,
             external=external,
             progress=progress,
+            remote_agents=remote,
         )
     )
     if not args.quiet and info.get("server"):
@@ -101,6 +110,43 @@ def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
             file=sys.stderr,
         )
     return sim, summary
+
+
+def _cmd_agent(args: argparse.Namespace) -> int:
+    import asyncio
+    import logging
+    import os
+
+    from uastb.comms.remote import run_agent
+    from uastb.comms.xmpp import XmppConnectError, XmppSettings, XmppTransport
+    from uastb.scenario.loader import ScenarioError, load_scenario
+
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    try:
+        scenario = load_scenario(args.scenario)
+    except (ScenarioError, OSError) as exc:
+        print(f"uastb: {exc}", file=sys.stderr)
+        return 2
+    if args.uav not in {u.id for u in scenario.uavs}:
+        print(f"uastb: scenario {scenario.name} has no UAV {args.uav}", file=sys.stderr)
+        return 2
+    password = args.xmpp_password or os.environ.get("UASTB_XMPP_PASSWORD", "")
+    settings = XmppSettings(
+        host=args.xmpp_host,
+        port=args.xmpp_port,
+        domain=args.xmpp_domain,
+        password_for=lambda _name: password,
+    )
+    transport = XmppTransport(f"uav{args.uav}", settings)
+    try:
+        stats = asyncio.run(
+            run_agent(scenario, args.uav, transport, idle_timeout_s=args.idle_timeout)
+        )
+    except XmppConnectError as exc:
+        print(f"uastb: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({"uav": args.uav, **stats}))
+    return 0
 
 
 def _cmd_stanag_decode(args: argparse.Namespace) -> int:
@@ -160,7 +206,27 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--xmpp-port", type=int, default=5222)
     sim.add_argument("--xmpp-domain", default="localhost")
     sim.add_argument("--xmpp-password", help="password of every entity account (uav1…, gcs, env)")
+    sim.add_argument(
+        "--remote-agents",
+        default="",
+        help="comma-separated UAV ids whose agents run as `uastb agent` processes (needs "
+        "--transport xmpp --xmpp-host)",
+    )
     sim.set_defaults(func=_cmd_simulate)
+    agent = sub.add_parser("agent", help="run one UAV's onboard agent in this process over XMPP")
+    agent.add_argument("--scenario", required=True)
+    agent.add_argument("--uav", type=int, required=True)
+    agent.add_argument("--xmpp-host", default="127.0.0.1")
+    agent.add_argument("--xmpp-port", type=int, default=5222)
+    agent.add_argument("--xmpp-domain", default="localhost")
+    agent.add_argument("--xmpp-password", help="account password (or env UASTB_XMPP_PASSWORD)")
+    agent.add_argument(
+        "--idle-timeout",
+        type=float,
+        default=120.0,
+        help="stop when the simulator is silent this long (s)",
+    )
+    agent.set_defaults(func=_cmd_agent)
     stanag = sub.add_parser("stanag", help="STANAG 4586 tools")
     ssub = stanag.add_subparsers(dest="stanag_command", required=True)
     dec = ssub.add_parser("decode", help="print the messages of a pcap capture as JSON lines")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from uastb.comms.inproc import InProcessBus
 from uastb.comms.prosody import ManagedProsody, prosody_available
+from uastb.comms.remote import RemoteAgent
 from uastb.comms.wire import WireLinks, entity_name
 from uastb.comms.xmpp import XmppSettings, XmppTransport
 from uastb.scenario.schema import Scenario
@@ -57,15 +58,20 @@ async def run_mission(
     progress: Callable[[float, float, Simulation], None] | None = None,
     tick_hook: Callable[[Simulation, dict], Awaitable[None]] | None = None,
     stations: dict[int, tuple[int, bool]] | None = None,
+    remote_agents: set[int] | frozenset[int] = frozenset(),
 ) -> tuple[Simulation, RunSummary, dict]:
     """Fly ``scenario`` with STANAG datagrams over ``transport`` ("inproc" or "xmpp").
 
     ``tick_hook(sim, link_info)`` is awaited after every tick (tests use it to inject faults;
     ``link_info["prosody"]`` is the ManagedProsody when one was started). ``stations`` adds
     control stations (entity id → (authorised LOI, may override)), each with its own endpoint.
+    ``remote_agents``: UAVs whose agents run in their own processes (``uastb agent``) on the same
+    XMPP server; the simulator then holds no endpoint for them and ticks them in lockstep.
     """
     async with contextlib.AsyncExitStack() as stack:
-        ids = entities(scenario) + sorted(stations or {})
+        if remote_agents and transport != "xmpp":
+            raise ValueError("agents in their own processes need --transport xmpp")
+        ids = [e for e in entities(scenario) if e not in remote_agents] + sorted(stations or {})
         link_info: dict = {"transport": transport}
         if transport == "xmpp":
             settings = await _xmpp_settings(stack, ids, run_dir, external, link_info)
@@ -83,10 +89,16 @@ async def run_mission(
             fh = stack.enter_context(Path(capture).open("wb"))
             writer = PcapWriter(fh)
         alt = {u.id: u.alt_m for u in scenario.uavs}
+        stand_ins = {uid: RemoteAgent(uid) for uid in remote_agents}
         factory = WireLinks.factory(
-            adapter=WireAdapter(scenario.frame(), alt), transports=transports, capture=writer
+            adapter=WireAdapter(scenario.frame(), alt),
+            transports=transports,
+            capture=writer,
+            remote=stand_ins,
         )
-        sim = Simulation(scenario, seed=seed, link_factory=factory, stations=stations)
+        sim = Simulation(
+            scenario, seed=seed, link_factory=factory, stations=stations, remote_agents=stand_ins
+        )
         summary = await _lockstep(sim, until_s, progress, tick_hook, link_info)
         links: WireLinks = sim.links  # type: ignore[assignment]
         summary.metrics.update(
@@ -111,6 +123,7 @@ async def _lockstep(sim: Simulation, until_s, progress, tick_hook=None, info=Non
         sim.sense()
         await links.flush(sim.t_s)
         sim.deliver()
+        await links.exchange(sim)
         sim.act()
         await links.flush(sim.t_s)
         if tick_hook is not None:
@@ -118,6 +131,7 @@ async def _lockstep(sim: Simulation, until_s, progress, tick_hook=None, info=Non
         if progress is not None and sim.t_s - last >= 10.0:
             progress(sim.t_s, limit, sim)
             last = sim.t_s
+    links.stop_remote()
     return sim.summary(time.perf_counter() - wall0)
 
 

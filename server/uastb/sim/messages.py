@@ -193,6 +193,36 @@ class CommandAck:
     result: int
 
 
+@dataclass(frozen=True, slots=True)
+class AgentTick:
+    """Simulator → a UAV agent running in its own process: its vehicle's state; act now.
+
+    ``expected`` is how many datagrams the simulator sent the agent since the previous tick, so
+    the agent can wait for all of them before it acts (lockstep across processes)."""
+
+    t_s: float
+    tick: int
+    x_m: float
+    y_m: float
+    theta_rad: float
+    speed_mps: float
+    turn_rate_rps: float
+    expected: int
+
+
+@dataclass(frozen=True, slots=True)
+class AgentTickDone:
+    """Agent → simulator: the speed and turn-rate command for the tick, its mode, what it sent."""
+
+    t_s: float
+    tick: int
+    v1_mps: float
+    v2_rps: float
+    mode: FlightMode
+    sent: int
+    fallbacks: int
+
+
 Message = (
     StateReport
     | ObstacleTracks
@@ -206,4 +236,6 @@ Message = (
     | AuthorisationRequest
     | AuthorisationResponse
     | CommandAck
+    | AgentTick
+    | AgentTickDone
 )

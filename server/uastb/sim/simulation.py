@@ -32,6 +32,42 @@ SENSING_PERIOD_S = 0.5
 """How often the environment refreshes each UAV's obstacle tracks (they are predicted between)."""
 
 
+def make_agent(scenario: Scenario, spec, stations: dict[int, tuple[int, bool]]) -> UavAgent:
+    """The onboard agent of one UAV, configured from the scenario (also used by `uastb agent`)."""
+    sc = scenario
+    lim = spec.limits
+    limits = UavLimits(
+        v_min_mps=lim.v_min_mps,
+        v_max_mps=lim.v_max_mps,
+        omega_max_rps=lim.omega_max_rps,
+        cruise_mps=lim.cruise_mps,
+    )
+    planner = PlannerConfig(
+        heading_limit_rad=math.radians(sc.planner.heading_limit_deg),
+        index=sc.planner.index,
+    )
+    kc = sc.sensing.kc_array() if sc.sensing is not None else np.eye(2)
+    cfg = AgentConfig(
+        limits=limits,
+        planner=planner,
+        planner_period_s=sc.planner.period_s,
+        body_radius_m=spec.body_radius_m,
+        sensor_radius_m=spec.sensor_radius_m,
+        safety_margin_m=sc.planner.safety_margin_m,
+        uav_separation_m=sc.planner.uav_separation_m,
+        lookahead_m=sc.control.lookahead_m,
+        consensus_gain_per_s=sc.control.consensus_gain_per_s,
+        correction_max_mps=sc.control.correction_max_mps,
+        kc=kc,
+        loiter_radius_m=sc.control.loiter_radius_m,
+        neighbour_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
+        reference_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
+        station_loi={sid: loi for sid, (loi, _) in stations.items()},
+        override_stations=frozenset(sid for sid, (_, ov) in stations.items() if ov),
+    )
+    return UavAgent(spec.id, cfg)
+
+
 @dataclass
 class TrackLog:
     """Sampled truth for outputs: rows of (t, uav id, x, y, θ, speed, mode)."""
@@ -51,10 +87,13 @@ class Simulation:
         track_rate_hz: float = 1.0,
         link_factory: type[LinkModel] | None = None,
         stations: dict[int, tuple[int, bool]] | None = None,
+        remote_agents: dict[int, UavAgent] | None = None,
     ) -> None:
         """``link_factory`` builds the link model (LinkModel's signature); a subclass carries the
         admitted messages over a real data link (uastb.comms.wire). ``stations`` adds control
-        stations besides the GCS: entity id → (highest LOI it is authorised for, may override)."""
+        stations besides the GCS: entity id → (highest LOI it is authorised for, may override).
+        ``remote_agents`` replaces the onboard agents of some UAVs by stand-ins for agents that
+        run in their own processes (uastb.comms.remote)."""
         from uastb.sim.world import World
 
         self.scenario = scenario
@@ -81,6 +120,7 @@ class Simulation:
         )
         self.environment = Environment(self.world, scenario.planner.sensing_range_m)
         self.stations = {GCS_ID: (5, True), **(stations or {})}
+        self.remote = remote_agents or {}  # UAV id → stand-in for an agent in another process
         self.agents = [self._make_agent(u) for u in scenario.uavs]
         self._by_id = {a.uav_id: a for a in self.agents}
         self.inboxes: dict[int, list[tuple[float, int, object]]] = {}
@@ -107,38 +147,9 @@ class Simulation:
         self._send_states()
 
     def _make_agent(self, spec) -> UavAgent:
-        sc = self.scenario
-        lim = spec.limits
-        limits = UavLimits(
-            v_min_mps=lim.v_min_mps,
-            v_max_mps=lim.v_max_mps,
-            omega_max_rps=lim.omega_max_rps,
-            cruise_mps=lim.cruise_mps,
-        )
-        planner = PlannerConfig(
-            heading_limit_rad=math.radians(sc.planner.heading_limit_deg),
-            index=sc.planner.index,
-        )
-        kc = sc.sensing.kc_array() if sc.sensing is not None else np.eye(2)
-        cfg = AgentConfig(
-            limits=limits,
-            planner=planner,
-            planner_period_s=sc.planner.period_s,
-            body_radius_m=spec.body_radius_m,
-            sensor_radius_m=spec.sensor_radius_m,
-            safety_margin_m=sc.planner.safety_margin_m,
-            uav_separation_m=sc.planner.uav_separation_m,
-            lookahead_m=sc.control.lookahead_m,
-            consensus_gain_per_s=sc.control.consensus_gain_per_s,
-            correction_max_mps=sc.control.correction_max_mps,
-            kc=kc,
-            loiter_radius_m=sc.control.loiter_radius_m,
-            neighbour_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
-            reference_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
-            station_loi={sid: loi for sid, (loi, _) in self.stations.items()},
-            override_stations=frozenset(sid for sid, (_, ov) in self.stations.items() if ov),
-        )
-        return UavAgent(spec.id, cfg)
+        if spec.id in self.remote:
+            return self.remote[spec.id]
+        return make_agent(self.scenario, spec, self.stations)
 
     @property
     def t_s(self) -> float:

@@ -17,6 +17,8 @@ ReferenceBeacon    #50007 Reference Beacon
 AuthorisationReq.  #1 CUCS Authorisation Request (LOI as the bit map of levels 2…L)
 AuthorisationResp. #21 VSM Authorisation Response
 CommandAck         #17000 Message Acknowledgement
+AgentTick          #4000 (the agent's own vehicle state) + #50010 Agent Tick
+AgentTickDone      #43 Vehicle Steering Command (speed, turn rate) + #3002 (mode) + #50011
 =================  ==========================================================================
 
 Local ENU metres and θ (counter-clockwise from east) become WGS-84 latitude/longitude and
@@ -36,6 +38,8 @@ from uastb.sim.messages import (
     ENV_ID,
     GCS_ID,
     STATION_BASE,
+    AgentTick,
+    AgentTickDone,
     AuthorisationRequest,
     AuthorisationResponse,
     CommandAck,
@@ -332,6 +336,38 @@ class WireAdapter:
             )
         ]
 
+    def _enc_AgentTick(self, m: AgentTick) -> list[tuple[int, dict]]:
+        own = StateReport(
+            0, m.t_s, m.x_m, m.y_m, m.theta_rad, m.speed_mps, m.turn_rate_rps, FlightMode.IDLE
+        )
+        inertial = self._enc_StateReport(own)[0]
+        tick = {"time_stamp_s": self._ts(m.t_s), "tick": m.tick, "expected_datagrams": m.expected}
+        return [(50010, tick), inertial]
+
+    def _enc_AgentTickDone(self, m: AgentTickDone) -> list[tuple[int, dict]]:
+        ts = self._ts(m.t_s)
+        return [
+            (
+                50011,
+                {
+                    "time_stamp_s": ts,
+                    "tick": m.tick,
+                    "datagrams_sent": m.sent,
+                    "planner_fallbacks": m.fallbacks,
+                },
+            ),
+            (
+                43,
+                {
+                    "time_stamp_s": ts,
+                    "heading_command_type": 5,
+                    "commanded_speed_mps": m.v1_mps,
+                    "commanded_turn_rate_radps": -m.v2_rps,
+                },
+            ),
+            (3002, {"time_stamp_s": ts, "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode)}),
+        ]
+
     def _enc_CommandAck(self, m: CommandAck) -> list[tuple[int, dict]]:
         return [
             (
@@ -397,6 +433,31 @@ class WireAdapter:
             return TourComplete(v["uav_id"], self._t(v["time_stamp_s"]))
         if kind == 50007:
             return ReferenceBeacon(self._t(v["time_stamp_s"]))
+        if kind == 50010:
+            v4 = next(e.values for e in envs if e.number == 4000)
+            x, y = self._xy(v4["latitude_rad"], v4["longitude_rad"])
+            return AgentTick(
+                self._t(v["time_stamp_s"]),
+                v["tick"],
+                x,
+                y,
+                math.remainder(math.pi / 2 - v4["heading_rad"], 2 * math.pi),
+                math.hypot(v4["u_speed_mps"], v4["v_speed_mps"]),
+                -v4["turn_rate_radps"],
+                v["expected_datagrams"],
+            )
+        if kind == 50011:
+            steer = next(e.values for e in envs if e.number == 43)
+            op = next(e.values for e in envs if e.number == 3002)
+            return AgentTickDone(
+                self._t(v["time_stamp_s"]),
+                v["tick"],
+                steer["commanded_speed_mps"],
+                -steer["commanded_turn_rate_radps"],
+                _MODES[op["av_state"] - AV_STATE_MODE_BASE],
+                v["datagrams_sent"],
+                v["planner_fallbacks"],
+            )
         if kind == 1:
             return AuthorisationRequest(
                 self._t(v["time_stamp_s"]),
