@@ -80,6 +80,7 @@ def test_prosody_killed_and_restarted_mid_mission():
 
     async def fault(sim, info):
         server = info["prosody"]
+        loop = asyncio.get_running_loop()
         if not state["killed"] and sim.t_s >= 40.0:
             state["killed"] = True
             await server.kill()
@@ -87,10 +88,15 @@ def test_prosody_killed_and_restarted_mid_mission():
         elif state["killed"] and state["restarted_at"] is None and sim.t_s >= 45.0:
             await server.start()  # 5 s of mission time flew without a server
             state["restarted_at"] = sim.t_s
-            await asyncio.sleep(2.0)  # every agent reconnects within 2 s of the server's return
+            back = loop.time()
+            transports = sim.links.transports.values()
+            while not all(t.online for t in transports) and loop.time() - back < 5.0:
+                await asyncio.sleep(0.02)
+            state["reconnect_s"] = loop.time() - back
 
     sim, m, _ = _run(CROSSING, transport="xmpp", until_s=120.0, tick_hook=fault)
     assert state["killed"] and sim.t_s == pytest.approx(120.0)
+    assert state["reconnect_s"] <= 2.0  # every entity back within 2 s of the server's return
     assert m["reconnects"] >= len(CROSSING.uavs) + 2  # every UAV, the GCS and the environment
     assert m["datagrams_lost"] > 0  # what was in flight during the outage counts as lost
     # after the restart the data link works again: fresh states keep arriving at the GCS

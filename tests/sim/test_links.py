@@ -40,7 +40,7 @@ def test_latency_holds_messages_back_until_due():
 def test_loss_and_cut_links_drop_messages():
     links = LinkModel((1, 2), None, np.random.default_rng(3), loss=0.5)
     for k in range(1000):
-        links.send(float(k), 1, 2, _report(1, float(k)))
+        links.send(float(k), 1, 2, _report(1, float(k)), lossy=True)
     n = len(links.due(1e9))
     assert 400 < n < 600 and links.dropped == 1000 - n
     cut = LinkModel((1, 2), None, np.random.default_rng(0), cut_links={(2, 1)})
@@ -53,3 +53,27 @@ def test_range_limit():
     links = LinkModel((1, 2), None, np.random.default_rng(0), range_m=500.0)
     links.broadcast_state(0.0, _report(1, 0.0), {1: (0.0, 0.0), 2: (600.0, 0.0)})
     assert [d for d, _ in links.due(0.0)] == [GCS_ID]
+
+
+def test_commands_are_not_lost_and_sensing_has_no_latency():
+    links = LinkModel((1, 2), None, np.random.default_rng(3), loss=0.9, latency_s=0.5)
+    for k in range(100):
+        links.send(0.0, 0, 1, _report(2, 0.0))  # a command-like message: reliable
+    links.send(0.0, 0xFFFF, 1, _report(2, 0.0))  # environment sensing: immediate
+    assert len(links.due(0.0)) == 1 and len(links.due(0.5)) == 100
+
+
+def test_scenario_link_settings_reach_the_mission():
+    from pathlib import Path
+
+    from uastb.scenario.loader import load_scenario
+    from uastb.scenario.schema import LinkSpec
+    from uastb.sim.simulation import Simulation
+
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "crossing.xml")
+    lossy = sc.model_copy(update={"links": LinkSpec(latency_s=0.25, loss=0.3, range_m=2500.0)})
+    sim = Simulation(lossy)
+    assert (sim.links.latency_s, sim.links.loss, sim.links.range_m) == (0.25, 0.3, 2500.0)
+    m = sim.run(until_s=200.0).metrics
+    assert m["messages_dropped"] > 100
+    assert m["min_uav_separation_m"] >= 100.0 and m["min_obstacle_clearance_m"] >= 0.0

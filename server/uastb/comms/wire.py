@@ -133,7 +133,10 @@ class WireLinks(LinkModel):
                 self._count_arrival()
             if delivered.destination == entity:
                 self.enqueue(
-                    self.now_s + self.latency_s, delivered.source, entity, delivered.message
+                    self.now_s + (0.0 if delivered.source == ENV_ID else self.latency_s),
+                    delivered.source,
+                    entity,
+                    delivered.message,
                 )
             self._wake()
 

@@ -209,6 +209,9 @@ class _Converter:
     def _control(self, el):
         return self._simple("control", el)
 
+    def _links(self, el):
+        return self._simple("links", el)
+
     def _origin(self, el):
         self._mark(("origin",), el)
         return "origin", _point(el)
@@ -337,6 +340,7 @@ def scenario_to_xml(scenario: Scenario) -> bytes:
         E.el(mission, "phase", **p.model_dump(exclude_unset=True, exclude_none=True))
     E.el(root, "planner", **scenario.planner.model_dump())
     E.el(root, "control", **scenario.control.model_dump())
+    E.el(root, "links", **scenario.links.model_dump(exclude_none=True))
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
 

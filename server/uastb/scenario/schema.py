@@ -282,6 +282,15 @@ class ControlSpec(BaseModel):
     loiter_radius_m: float = Field(default=450.0, gt=0.0)
 
 
+class LinkSpec(BaseModel):
+    """The inter-UAV data link beyond S(t): delay, random loss, range (None = unlimited)."""
+
+    model_config = _CONFIG
+    latency_s: float = Field(0.0, ge=0.0, le=10.0)
+    loss: float = Field(0.0, ge=0.0, lt=1.0)
+    range_m: float | None = Field(None, gt=0.0)
+
+
 class SimSpec(BaseModel):
     """Simulation clock, duration, random seed and state-publication rate."""
 
@@ -316,6 +325,7 @@ class Scenario(BaseModel):
     phases: tuple[PhaseSpec, ...] = ()
     planner: PlannerSpec = PlannerSpec()
     control: ControlSpec = ControlSpec()
+    links: LinkSpec = LinkSpec()
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:

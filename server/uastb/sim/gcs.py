@@ -139,6 +139,8 @@ class MissionController:
                 self.outbox.append((uid, AuthorisationRequest(t_s, uid, 0, 4, 1)))
         if self.done:
             return
+        if self.current < 0 and len(self.states) < len(self.uav_ids):
+            return  # plan nothing before every UAV's position has arrived
         ph = self.phase
         if ph is None or ph.state is PhaseState.DONE:
             self._start_next(t_s)

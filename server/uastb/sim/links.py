@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uastb.sim.messages import GCS_ID, Message, StateReport
+from uastb.sim.messages import ENV_ID, GCS_ID, Message, StateReport
 
 SensingLookup = Callable[[float], np.ndarray]
 """t_s → the binary n×n matrix S(t) in force (row = receiver, column = source)."""
@@ -40,19 +40,27 @@ class LinkModel:
     def __post_init__(self) -> None:
         self._index = {uid: k for k, uid in enumerate(self.uav_ids)}
 
-    def send(self, t_s: float, source: int, dest: int, msg: Message) -> None:
-        """Queue one message from ``source`` to ``dest`` (ids; GCS is 0)."""
+    def send(
+        self, t_s: float, source: int, dest: int, msg: Message, *, lossy: bool = False
+    ) -> None:
+        """Queue one message from ``source`` to ``dest`` (ids; GCS is 0).
+
+        Random ``loss`` applies to ``lossy`` traffic (periodic state reports); commands and their
+        answers are taken as delivered reliably (acknowledged and repeated by the link layer).
+        Latency applies to everything but the environment's sensing (not a radio link).
+        """
         if (dest, source) in self.cut_links:
             self.dropped += 1
             return
-        if self.loss > 0.0 and self.rng.random() < self.loss:
+        if lossy and self.loss > 0.0 and self.rng.random() < self.loss:
             self.dropped += 1
             return
         self.carry(t_s, source, dest, msg)
 
     def carry(self, t_s: float, source: int, dest: int, msg: Message) -> None:
         """Move an admitted message to its addressee (in process: straight into the queue)."""
-        self.enqueue(t_s + self.latency_s, source, dest, msg)
+        delay = 0.0 if source == ENV_ID else self.latency_s
+        self.enqueue(t_s + delay, source, dest, msg)
 
     def enqueue(self, deliver_s: float, source: int, dest: int, msg: Message) -> None:
         heapq.heappush(self._queue, (deliver_s, next(self._seq), dest, source, msg))
@@ -62,7 +70,7 @@ class LinkModel:
     ) -> None:
         """Send one UAV's state to every UAV that S(t) says hears it, and to the GCS."""
         src = report.uav_id
-        self.send(t_s, src, GCS_ID, report)
+        self.send(t_s, src, GCS_ID, report, lossy=True)
         s_mat = self.sensing(t_s) if self.sensing is not None else None
         j = self._index[src]
         for dest in self.uav_ids:
@@ -75,7 +83,7 @@ class LinkModel:
                 qx, qy = positions[dest]
                 if (px - qx) ** 2 + (py - qy) ** 2 > self.range_m**2:
                     continue
-            self.send(t_s, src, dest, report)
+            self.send(t_s, src, dest, report, lossy=True)
 
     def due(self, t_s: float) -> list[tuple[int, Message]]:
         """Pop every message whose delivery time has come, in send order: (dest, message)."""

@@ -117,6 +117,9 @@ class Simulation:
             self.uav_ids,
             self.schedule.matrix_at if self.schedule is not None else None,
             np.random.default_rng(self.rng.integers(2**32)),
+            latency_s=scenario.links.latency_s,
+            loss=scenario.links.loss,
+            range_m=scenario.links.range_m,
         )
         self.environment = Environment(self.world, scenario.planner.sensing_range_m)
         self.stations = {GCS_ID: (5, True), **(stations or {})}
