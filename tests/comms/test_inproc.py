@@ -70,7 +70,9 @@ async def test_latency_delays_delivery_and_keeps_order():
         a.send("b", bytes([i]))
     await asyncio.sleep(0.02)
     assert arrivals == []
-    await asyncio.sleep(0.08)
+    deadline = time.monotonic() + 2.0  # a loaded machine may run the timer late
+    while len(arrivals) < 50 and time.monotonic() < deadline:
+        await asyncio.sleep(0.01)
     assert [i for i, _ in arrivals] == list(range(50))
     assert min(t for _, t in arrivals) - t0 >= 0.05
 

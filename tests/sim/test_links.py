@@ -57,7 +57,7 @@ def test_range_limit():
 
 def test_commands_are_not_lost_and_sensing_has_no_latency():
     links = LinkModel((1, 2), None, np.random.default_rng(3), loss=0.9, latency_s=0.5)
-    for k in range(100):
+    for _ in range(100):
         links.send(0.0, 0, 1, _report(2, 0.0))  # a command-like message: reliable
     links.send(0.0, 0xFFFF, 1, _report(2, 0.0))  # environment sensing: immediate
     assert len(links.due(0.0)) == 1 and len(links.due(0.5)) == 100
