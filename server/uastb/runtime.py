@@ -46,21 +46,117 @@ def entities(scenario: Scenario) -> list[int]:
     return [u.id for u in scenario.uavs] + [GCS_ID, ENV_ID]
 
 
+class WireMission:
+    """A mission whose entities talk over a real data link; set up, ticked and torn down.
+
+    ``async with WireMission(scenario, ...) as m:`` starts the transports (and a managed
+    Prosody for "xmpp" unless ``external``) and builds the simulation; ``await m.tick()``
+    advances one lockstep tick; leaving the block stops everything it started.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        transport: str = "inproc",
+        seed: int | None = None,
+        capture: Path | None = None,
+        run_dir: Path | None = None,
+        external: ExternalXmpp | None = None,
+        stations: dict[int, tuple[int, bool]] | None = None,
+        remote_agents: set[int] | frozenset[int] = frozenset(),
+    ) -> None:
+        if remote_agents and transport != "xmpp":
+            raise ValueError("agents in their own processes need --transport xmpp")
+        if transport not in ("inproc", "xmpp"):
+            raise ValueError(f"unknown transport {transport!r}")
+        self.scenario, self.transport, self.seed = scenario, transport, seed
+        self.capture, self.run_dir, self.external = capture, run_dir, external
+        self.stations, self.remote_agents = stations, remote_agents
+        self.info: dict = {"transport": transport}
+        self.sim: Simulation | None = None
+        self.transports: dict = {}
+        self._stack = contextlib.AsyncExitStack()
+
+    async def __aenter__(self) -> WireMission:
+        stack = self._stack
+        await stack.__aenter__()
+        try:
+            await self._build(stack)
+        except BaseException:
+            await stack.aclose()
+            raise
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        if self.sim is not None:
+            self.links.stop_remote()
+        await self._stack.aclose()
+
+    async def _build(self, stack: contextlib.AsyncExitStack) -> None:
+        scenario, remote = self.scenario, self.remote_agents
+        ids = [e for e in entities(scenario) if e not in remote] + sorted(self.stations or {})
+        if self.transport == "xmpp":
+            settings = await _xmpp_settings(stack, ids, self.run_dir, self.external, self.info)
+            transports = {e: XmppTransport(entity_name(e), settings) for e in ids}
+        else:
+            bus = InProcessBus()
+            transports = {e: bus.endpoint(entity_name(e)) for e in ids}
+        await asyncio.gather(*(t.start() for t in transports.values()))
+        for t in transports.values():
+            stack.push_async_callback(t.stop)
+        self.transports = transports
+        writer = None
+        if self.capture is not None:
+            writer = PcapWriter(stack.enter_context(Path(self.capture).open("wb")))
+        alt = {u.id: u.alt_m for u in scenario.uavs}
+        stand_ins = {uid: RemoteAgent(uid) for uid in remote}
+        factory = WireLinks.factory(
+            adapter=WireAdapter(scenario.frame(), alt),
+            transports=transports,
+            capture=writer,
+            remote=stand_ins,
+        )
+        self.sim = Simulation(
+            scenario, seed=self.seed, link_factory=factory, stations=self.stations,
+            remote_agents=stand_ins,
+        )
+        await self.links.flush(self.sim.t_s)  # the initial state reports
+
+    @property
+    def links(self) -> WireLinks:
+        return self.sim.links  # type: ignore[return-value]
+
+    async def tick(self) -> None:
+        """One lockstep tick: sense, deliver, tick agent processes, act, deliver what was sent."""
+        sim, links = self.sim, self.links
+        sim.sense()
+        await links.flush(sim.t_s)
+        sim.deliver()
+        await links.exchange(sim)
+        sim.act()
+        await links.flush(sim.t_s)
+
+    def wire_metrics(self) -> dict:
+        links = self.links
+        return {
+            "transport": self.transport,
+            "datagrams_sent": links.sent_datagrams,
+            "datagrams_lost": links.lost,
+            "datagrams_malformed": links.malformed,
+            "reconnects": sum(t.stats.reconnects for t in self.transports.values()),
+        }
+
+
 async def run_mission(
     scenario: Scenario,
     *,
-    transport: str = "inproc",
-    seed: int | None = None,
     until_s: float | None = None,
-    capture: Path | None = None,
-    run_dir: Path | None = None,
-    external: ExternalXmpp | None = None,
     progress: Callable[[float, float, Simulation], None] | None = None,
     tick_hook: Callable[[Simulation, dict], Awaitable[None]] | None = None,
-    stations: dict[int, tuple[int, bool]] | None = None,
-    remote_agents: set[int] | frozenset[int] = frozenset(),
+    **mission_kw,
 ) -> tuple[Simulation, RunSummary, dict]:
-    """Fly ``scenario`` with STANAG datagrams over ``transport`` ("inproc" or "xmpp").
+    """Fly ``scenario`` headless over a data link as fast as the wire allows (WireMission).
 
     ``tick_hook(sim, link_info)`` is awaited after every tick (tests use it to inject faults;
     ``link_info["prosody"]`` is the ManagedProsody when one was started). ``stations`` adds
@@ -68,71 +164,23 @@ async def run_mission(
     ``remote_agents``: UAVs whose agents run in their own processes (``uastb agent``) on the same
     XMPP server; the simulator then holds no endpoint for them and ticks them in lockstep.
     """
-    async with contextlib.AsyncExitStack() as stack:
-        if remote_agents and transport != "xmpp":
-            raise ValueError("agents in their own processes need --transport xmpp")
-        ids = [e for e in entities(scenario) if e not in remote_agents] + sorted(stations or {})
-        link_info: dict = {"transport": transport}
-        if transport == "xmpp":
-            settings = await _xmpp_settings(stack, ids, run_dir, external, link_info)
-            transports = {e: XmppTransport(entity_name(e), settings) for e in ids}
-        elif transport == "inproc":
-            bus = InProcessBus()
-            transports = {e: bus.endpoint(entity_name(e)) for e in ids}
-        else:
-            raise ValueError(f"unknown transport {transport!r}")
-        await asyncio.gather(*(t.start() for t in transports.values()))
-        for t in transports.values():
-            stack.push_async_callback(t.stop)
-        writer = None
-        if capture is not None:
-            fh = stack.enter_context(Path(capture).open("wb"))
-            writer = PcapWriter(fh)
-        alt = {u.id: u.alt_m for u in scenario.uavs}
-        stand_ins = {uid: RemoteAgent(uid) for uid in remote_agents}
-        factory = WireLinks.factory(
-            adapter=WireAdapter(scenario.frame(), alt),
-            transports=transports,
-            capture=writer,
-            remote=stand_ins,
-        )
-        sim = Simulation(
-            scenario, seed=seed, link_factory=factory, stations=stations, remote_agents=stand_ins
-        )
-        summary = await _lockstep(sim, until_s, progress, tick_hook, link_info)
-        links: WireLinks = sim.links  # type: ignore[assignment]
-        summary.metrics.update(
-            transport=transport,
-            datagrams_sent=links.sent_datagrams,
-            datagrams_lost=links.lost,
-            datagrams_malformed=links.malformed,
-            reconnects=sum(t.stats.reconnects for t in transports.values()),
-        )
-        return sim, summary, link_info
-
-
-async def _lockstep(sim: Simulation, until_s, progress, tick_hook=None, info=None) -> RunSummary:
     import time
 
-    links: WireLinks = sim.links  # type: ignore[assignment]
-    limit = sim.scenario.sim.duration_s if until_s is None else until_s
-    wall0 = time.perf_counter()
-    await links.flush(sim.t_s)  # the initial state reports
-    last = 0.0
-    while sim.t_s < limit - 1e-9 and not sim.gcs.done:
-        sim.sense()
-        await links.flush(sim.t_s)
-        sim.deliver()
-        await links.exchange(sim)
-        sim.act()
-        await links.flush(sim.t_s)
-        if tick_hook is not None:
-            await tick_hook(sim, info)
-        if progress is not None and sim.t_s - last >= 10.0:
-            progress(sim.t_s, limit, sim)
-            last = sim.t_s
-    links.stop_remote()
-    return sim.summary(time.perf_counter() - wall0)
+    async with WireMission(scenario, **mission_kw) as mission:
+        sim = mission.sim
+        limit = sim.scenario.sim.duration_s if until_s is None else until_s
+        wall0 = time.perf_counter()
+        last = 0.0
+        while sim.t_s < limit - 1e-9 and not sim.gcs.done:
+            await mission.tick()
+            if tick_hook is not None:
+                await tick_hook(sim, mission.info)
+            if progress is not None and sim.t_s - last >= 10.0:
+                progress(sim.t_s, limit, sim)
+                last = sim.t_s
+        summary = sim.summary(time.perf_counter() - wall0)
+        summary.metrics.update(mission.wire_metrics())
+        return sim, summary, mission.info
 
 
 async def _xmpp_settings(stack, ids, run_dir, external, info) -> XmppSettings:

@@ -1,0 +1,1 @@
+"""Training portal (FastAPI): accounts, authentication, roles, sessions and their routers."""

@@ -1,0 +1,210 @@
+"""Training-session routes: list, create, start/pause/resume/stop, time scale, join, live picture.
+
+The permission each route needs is in its signature; a refused action is a 403 with a reason
+and changes nothing. The websocket streams the GCS picture tailored to the caller's role at a
+configurable rate; a late joiner gets the full current picture first.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+
+from fastapi import (
+    APIRouter,
+    Depends,
+    HTTPException,
+    Query,
+    Request,
+    WebSocket,
+    WebSocketDisconnect,
+)
+from pydantic import BaseModel, Field
+
+from uastb.portal.deps import current_user, require, user_from_websocket
+from uastb.portal.roles import Perm, Role, has_perm
+from uastb.portal.sessions import SessionError, SessionManager, SessionParams, TrainingSession
+
+router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+
+
+class CreateSession(BaseModel):
+    scenario: str = "kabul"
+    name: str = Field("", max_length=80)
+    n_uavs: int | None = Field(None, ge=1, le=64)
+    cruise_mps: float | None = Field(None, gt=5, lt=100)
+    sensor_radius_m: float | None = Field(None, gt=10, lt=20000)
+    time_scale: float = Field(1.0, ge=0.1, le=1000)
+    transport: str = Field("inproc", pattern="^(inproc|xmpp)$")
+    practice: bool = False
+
+
+class TimeScale(BaseModel):
+    time_scale: float = Field(..., ge=0.1, le=1000)
+
+
+class Join(BaseModel):
+    position: str
+    uav_id: int | None = None
+
+
+def manager_of(ws_or_request) -> SessionManager:
+    return ws_or_request.app.state.sessions
+
+
+def _session(request, session_id: int) -> TrainingSession:
+    try:
+        return manager_of(request).get(session_id)
+    except SessionError as exc:
+        raise HTTPException(404, detail={"error": "not_found", "reason": str(exc)}) from None
+
+
+def _refuse(exc: Exception, status: int = 409):
+    raise HTTPException(status, detail={"error": "refused", "reason": str(exc)}) from None
+
+
+def _may_control(user, sess: TrainingSession) -> None:
+    """Instructors control any session; a trainee only the practice session they created."""
+    if has_perm(Role(user.role), Perm.CONTROL_SESSION):
+        return
+    if sess.params.practice and sess.owner == user.name:
+        return
+    raise HTTPException(403, detail={
+        "error": "forbidden",
+        "reason": f"a {user.role} may control only practice sessions of their own",
+    })
+
+
+@router.get("")
+async def list_sessions(request: Request, user=Depends(require(Perm.VIEW_MAP))):
+    return [s.summary() for s in manager_of(request).sessions.values()]
+
+
+@router.get("/scenarios")
+async def list_scenarios(request: Request, user=Depends(require(Perm.VIEW_MAP))):
+    return manager_of(request).scenario_names()
+
+
+@router.post("", status_code=201)
+async def create_session(body: CreateSession, request: Request,
+                         user=Depends(require(Perm.CREATE_SESSION))):
+    role = Role(user.role)
+    if not body.practice and not has_perm(role, Perm.CONTROL_SESSION):
+        raise HTTPException(403, detail={
+            "error": "forbidden",
+            "reason": f"a {role} may create practice sessions only (practice: true)",
+        })
+    try:
+        sess = manager_of(request).create(user.name, SessionParams(**body.model_dump()))
+    except SessionError as exc:
+        _refuse(exc, 422)
+    return sess.summary()
+
+
+@router.get("/{session_id}")
+async def get_session(session_id: int, request: Request, user=Depends(require(Perm.VIEW_MAP))):
+    return _session(request, session_id).summary()
+
+
+@router.post("/{session_id}/start")
+async def start_session(session_id: int, request: Request, user=Depends(current_user)):
+    sess = _session(request, session_id)
+    _may_control(user, sess)
+    try:
+        await sess.start()
+    except SessionError as exc:
+        _refuse(exc)
+    return sess.summary()
+
+
+@router.post("/{session_id}/pause")
+async def pause_session(session_id: int, request: Request, user=Depends(current_user)):
+    sess = _session(request, session_id)
+    _may_control(user, sess)
+    try:
+        sess.pause()
+    except SessionError as exc:
+        _refuse(exc)
+    return sess.summary()
+
+
+@router.post("/{session_id}/resume")
+async def resume_session(session_id: int, request: Request, user=Depends(current_user)):
+    sess = _session(request, session_id)
+    _may_control(user, sess)
+    try:
+        sess.resume()
+    except SessionError as exc:
+        _refuse(exc)
+    return sess.summary()
+
+
+@router.post("/{session_id}/stop")
+async def stop_session(session_id: int, request: Request, user=Depends(current_user)):
+    sess = _session(request, session_id)
+    _may_control(user, sess)
+    try:
+        await sess.stop()
+    except SessionError as exc:
+        _refuse(exc)
+    return sess.summary()
+
+
+@router.put("/{session_id}/time_scale")
+async def set_time_scale(session_id: int, body: TimeScale, request: Request,
+                         user=Depends(current_user)):
+    sess = _session(request, session_id)
+    _may_control(user, sess)
+    try:
+        sess.set_time_scale(body.time_scale)
+    except SessionError as exc:
+        _refuse(exc)
+    return sess.summary()
+
+
+@router.post("/{session_id}/join")
+async def join_session(session_id: int, body: Join, request: Request, user=Depends(current_user)):
+    sess = _session(request, session_id)
+    try:
+        key = sess.join(user.name, Role(user.role), body.position, body.uav_id)
+    except PermissionError as exc:
+        raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
+    except SessionError as exc:
+        _refuse(exc)
+    return {"position": key, "session": sess.summary()}
+
+
+@router.post("/{session_id}/leave")
+async def leave_session(session_id: int, request: Request, user=Depends(current_user)):
+    sess = _session(request, session_id)
+    sess.leave(user.name)
+    return sess.summary()
+
+
+@router.websocket("/{session_id}/live")
+async def live(websocket: WebSocket, session_id: int,
+               rate_hz: float = Query(2.0, ge=0.2, le=20.0)):
+    """Stream the session's picture for the caller's role (cookie or ?token= bearer)."""
+    user = await user_from_websocket(websocket)
+    if user is None:
+        await websocket.close(code=4401, reason="not authenticated")
+        return
+    role = Role(user.role)
+    if not has_perm(role, Perm.VIEW_MAP):
+        await websocket.close(code=4403, reason=f"a {role} may not view the map")
+        return
+    try:
+        sess = manager_of(websocket).get(session_id)
+    except SessionError as exc:
+        await websocket.close(code=4404, reason=str(exc))
+        return
+    await websocket.accept()
+    try:
+        while True:
+            await websocket.send_json(sess.picture(role))  # first message: the full picture
+            await asyncio.sleep(1.0 / rate_hz)
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        with contextlib.suppress(Exception):
+            await websocket.close()

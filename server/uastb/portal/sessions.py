@@ -1,0 +1,334 @@
+"""Training sessions: a mission flown in (scaled) real time, its life cycle, positions and picture.
+
+A session owns one WireMission (its own world, its own data link: in-process bus or its own
+managed Prosody, so sessions are isolated) and a task that paces the lockstep ticks against the
+wall clock × ``time_scale``. Its state follows an explicit transition table; an illegal change
+raises SessionError. Trainees take positions (vehicle or sensor operator of one UAV, observer,
+planner) as their role permits. ``picture()`` is the GCS's picture — what the data link
+delivered — tailored by role; instructors may add ground truth.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import enum
+import itertools
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from uastb.geo import theta_rad_to_bearing_deg
+from uastb.portal.roles import Perm, Role, can_take, has_perm
+from uastb.runtime import WireMission
+from uastb.scenario.schema import Scenario
+
+log = logging.getLogger(__name__)
+
+
+class SessionState(enum.StrEnum):
+    CREATED = "created"
+    RUNNING = "running"
+    PAUSED = "paused"
+    STOPPED = "stopped"
+    FINISHED = "finished"
+
+
+TRANSITIONS: dict[SessionState, frozenset[SessionState]] = {
+    SessionState.CREATED: frozenset({SessionState.RUNNING, SessionState.STOPPED}),
+    SessionState.RUNNING: frozenset(
+        {SessionState.PAUSED, SessionState.STOPPED, SessionState.FINISHED}
+    ),
+    SessionState.PAUSED: frozenset({SessionState.RUNNING, SessionState.STOPPED}),
+    SessionState.STOPPED: frozenset(),
+    SessionState.FINISHED: frozenset(),
+}
+
+
+class SessionError(ValueError):
+    """An illegal session operation (wrong state, unknown position, position taken …)."""
+
+
+class Position(enum.StrEnum):
+    VEHICLE_OPERATOR = "vehicle_operator"
+    SENSOR_OPERATOR = "sensor_operator"
+    OBSERVER = "observer"
+    PLANNER = "planner"
+
+
+PER_UAV = {Position.VEHICLE_OPERATOR, Position.SENSOR_OPERATOR}
+
+
+@dataclass(frozen=True)
+class SessionParams:
+    """What an instructor (or a trainee, for a practice session) sets before launching."""
+
+    scenario: str = "kabul"
+    name: str = ""
+    n_uavs: int | None = None
+    cruise_mps: float | None = None
+    sensor_radius_m: float | None = None
+    time_scale: float = 1.0
+    transport: str = "inproc"
+    practice: bool = False
+
+
+def customise(scenario: Scenario, params: SessionParams) -> Scenario:
+    """The scenario with the session's initial parameters applied (first n UAVs, speeds …)."""
+    uavs = list(scenario.uavs)
+    update: dict = {}
+    if params.n_uavs is not None:
+        if not 1 <= params.n_uavs <= len(uavs):
+            raise SessionError(f"n_uavs must be 1…{len(uavs)} for scenario {scenario.name}")
+        uavs = uavs[: params.n_uavs]
+        keep = {u.id for u in uavs}
+        n = len(uavs)
+        if scenario.sensing is not None:
+            sens = scenario.sensing
+            update["sensing"] = sens.model_copy(update={
+                "matrices": tuple(tuple(row[:n] for row in m[:n]) for m in sens.matrices),
+                "leader_access": tuple(b[:n] for b in sens.leader_access),
+            })
+        update["formations"] = tuple(
+            f.model_copy(update={"slots": tuple(s for s in f.slots if s.uav_id in keep)})
+            for f in scenario.formations
+        )
+    if params.cruise_mps is not None or params.sensor_radius_m is not None:
+        new = []
+        for u in uavs:
+            changes: dict = {}
+            if params.cruise_mps is not None:
+                lim = u.limits.model_copy(update={"cruise_mps": params.cruise_mps})
+                changes.update(limits=lim, speed_mps=params.cruise_mps)
+            if params.sensor_radius_m is not None:
+                changes["sensor_radius_m"] = params.sensor_radius_m
+            new.append(u.model_copy(update=changes))
+        uavs = new
+    update["uavs"] = tuple(uavs)
+    data = scenario.model_dump() | {k: v for k, v in update.items()}
+    try:
+        return Scenario.model_validate(
+            {k: (v.model_dump() if hasattr(v, "model_dump") else v) for k, v in data.items()}
+        )
+    except ValueError as exc:
+        raise SessionError(f"parameters do not make a valid scenario: {exc}") from exc
+
+
+@dataclass
+class TrainingSession:
+    """One training session: a paced mission plus who sits where."""
+
+    id: int
+    owner: str
+    params: SessionParams
+    scenario: Scenario
+    state: SessionState = SessionState.CREATED
+    time_scale: float = 1.0
+    created_at: float = field(default_factory=time.time)
+    positions: dict[str, str] = field(default_factory=dict)  # "vehicle_operator:3" → user
+    mission: WireMission | None = None
+    error: str | None = None
+    _task: asyncio.Task | None = None
+    _running: asyncio.Event = field(default_factory=asyncio.Event)
+
+    # -- life cycle ------------------------------------------------------------------------------
+    def _move(self, new: SessionState) -> None:
+        if new not in TRANSITIONS[self.state]:
+            raise SessionError(f"session {self.id} is {self.state}; cannot become {new}")
+        self.state = new
+
+    async def start(self) -> None:
+        self._move(SessionState.RUNNING)
+        self.mission = WireMission(self.scenario, transport=self.params.transport)
+        try:
+            await self.mission.__aenter__()
+        except Exception as exc:
+            self.state, self.error = SessionState.STOPPED, f"could not start: {exc}"
+            raise SessionError(self.error) from exc
+        self._running.set()
+        self._task = asyncio.create_task(self._run(), name=f"session-{self.id}")
+
+    def pause(self) -> None:
+        self._move(SessionState.PAUSED)
+        self._running.clear()
+
+    def resume(self) -> None:
+        self._move(SessionState.RUNNING)
+        self._running.set()
+
+    def set_time_scale(self, scale: float) -> None:
+        if not 0.1 <= scale <= 1000.0 or not math.isfinite(scale):
+            raise SessionError("time scale must be within 0.1…1000")
+        if self.state in (SessionState.STOPPED, SessionState.FINISHED):
+            raise SessionError(f"session {self.id} is {self.state}")
+        self.time_scale = float(scale)
+
+    async def stop(self) -> None:
+        if self.state not in (SessionState.STOPPED, SessionState.FINISHED):
+            self._move(SessionState.STOPPED)
+        self._running.set()  # let a paused loop notice
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._task
+        if self.mission is not None:
+            with contextlib.suppress(Exception):
+                await self.mission.__aexit__(None, None, None)
+
+    async def _run(self) -> None:
+        """Pace lockstep ticks: sim time advances at wall time × time_scale."""
+        mission = self.mission
+        sim = mission.sim
+        try:
+            anchor_wall, anchor_sim = time.monotonic(), sim.t_s
+            scale = self.time_scale
+            while not sim.gcs.done and sim.t_s < self.scenario.sim.duration_s:
+                if not self._running.is_set():
+                    await self._running.wait()
+                    anchor_wall, anchor_sim = time.monotonic(), sim.t_s
+                if self.state is SessionState.STOPPED:
+                    return
+                if scale != self.time_scale:
+                    scale = self.time_scale
+                    anchor_wall, anchor_sim = time.monotonic(), sim.t_s
+                await mission.tick()
+                ahead = (sim.t_s - anchor_sim) / scale - (time.monotonic() - anchor_wall)
+                if ahead > 0:
+                    await asyncio.sleep(ahead)
+                else:
+                    await asyncio.sleep(0)
+            self._move(SessionState.FINISHED)
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # a crashed world must not take the server down
+            log.exception("session %s failed", self.id)
+            self.error = f"{type(exc).__name__}: {exc}"
+            self.state = SessionState.STOPPED
+
+    # -- positions ------------------------------------------------------------------------------
+    def join(self, user: str, role: Role, position: str, uav_id: int | None = None) -> str:
+        try:
+            pos = Position(position)
+        except ValueError:
+            raise SessionError(f"unknown position {position!r}") from None
+        if not can_take(role, pos.value):
+            raise PermissionError(f"a {role} may not take the {pos} position")
+        if pos in PER_UAV:
+            ids = {u.id for u in self.scenario.uavs}
+            if uav_id not in ids:
+                raise SessionError(f"{pos} needs a UAV of this session: one of {sorted(ids)}")
+            key = f"{pos}:{uav_id}"
+            holder = self.positions.get(key)
+            if holder not in (None, user):
+                raise SessionError(f"{key} is taken by {holder}")
+        else:
+            key = f"{pos}:{user}"
+        for k in [k for k, v in self.positions.items() if v == user]:
+            del self.positions[k]  # one position per trainee
+        self.positions[key] = user
+        return key
+
+    def leave(self, user: str) -> None:
+        for k in [k for k, v in self.positions.items() if v == user]:
+            del self.positions[k]
+
+    def holds(self, user: str, position: Position, uav_id: int) -> bool:
+        return self.positions.get(f"{position}:{uav_id}") == user
+
+    # -- the picture ------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        sim = self.mission.sim if self.mission else None
+        return {
+            "id": self.id,
+            "name": self.params.name or f"{self.scenario.name} #{self.id}",
+            "scenario": self.scenario.name,
+            "owner": self.owner,
+            "state": self.state.value,
+            "practice": self.params.practice,
+            "time_scale": self.time_scale,
+            "transport": self.params.transport,
+            "sim_time_s": round(sim.t_s, 2) if sim else 0.0,
+            "uavs": [u.id for u in self.scenario.uavs],
+            "positions": dict(self.positions),
+            "error": self.error,
+        }
+
+    def picture(self, role: Role) -> dict:
+        """The GCS picture (what arrived over the data link), tailored to the role."""
+        out = {"type": "picture", "session": self.summary()}
+        if self.mission is None or not has_perm(role, Perm.VIEW_MAP):
+            return out
+        sim = self.mission.sim
+        frame = sim.frame
+        t = sim.t_s
+        uavs = []
+        for uid in sim.uav_ids:
+            rep = sim.gcs.states.get(uid)
+            if rep is None:
+                continue
+            lon, lat = frame.to_geodetic(rep.x_m, rep.y_m)
+            uavs.append({
+                "id": uid,
+                "lon_deg": round(float(lon), 7),
+                "lat_deg": round(float(lat), 7),
+                "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
+                "speed_mps": round(rep.speed_mps, 2),
+                "mode": rep.mode.value,
+                "link_age_s": round(t - rep.t_s, 2),
+                "controlled_by_gcs": sim.gcs.in_control.get(uid, False),
+            })
+        out["t_s"] = round(t, 2)
+        out["uavs"] = uavs
+        out["obstacles"] = [
+            dict(zip(("lon_deg", "lat_deg"), map(float, frame.to_geodetic(o[0], o[1])),
+                     strict=True)) | {"radius_m": float(o[4])}
+            for o in sim.world.active_obstacles()
+        ]
+        out["targets_found"] = sorted(sim.gcs.found)
+        phase = sim.gcs.phase
+        out["phase"] = phase.spec.kind if phase is not None else "done"
+        if has_perm(role, Perm.VIEW_TRUTH):
+            out["truth"] = [
+                {"id": uid, "x_m": float(sim.world.uav.x_m[k]), "y_m": float(sim.world.uav.y_m[k])}
+                for k, uid in enumerate(sim.uav_ids)
+            ]
+        return out
+
+
+class SessionManager:
+    """All sessions of one server; each is isolated (own world, own data link)."""
+
+    def __init__(self, scenarios_dir: Path) -> None:
+        self.scenarios_dir = Path(scenarios_dir)
+        self.sessions: dict[int, TrainingSession] = {}
+        self._ids = itertools.count(1)
+
+    def scenario_names(self) -> list[str]:
+        return sorted(p.stem for p in self.scenarios_dir.glob("*.xml"))
+
+    def create(self, owner: str, params: SessionParams) -> TrainingSession:
+        from uastb.scenario.loader import ScenarioError, load_scenario
+
+        if params.scenario not in self.scenario_names():
+            raise SessionError(f"no scenario {params.scenario!r}; have {self.scenario_names()}")
+        if params.transport not in ("inproc", "xmpp"):
+            raise SessionError("transport must be inproc or xmpp")
+        try:
+            base = load_scenario(self.scenarios_dir / f"{params.scenario}.xml")
+        except ScenarioError as exc:
+            raise SessionError(str(exc)) from exc
+        sess = TrainingSession(next(self._ids), owner, params, customise(base, params))
+        sess.set_time_scale(params.time_scale)
+        self.sessions[sess.id] = sess
+        return sess
+
+    def get(self, session_id: int) -> TrainingSession:
+        try:
+            return self.sessions[session_id]
+        except KeyError:
+            raise SessionError(f"no session {session_id}") from None
+
+    async def shutdown(self) -> None:
+        await asyncio.gather(*(s.stop() for s in self.sessions.values()), return_exceptions=True)
