@@ -1,5 +1,5 @@
 # UAS Cooperative Control Test Bed — container image.
-# Build: docker build -t uastb .    Run: docker run --rm -v "$PWD/runs:/app/runs" uastb
+# Build: docker build -t uastb .    Run: docker run --rm -p 8000:8000 -v uastb-data:/app/data uastb
 FROM python:3.11-slim-bookworm
 
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 DEBIAN_FRONTEND=noninteractive
@@ -17,5 +17,8 @@ COPY scenarios ./scenarios
 COPY xml_routes ./xml_routes
 COPY web ./web
 
-# Headless Kabul mission by default; outputs land in /app/runs/kabul.
-CMD ["uastb", "simulate", "scenarios/kabul.xml", "--out", "runs/kabul"]
+# The portal with a Kabul session running over the managed Prosody; accounts in /app/data.
+# Headless instead: docker run … uastb simulate scenarios/kabul.xml --out runs/kabul
+EXPOSE 8000
+VOLUME ["/app/data"]
+CMD ["uastb", "serve", "--host", "0.0.0.0", "--port", "8000", "--data-dir", "data"]

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up the test bed on a fresh Debian/Ubuntu machine and run it.
-#   server/bootstrap.sh run  [uastb simulate options]   set up, then fly the bundled Kabul mission
+#   server/bootstrap.sh run  [uastb serve options]      set up, then serve the portal flying Kabul
 #   server/bootstrap.sh test [pytest options]           set up, then run the whole test suite
 #   server/bootstrap.sh setup                           only set up (.venv with the package and tools)
 # Idempotent: a second call skips what is already there.
@@ -45,7 +45,7 @@ fi
 cmd=${1:-run}; shift || true
 case "$cmd" in
     setup) echo "[bootstrap] ready: $VENV/bin/uastb" ;;
-    run)   exec "$VENV/bin/uastb" simulate scenarios/kabul.xml --out runs/kabul "$@" ;;
+    run)   exec "$VENV/bin/uastb" serve --data-dir data --scenario kabul "$@" ;;
     test)  exec "$VENV/bin/python" -m pytest "$@" ;;
     *)     echo "usage: server/bootstrap.sh {run|test|setup} [args...]" >&2; exit 2 ;;
 esac

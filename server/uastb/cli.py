@@ -149,6 +149,81 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import asyncio
+    import logging
+    import secrets
+
+    import uvicorn
+
+    from uastb.comms.prosody import prosody_available
+    from uastb.portal.app import REPO_ROOT, create_app
+    from uastb.portal.db import DB_FILENAME, Database
+    from uastb.portal.deps import PortalSettings
+    from uastb.portal.sessions import SessionError, SessionManager, SessionParams
+    from uastb.portal.users_cli import bootstrap_instructor
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    data_dir = Path(args.data_dir).resolve()
+    data_dir.mkdir(parents=True, exist_ok=True)
+    key_file = data_dir / "secret.key"
+    if not key_file.exists():
+        key_file.write_text(secrets.token_hex(32))
+        key_file.chmod(0o600)
+    settings = PortalSettings(data_dir=data_dir, secret_key=key_file.read_text().strip())
+    password = bootstrap_instructor(Database(data_dir / DB_FILENAME))
+    transport = args.transport
+    if transport == "xmpp" and not prosody_available():
+        print(
+            "uastb: Prosody is not installed (Debian package 'prosody'); sessions use the "
+            "in-process bus",
+            file=sys.stderr,
+        )
+        transport = "inproc"
+    manager = SessionManager(REPO_ROOT / "scenarios")
+    app = create_app(settings, manager)
+    url = f"http://{args.host}:{args.port}"
+
+    async def main() -> None:
+        config = uvicorn.Config(app, host=args.host, port=args.port, log_level="warning")
+        server = uvicorn.Server(config)
+        if args.scenario:
+            try:
+                sess = manager.create(
+                    "instructor",
+                    SessionParams(
+                        scenario=args.scenario,
+                        name=f"{args.scenario} (started by serve)",
+                        transport=transport,
+                        time_scale=args.time_scale,
+                    ),
+                )
+                await sess.start()
+            except SessionError as exc:
+                print(f"uastb: {exc}", file=sys.stderr)
+                raise SystemExit(2) from None
+            print(
+                f"session {sess.id}: {args.scenario} running over {transport} "
+                f"at {args.time_scale:g}x real time"
+            )
+        if password is not None:
+            print(
+                f"first run: created user 'instructor' with password {password} "
+                "(shown once; change it with `uastb users passwd instructor`)"
+            )
+        print(f"UAS test bed portal at {url}  (API: {url}/docs)", flush=True)
+        await server.serve()
+
+    asyncio.run(main())
+    return 0
+
+
+def _cmd_users(args: argparse.Namespace) -> int:
+    from uastb.portal.users_cli import users_main
+
+    return users_main(["--data-dir", args.data_dir, *args.rest])
+
+
 def _cmd_stanag_decode(args: argparse.Namespace) -> int:
     from uastb.stanag.codec import StanagError
     from uastb.stanag.pcap import read_pcap
@@ -227,6 +302,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="stop when the simulator is silent this long (s)",
     )
     agent.set_defaults(func=_cmd_agent)
+    serve = sub.add_parser("serve", help="run the training portal with its simulation server")
+    serve.add_argument("--data-dir", default="data", help="accounts database and secrets")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument(
+        "--scenario", default="kabul", help="start a session of this bundled scenario ('' for none)"
+    )
+    serve.add_argument("--transport", choices=("inproc", "xmpp"), default="xmpp")
+    serve.add_argument("--time-scale", type=float, default=1.0)
+    serve.set_defaults(func=_cmd_serve)
+    users = sub.add_parser(
+        "users",
+        help="manage portal accounts: add NAME --role ROLE | list | "
+        "passwd NAME (passwords on stdin)",
+    )
+    users.add_argument("--data-dir", default="data")
+    users.add_argument("rest", nargs=argparse.REMAINDER)
+    users.set_defaults(func=_cmd_users)
     stanag = sub.add_parser("stanag", help="STANAG 4586 tools")
     ssub = stanag.add_subparsers(dest="stanag_command", required=True)
     dec = ssub.add_parser("decode", help="print the messages of a pcap capture as JSON lines")

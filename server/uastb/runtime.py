@@ -118,7 +118,10 @@ class WireMission:
             remote=stand_ins,
         )
         self.sim = Simulation(
-            scenario, seed=self.seed, link_factory=factory, stations=self.stations,
+            scenario,
+            seed=self.seed,
+            link_factory=factory,
+            stations=self.stations,
             remote_agents=stand_ins,
         )
         await self.links.flush(self.sim.t_s)  # the initial state reports

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -17,6 +18,7 @@ from sqlalchemy import (
     TypeDecorator,
     create_engine,
     event,
+    func,
     select,
 )
 from sqlalchemy.orm import (
@@ -32,6 +34,8 @@ from uastb.portal.roles import Role
 
 SCHEMA_VERSION = 1
 DB_FILENAME = "portal.sqlite3"
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+"""Account names: 1-64 characters, letters/digits/``_.-``, starting with a letter or digit."""
 
 
 class SchemaMismatch(RuntimeError):
@@ -101,6 +105,27 @@ class Token(Base):
     user: Mapped[User] = relationship(back_populates="tokens")
 
 
+def valid_name(name: str) -> bool:
+    """True when `name` matches NAME_PATTERN."""
+    return re.fullmatch(NAME_PATTERN, name) is not None
+
+
+def find_user(s: Session, name: str) -> User | None:
+    """The user called `name` (exact match), or None."""
+    return s.scalar(select(User).where(User.name == name))
+
+
+def user_count(s: Session) -> int:
+    """How many accounts exist."""
+    return s.scalar(select(func.count()).select_from(User)) or 0
+
+
+def enabled_instructor_count(s: Session) -> int:
+    """How many enabled instructor accounts exist."""
+    q = select(func.count()).select_from(User).where(User.role == Role.INSTRUCTOR, ~User.disabled)
+    return s.scalar(q) or 0
+
+
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
     cur = dbapi_conn.cursor()
     cur.execute("PRAGMA journal_mode=WAL")
@@ -134,7 +159,9 @@ class Database:
             if not found:
                 s.add(SchemaVersion(version=SCHEMA_VERSION))
             elif found != [SCHEMA_VERSION]:
-                raise SchemaMismatch(f"{self.path}: schema {found}, this build uses {SCHEMA_VERSION}")
+                raise SchemaMismatch(
+                    f"{self.path}: schema {found}, this build uses {SCHEMA_VERSION}"
+                )
 
     @contextmanager
     def session(self) -> Iterator[Session]:

@@ -95,7 +95,7 @@ POSITION_ROLES: dict[Position, frozenset[Role]] = {
 carries a permission the role lacks; the instructor's seat is kept for instructors."""
 
 SCOPED_PERMS: frozenset[Perm] = frozenset({Perm.STEER_VEHICLE, Perm.STEER_PAYLOAD})
-"""Permissions that apply to one UAV only (the one the user holds); the session layer scopes them."""
+"""Permissions acting on one UAV only (the one the user holds); the session layer scopes them."""
 
 ROLE_SUMMARY: dict[Role, str] = {
     Role.INSTRUCTOR: "instructors manipulate all areas",
@@ -151,7 +151,4 @@ def explain(role: Role | str, perm: Perm | str) -> str:
     if has_perm(r, p):
         return f"role '{r}' has permission '{p}'"
     holders = ", ".join(roles_with(p))
-    return (
-        f"role '{r}' lacks permission '{p}' ({ROLE_SUMMARY[r]}); "
-        f"roles with '{p}': {holders}"
-    )
+    return f"role '{r}' lacks permission '{p}' ({ROLE_SUMMARY[r]}); roles with '{p}': {holders}"

@@ -87,10 +87,12 @@ def customise(scenario: Scenario, params: SessionParams) -> Scenario:
         n = len(uavs)
         if scenario.sensing is not None:
             sens = scenario.sensing
-            update["sensing"] = sens.model_copy(update={
-                "matrices": tuple(tuple(row[:n] for row in m[:n]) for m in sens.matrices),
-                "leader_access": tuple(b[:n] for b in sens.leader_access),
-            })
+            update["sensing"] = sens.model_copy(
+                update={
+                    "matrices": tuple(tuple(row[:n] for row in m[:n]) for m in sens.matrices),
+                    "leader_access": tuple(b[:n] for b in sens.leader_access),
+                }
+            )
         update["formations"] = tuple(
             f.model_copy(update={"slots": tuple(s for s in f.slots if s.uav_id in keep)})
             for f in scenario.formations
@@ -107,11 +109,14 @@ def customise(scenario: Scenario, params: SessionParams) -> Scenario:
             new.append(u.model_copy(update=changes))
         uavs = new
     update["uavs"] = tuple(uavs)
-    data = scenario.model_dump() | {k: v for k, v in update.items()}
+    data = scenario.model_dump(exclude_unset=True)
+    for key, value in update.items():
+        if isinstance(value, tuple):
+            data[key] = [v.model_dump(exclude_unset=True) for v in value]
+        else:
+            data[key] = value.model_dump(exclude_unset=True)
     try:
-        return Scenario.model_validate(
-            {k: (v.model_dump() if hasattr(v, "model_dump") else v) for k, v in data.items()}
-        )
+        return Scenario.model_validate(data)  # re-checks sizes, references, limits
     except ValueError as exc:
         raise SessionError(f"parameters do not make a valid scenario: {exc}") from exc
 
@@ -269,21 +274,25 @@ class TrainingSession:
             if rep is None:
                 continue
             lon, lat = frame.to_geodetic(rep.x_m, rep.y_m)
-            uavs.append({
-                "id": uid,
-                "lon_deg": round(float(lon), 7),
-                "lat_deg": round(float(lat), 7),
-                "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
-                "speed_mps": round(rep.speed_mps, 2),
-                "mode": rep.mode.value,
-                "link_age_s": round(t - rep.t_s, 2),
-                "controlled_by_gcs": sim.gcs.in_control.get(uid, False),
-            })
+            uavs.append(
+                {
+                    "id": uid,
+                    "lon_deg": round(float(lon), 7),
+                    "lat_deg": round(float(lat), 7),
+                    "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
+                    "speed_mps": round(rep.speed_mps, 2),
+                    "mode": rep.mode.value,
+                    "link_age_s": round(t - rep.t_s, 2),
+                    "controlled_by_gcs": sim.gcs.in_control.get(uid, False),
+                }
+            )
         out["t_s"] = round(t, 2)
         out["uavs"] = uavs
         out["obstacles"] = [
-            dict(zip(("lon_deg", "lat_deg"), map(float, frame.to_geodetic(o[0], o[1])),
-                     strict=True)) | {"radius_m": float(o[4])}
+            dict(
+                zip(("lon_deg", "lat_deg"), map(float, frame.to_geodetic(o[0], o[1])), strict=True)
+            )
+            | {"radius_m": float(o[4])}
             for o in sim.world.active_obstacles()
         ]
         out["targets_found"] = sorted(sim.gcs.found)

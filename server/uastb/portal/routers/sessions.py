@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+from typing import Annotated
 
 from fastapi import (
     APIRouter,
@@ -21,7 +22,7 @@ from fastapi import (
 )
 from pydantic import BaseModel, Field
 
-from uastb.portal.deps import current_user, require, user_from_websocket
+from uastb.portal.deps import AuthUser, current_user, require, user_from_websocket
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import SessionError, SessionManager, SessionParams, TrainingSession
 
@@ -69,31 +70,44 @@ def _may_control(user, sess: TrainingSession) -> None:
         return
     if sess.params.practice and sess.owner == user.name:
         return
-    raise HTTPException(403, detail={
-        "error": "forbidden",
-        "reason": f"a {user.role} may control only practice sessions of their own",
-    })
+    raise HTTPException(
+        403,
+        detail={
+            "error": "forbidden",
+            "reason": f"a {user.role} may control only practice sessions of their own",
+        },
+    )
 
 
 @router.get("")
-async def list_sessions(request: Request, user=Depends(require(Perm.VIEW_MAP))):
+async def list_sessions(
+    request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
+):
     return [s.summary() for s in manager_of(request).sessions.values()]
 
 
 @router.get("/scenarios")
-async def list_scenarios(request: Request, user=Depends(require(Perm.VIEW_MAP))):
+async def list_scenarios(
+    request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
+):
     return manager_of(request).scenario_names()
 
 
 @router.post("", status_code=201)
-async def create_session(body: CreateSession, request: Request,
-                         user=Depends(require(Perm.CREATE_SESSION))):
+async def create_session(
+    body: CreateSession,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.CREATE_SESSION))],
+):
     role = Role(user.role)
     if not body.practice and not has_perm(role, Perm.CONTROL_SESSION):
-        raise HTTPException(403, detail={
-            "error": "forbidden",
-            "reason": f"a {role} may create practice sessions only (practice: true)",
-        })
+        raise HTTPException(
+            403,
+            detail={
+                "error": "forbidden",
+                "reason": f"a {role} may create practice sessions only (practice: true)",
+            },
+        )
     try:
         sess = manager_of(request).create(user.name, SessionParams(**body.model_dump()))
     except SessionError as exc:
@@ -102,12 +116,16 @@ async def create_session(body: CreateSession, request: Request,
 
 
 @router.get("/{session_id}")
-async def get_session(session_id: int, request: Request, user=Depends(require(Perm.VIEW_MAP))):
+async def get_session(
+    session_id: int, request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
+):
     return _session(request, session_id).summary()
 
 
 @router.post("/{session_id}/start")
-async def start_session(session_id: int, request: Request, user=Depends(current_user)):
+async def start_session(
+    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
+):
     sess = _session(request, session_id)
     _may_control(user, sess)
     try:
@@ -118,7 +136,9 @@ async def start_session(session_id: int, request: Request, user=Depends(current_
 
 
 @router.post("/{session_id}/pause")
-async def pause_session(session_id: int, request: Request, user=Depends(current_user)):
+async def pause_session(
+    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
+):
     sess = _session(request, session_id)
     _may_control(user, sess)
     try:
@@ -129,7 +149,9 @@ async def pause_session(session_id: int, request: Request, user=Depends(current_
 
 
 @router.post("/{session_id}/resume")
-async def resume_session(session_id: int, request: Request, user=Depends(current_user)):
+async def resume_session(
+    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
+):
     sess = _session(request, session_id)
     _may_control(user, sess)
     try:
@@ -140,7 +162,9 @@ async def resume_session(session_id: int, request: Request, user=Depends(current
 
 
 @router.post("/{session_id}/stop")
-async def stop_session(session_id: int, request: Request, user=Depends(current_user)):
+async def stop_session(
+    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
+):
     sess = _session(request, session_id)
     _may_control(user, sess)
     try:
@@ -151,8 +175,12 @@ async def stop_session(session_id: int, request: Request, user=Depends(current_u
 
 
 @router.put("/{session_id}/time_scale")
-async def set_time_scale(session_id: int, body: TimeScale, request: Request,
-                         user=Depends(current_user)):
+async def set_time_scale(
+    session_id: int,
+    body: TimeScale,
+    request: Request,
+    user: Annotated[AuthUser, Depends(current_user)],
+):
     sess = _session(request, session_id)
     _may_control(user, sess)
     try:
@@ -163,7 +191,9 @@ async def set_time_scale(session_id: int, body: TimeScale, request: Request,
 
 
 @router.post("/{session_id}/join")
-async def join_session(session_id: int, body: Join, request: Request, user=Depends(current_user)):
+async def join_session(
+    session_id: int, body: Join, request: Request, user: Annotated[AuthUser, Depends(current_user)]
+):
     sess = _session(request, session_id)
     try:
         key = sess.join(user.name, Role(user.role), body.position, body.uav_id)
@@ -175,15 +205,16 @@ async def join_session(session_id: int, body: Join, request: Request, user=Depen
 
 
 @router.post("/{session_id}/leave")
-async def leave_session(session_id: int, request: Request, user=Depends(current_user)):
+async def leave_session(
+    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
+):
     sess = _session(request, session_id)
     sess.leave(user.name)
     return sess.summary()
 
 
 @router.websocket("/{session_id}/live")
-async def live(websocket: WebSocket, session_id: int,
-               rate_hz: float = Query(2.0, ge=0.2, le=20.0)):
+async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0, ge=0.2, le=20.0)):
     """Stream the session's picture for the caller's role (cookie or ?token= bearer)."""
     user = await user_from_websocket(websocket)
     if user is None:

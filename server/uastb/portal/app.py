@@ -1,0 +1,45 @@
+"""The portal's FastAPI app factory: accounts and roles, training sessions, live picture."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+from fastapi import FastAPI
+
+from uastb.portal.db import DB_FILENAME, Database
+from uastb.portal.deps import PortalSettings, install
+from uastb.portal.routers import sessions as sessions_router
+from uastb.portal.sessions import SessionManager
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+def create_app(
+    settings: PortalSettings,
+    manager: SessionManager | None = None,
+    scenarios_dir: Path | None = None,
+) -> FastAPI:
+    """Build the portal; sessions are stopped (their worlds and data links torn down) on exit."""
+    manager = manager or SessionManager(scenarios_dir or REPO_ROOT / "scenarios")
+
+    @contextlib.asynccontextmanager
+    async def lifespan(_app: FastAPI):
+        yield
+        await manager.shutdown()
+
+    app = FastAPI(
+        title="UAS Cooperative Control Test Bed",
+        description="Training portal: accounts and roles, training sessions, live GCS picture.",
+        lifespan=lifespan,
+    )
+    db = Database(Path(settings.data_dir) / DB_FILENAME)
+    install(app, settings, db)
+    app.state.sessions = manager
+    app.include_router(sessions_router.router)
+
+    @app.get("/api/health", tags=["meta"])
+    async def health() -> dict:
+        return {"ok": True, "sessions": len(manager.sessions)}
+
+    return app

@@ -1,0 +1,199 @@
+"""Portal dependencies: settings, database, the authenticated user, permission checks, install()."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Annotated, Literal
+
+from argon2 import PasswordHasher
+from fastapi import Depends, FastAPI, HTTPException, status
+from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import HTTPConnection
+from starlette.websockets import WebSocket
+
+from uastb.portal import security
+from uastb.portal.db import DB_FILENAME, Database
+from uastb.portal.roles import Perm, Role, explain, has_perm
+
+
+class PortalSettings(BaseModel):
+    """Settings of the accounts layer (built from the project Settings by the app factory)."""
+
+    data_dir: Path
+    secret_key: str = Field(min_length=16, repr=False)
+    cookie_name: str = "uastb_session"
+    cookie_secure: bool = False
+    token_ttl_s: int = Field(default=43200, gt=0)
+    # login throttle (see uastb.portal.security)
+    throttle_free_failures: int = 3
+    throttle_lockout_failures: int = 10
+    throttle_window_s: float = 600.0
+    throttle_base_delay_s: float = 0.5
+    throttle_max_delay_s: float = 5.0
+    # argon2id cost (argon2-cffi defaults); stored hashes with other costs are rehashed on login
+    argon2_time_cost: int = 3
+    argon2_memory_kib: int = 65536
+    argon2_parallelism: int = 4
+
+    @property
+    def db_path(self) -> Path:
+        """Where the portal database lives: data_dir / DB_FILENAME."""
+        return self.data_dir / DB_FILENAME
+
+    def hasher(self) -> PasswordHasher:
+        """The argon2 hasher with these costs."""
+        return security.make_hasher(
+            self.argon2_time_cost, self.argon2_memory_kib, self.argon2_parallelism
+        )
+
+    def throttle(self) -> security.LoginThrottle:
+        """A fresh login throttle with these figures."""
+        return security.LoginThrottle(
+            free_failures=self.throttle_free_failures,
+            lockout_failures=self.throttle_lockout_failures,
+            window_s=self.throttle_window_s,
+            base_delay_s=self.throttle_base_delay_s,
+            max_delay_s=self.throttle_max_delay_s,
+        )
+
+
+@dataclass(frozen=True)
+class AuthUser:
+    """The authenticated caller: who, which role, and which credential was presented."""
+
+    id: int
+    name: str
+    role: Role
+    token_id: int
+    via: Literal["bearer", "cookie"]
+
+    def can(self, perm: Perm) -> bool:
+        """True when the user's role holds `perm`."""
+        return has_perm(self.role, perm)
+
+
+def get_settings(conn: HTTPConnection) -> PortalSettings:
+    """The PortalSettings put on app.state by install()."""
+    return conn.app.state.settings
+
+
+def get_db(conn: HTTPConnection) -> Database:
+    """The Database put on app.state by install()."""
+    return conn.app.state.db
+
+
+def get_hasher(conn: HTTPConnection) -> PasswordHasher:
+    """The argon2 hasher put on app.state by install()."""
+    return conn.app.state.password_hasher
+
+
+def get_throttle(conn: HTTPConnection) -> security.LoginThrottle:
+    """The login throttle put on app.state by install()."""
+    return conn.app.state.login_throttle
+
+
+def unauthorized(reason: str) -> HTTPException:
+    """A 401 with `WWW-Authenticate: Bearer`."""
+    return HTTPException(
+        status.HTTP_401_UNAUTHORIZED,
+        detail={"error": "unauthorized", "reason": reason},
+        headers={"WWW-Authenticate": "Bearer"},
+    )
+
+
+def _credential(
+    conn: HTTPConnection, settings: PortalSettings, query_token: bool = False
+) -> tuple[str, str]:
+    """(kind, raw token) from `Authorization: Bearer` (preferred) or the session cookie; with
+    query_token (websockets, where browsers cannot set headers) also from `?token=`."""
+    auth = conn.headers.get("authorization")
+    if auth:
+        scheme, _, value = auth.partition(" ")
+        if scheme.lower() != "bearer" or not value.strip():
+            raise unauthorized("malformed Authorization header")
+        return "bearer", value.strip()
+    cookie = conn.cookies.get(settings.cookie_name)
+    if cookie:
+        raw = security.read_cookie(settings.secret_key, cookie, settings.token_ttl_s)
+        if raw is None:
+            raise unauthorized("invalid or expired session cookie")
+        return "cookie", raw
+    if query_token and conn.query_params.get("token"):
+        return "bearer", conn.query_params["token"]
+    raise unauthorized("not authenticated")
+
+
+def authenticate(
+    conn: HTTPConnection, settings: PortalSettings, db: Database, query_token: bool = False
+) -> AuthUser:
+    """The user behind the presented credential; raises the 401 HTTPException otherwise."""
+    kind, raw = _credential(conn, settings, query_token)
+    with db.session() as s:
+        found = security.lookup_token(s, raw, kind)
+        if found is None:
+            raise unauthorized("invalid, expired or revoked credentials")
+        tok, user = found
+        via: Literal["bearer", "cookie"] = "bearer" if kind == "bearer" else "cookie"
+        return AuthUser(id=user.id, name=user.name, role=user.role, token_id=tok.id, via=via)
+
+
+def current_user(
+    conn: HTTPConnection,
+    settings: Annotated[PortalSettings, Depends(get_settings)],
+    db: Annotated[Database, Depends(get_db)],
+) -> AuthUser:
+    """Dependency: the user behind the bearer token or session cookie; 401 if none is valid."""
+    return authenticate(conn, settings, db)
+
+
+async def user_from_websocket(ws: WebSocket) -> AuthUser | None:
+    """The user of a websocket before accept(): cookie, bearer header or `?token=`; else None."""
+    try:
+        return await run_in_threadpool(
+            authenticate, ws, get_settings(ws), get_db(ws), query_token=True
+        )
+    except HTTPException:
+        return None
+
+
+@cache
+def require(perm: Perm) -> Callable[..., AuthUser]:
+    """A dependency yielding the current user if their role holds `perm`, else a 403 with reason.
+
+    Cached, so `require(Perm.X)` is the same object everywhere (usable in dependency_overrides).
+    """
+
+    def dependency(user: Annotated[AuthUser, Depends(current_user)]) -> AuthUser:
+        if not has_perm(user.role, perm):
+            raise HTTPException(
+                status.HTTP_403_FORBIDDEN,
+                detail={
+                    "error": "forbidden",
+                    "required": str(perm),
+                    "reason": explain(user.role, perm),
+                },
+            )
+        return user
+
+    dependency.__name__ = f"require_{perm}"
+    return dependency
+
+
+CurrentUser = Annotated[AuthUser, Depends(current_user)]
+
+
+def install(app: FastAPI, settings: PortalSettings, db: Database) -> None:
+    """Put settings, db, hasher and throttle on app.state, create the schema, add the routers."""
+    from uastb.portal.routers import auth, users  # routers import this module
+
+    db.create_all()
+    app.state.settings = settings
+    app.state.db = db
+    app.state.password_hasher = settings.hasher()
+    app.state.login_throttle = settings.throttle()
+    app.include_router(auth.router)
+    app.include_router(users.router)

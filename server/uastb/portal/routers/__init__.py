@@ -1,0 +1,1 @@
+"""Portal HTTP routers, one per resource (auth and users here; sessions elsewhere)."""

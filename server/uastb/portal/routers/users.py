@@ -1,0 +1,151 @@
+"""Users resource: list, create, update and delete portal accounts (manage_users)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated
+
+from argon2 import PasswordHasher
+from fastapi import APIRouter, Depends, HTTPException, Response, status
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from uastb.portal import security
+from uastb.portal.db import NAME_PATTERN, Database, User, enabled_instructor_count, find_user
+from uastb.portal.deps import AuthUser, get_db, get_hasher, require
+from uastb.portal.roles import Perm, Role
+
+router = APIRouter(prefix="/api/users", tags=["users"])
+
+Password = Annotated[
+    str, Field(min_length=security.MIN_PASSWORD_LEN, max_length=security.MAX_PASSWORD_LEN)
+]
+
+
+class UserOut(BaseModel):
+    """A user as the API shows it (no credentials of any kind)."""
+
+    model_config = ConfigDict(from_attributes=True)
+    name: str
+    role: Role
+    disabled: bool
+    created_at: datetime
+
+
+class UserWithPassword(UserOut):
+    """A user plus the password the server generated for it, shown in this one response only."""
+
+    generated_password: str | None = None
+
+
+class UserCreate(BaseModel):
+    """New account; without `password` the server generates one."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(pattern=NAME_PATTERN)
+    role: Role
+    password: Password | None = None
+
+
+class UserPatch(BaseModel):
+    """Changes to an account: role, disabled, a new password or a generated one (reset)."""
+
+    model_config = ConfigDict(extra="forbid")
+    role: Role | None = None
+    disabled: bool | None = None
+    password: Password | None = None
+    reset_password: bool = False
+
+    @model_validator(mode="after")
+    def _one_password_source(self) -> UserPatch:
+        if self.password is not None and self.reset_password:
+            raise ValueError("give either password or reset_password, not both")
+        return self
+
+
+ManageUsers = Annotated[AuthUser, Depends(require(Perm.MANAGE_USERS))]
+Db = Annotated[Database, Depends(get_db)]
+Hasher = Annotated[PasswordHasher, Depends(get_hasher)]
+
+
+def _get(s: Session, name: str) -> User:
+    user = find_user(s, name)
+    if user is None:
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND, detail={"error": "not_found", "reason": f"no user '{name}'"}
+        )
+    return user
+
+
+def _guard_last_instructor(s: Session, user: User, action: str) -> None:
+    if user.role is Role.INSTRUCTOR and not user.disabled and enabled_instructor_count(s) <= 1:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            detail={
+                "error": "last_instructor",
+                "reason": f"cannot {action} '{user.name}': it is the last enabled instructor",
+            },
+        )
+
+
+@router.get("", response_model=list[UserOut])
+def list_users(_: ManageUsers, db: Db) -> list[UserOut]:
+    """All accounts, by name."""
+    with db.session() as s:
+        rows = s.scalars(select(User).order_by(User.name)).all()
+        return [UserOut.model_validate(u) for u in rows]
+
+
+@router.post("", response_model=UserWithPassword, status_code=status.HTTP_201_CREATED)
+def create_user(body: UserCreate, _: ManageUsers, db: Db, hasher: Hasher) -> UserWithPassword:
+    """Create an account; a generated password is returned once, in this response."""
+    generated = None if body.password is not None else security.new_password()
+    pw_hash = security.hash_password(body.password or generated or "", hasher)
+    with db.session() as s:
+        if find_user(s, body.name) is not None:
+            raise HTTPException(
+                status.HTTP_409_CONFLICT,
+                detail={"error": "exists", "reason": f"user '{body.name}' exists"},
+            )
+        user = User(name=body.name, role=body.role, password_hash=pw_hash)
+        s.add(user)
+        s.flush()
+        out = UserOut.model_validate(user)
+    return UserWithPassword(**out.model_dump(), generated_password=generated)
+
+
+@router.patch("/{name}", response_model=UserWithPassword)
+def update_user(
+    name: str, body: UserPatch, _: ManageUsers, db: Db, hasher: Hasher
+) -> UserWithPassword:
+    """Change role / disabled / password; a password change or disabling revokes all logins."""
+    generated = security.new_password() if body.reset_password else None
+    new_pw = body.password or generated
+    pw_hash = security.hash_password(new_pw, hasher) if new_pw else None
+    with db.session() as s:
+        user = _get(s, name)
+        demoted = body.role is not None and body.role is not Role.INSTRUCTOR
+        if demoted or body.disabled is True:
+            _guard_last_instructor(s, user, "demote or disable")
+        if body.role is not None:
+            user.role = body.role
+        if body.disabled is not None:
+            user.disabled = body.disabled
+        if pw_hash is not None:
+            user.password_hash = pw_hash
+        if pw_hash is not None or body.disabled is True:
+            security.revoke_all(s, user.id)
+        s.flush()
+        out = UserOut.model_validate(user)
+    return UserWithPassword(**out.model_dump(), generated_password=generated)
+
+
+@router.delete("/{name}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_user(name: str, _: ManageUsers, db: Db) -> Response:
+    """Delete an account and its tokens."""
+    with db.session() as s:
+        user = _get(s, name)
+        _guard_last_instructor(s, user, "delete")
+        s.delete(user)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
