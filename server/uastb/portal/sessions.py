@@ -24,8 +24,13 @@ from uastb.geo import theta_rad_to_bearing_deg
 from uastb.portal.roles import Perm, Role, can_take, has_perm
 from uastb.runtime import WireMission
 from uastb.scenario.schema import Scenario
+from uastb.sim.messages import GCS_ID
+from uastb.sim.uav_agent import COMMAND_NUMBER
 
 log = logging.getLogger(__name__)
+
+
+ACK_NAMES = {0: "accepted", 1: "rejected", 2: "not_authorised", 3: "malformed"}
 
 
 class SessionState(enum.StrEnum):
@@ -133,6 +138,7 @@ class TrainingSession:
     time_scale: float = 1.0
     created_at: float = field(default_factory=time.time)
     positions: dict[str, str] = field(default_factory=dict)  # "vehicle_operator:3" → user
+    handoff_requests: dict[int, list[str]] = field(default_factory=dict)  # UAV → requesters
     mission: WireMission | None = None
     error: str | None = None
     _task: asyncio.Task | None = None
@@ -241,6 +247,91 @@ class TrainingSession:
 
     def holds(self, user: str, position: Position, uav_id: int) -> bool:
         return self.positions.get(f"{position}:{uav_id}") == user
+
+    def holder(self, position: Position, uav_id: int) -> str | None:
+        return self.positions.get(f"{position}:{uav_id}")
+
+    # -- handoff of a UAV between operators ------------------------------------------------------
+    def request_handoff(
+        self, user: str, role: Role, uav_id: int, position: Position = Position.VEHICLE_OPERATOR
+    ) -> dict:
+        """Ask for a UAV; granted at once if nobody holds it, else queued for the holder."""
+        if not can_take(role, position.value):
+            raise PermissionError(f"a {role} may not take the {position} position")
+        holder = self.holder(position, uav_id)
+        if holder in (None, user):
+            return {"granted": True, "position": self.join(user, role, position, uav_id)}
+        queue = self.handoff_requests.setdefault(uav_id, [])
+        if user not in queue:
+            queue.append(user)
+        return {"granted": False, "pending": list(queue), "holder": holder}
+
+    def grant_handoff(
+        self,
+        granter: str,
+        may_override: bool,
+        uav_id: int,
+        to: str,
+        role_of_to: Role,
+        position: Position = Position.VEHICLE_OPERATOR,
+    ) -> dict:
+        """The holder (or an instructor) hands the UAV to a requester; the holder loses it."""
+        holder = self.holder(position, uav_id)
+        if holder != granter and not may_override:
+            raise PermissionError(
+                f"only the holder ({holder}) or an instructor may hand over UAV {uav_id}"
+            )
+        queue = self.handoff_requests.get(uav_id, [])
+        if to not in queue:
+            raise SessionError(f"{to} has not requested UAV {uav_id}")
+        queue.remove(to)
+        if holder is not None:
+            self.positions.pop(f"{position}:{uav_id}", None)
+        key = self.join(to, role_of_to, position, uav_id)
+        return {"granted": True, "position": key, "previous": holder, "pending": list(queue)}
+
+    def deny_handoff(
+        self,
+        granter: str,
+        may_override: bool,
+        uav_id: int,
+        to: str,
+        position: Position = Position.VEHICLE_OPERATOR,
+    ) -> dict:
+        holder = self.holder(position, uav_id)
+        if holder != granter and not may_override:
+            raise PermissionError(f"only the holder ({holder}) or an instructor may deny")
+        queue = self.handoff_requests.get(uav_id, [])
+        if to in queue:
+            queue.remove(to)
+        return {"granted": False, "denied": to, "pending": list(queue)}
+
+    # -- commands to the UAVs (through the GCS, as STANAG messages) ------------------------------
+    async def command(self, uav_ids: list[int], make, timeout_s: float = 3.0) -> list[dict]:
+        """Send a command built by ``make(t_s)`` from the GCS to each UAV; await its #17000."""
+        if self.mission is None or self.state not in (SessionState.RUNNING, SessionState.PAUSED):
+            raise SessionError(f"session {self.id} is {self.state}; start it first")
+        sim = self.mission.sim
+        known = set(sim.uav_ids)
+        if not set(uav_ids) <= known:
+            raise SessionError(f"no UAV {sorted(set(uav_ids) - known)} in session {self.id}")
+        t = sim.t_s
+        msg = make(t)
+        number = COMMAND_NUMBER[type(msg)]
+        start = len(sim.gcs.acks)
+        for uid in uav_ids:
+            sim.links.send(t, GCS_ID, uid, msg)
+        deadline = time.monotonic() + timeout_s
+        answers: dict[int, str] = {}
+        while len(answers) < len(uav_ids) and time.monotonic() < deadline:
+            for _t, source, ack in sim.gcs.acks_from[start:]:
+                if ack.original_type == number and abs(ack.original_t_s - t) < 1e-3:
+                    answers[source] = ACK_NAMES.get(ack.result, str(ack.result))
+            await asyncio.sleep(0.02)
+        return [
+            {"uav": uid, "message": number, "t_s": t, "result": answers.get(uid, "pending")}
+            for uid in uav_ids
+        ]
 
     # -- the picture ------------------------------------------------------------------------------
     def summary(self) -> dict:

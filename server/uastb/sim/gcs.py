@@ -102,10 +102,11 @@ class MissionController:
         self.lost: set[int] = set()
         self.in_control: dict[int, bool] = {}
         self.acks: list[tuple[float, CommandAck]] = []
+        self.acks_from: list[tuple[float, int, CommandAck]] = []  # (t, UAV, ack)
         self._asked_control = False
 
     # -- inputs --------------------------------------------------------------------------------
-    def receive(self, t_s: float, msg: Message) -> None:
+    def receive(self, t_s: float, msg: Message, source: int | None = None) -> None:
         if isinstance(msg, StateReport):
             self.states[msg.uav_id] = msg
         elif isinstance(msg, TargetReport):
@@ -121,6 +122,7 @@ class MissionController:
             self.in_control[msg.vehicle_id] = msg.in_control
         elif isinstance(msg, CommandAck):
             self.acks.append((t_s, msg))
+            self.acks_from.append((t_s, source, msg))
 
     @property
     def done(self) -> bool:

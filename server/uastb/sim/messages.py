@@ -36,6 +36,7 @@ class FlightMode(enum.Enum):
     FORMATION = "formation"
     AVOID = "avoid"
     LOST = "lost"
+    MANUAL = "manual"  # an operator steers heading and speed (#43)
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,6 +155,28 @@ class ReferenceBeacon:
 
 
 @dataclass(frozen=True, slots=True)
+class SteeringCommand:
+    """Operator → UAV via the GCS: fly this heading/speed (STANAG #43); None keeps the current."""
+
+    t_s: float
+    heading_rad: float | None  # θ, counter-clockwise from east
+    speed_mps: float | None
+    altitude_m: float | None = None
+
+
+FLIGHT_MODE_WAYPOINT, FLIGHT_MODE_LOITER, FLIGHT_MODE_AUTOPILOT = 11, 12, 15
+"""#42 Select Flight Path Control Mode values used: resume the route, loiter here, hold heading."""
+
+
+@dataclass(frozen=True, slots=True)
+class ModeCommand:
+    """Operator → UAV through the GCS: change the flight path control mode (STANAG #42)."""
+
+    t_s: float
+    mode: int
+
+
+@dataclass(frozen=True, slots=True)
 class AuthorisationRequest:
     """Control station → UAV: request, release or override control (STANAG #1).
 
@@ -238,4 +261,6 @@ Message = (
     | CommandAck
     | AgentTick
     | AgentTickDone
+    | SteeringCommand
+    | ModeCommand
 )

@@ -180,7 +180,7 @@ class Simulation:
         t = self.world.t_s
         for dest, source, msg in self.links.due_from(t):
             if dest == GCS_ID:
-                self.gcs.receive(t, msg)
+                self.gcs.receive(t, msg, source)
             elif dest in self._by_id:
                 self._by_id[dest].receive(t, msg, source)
             else:  # another control station (tests, operator positions): its inbox

@@ -29,6 +29,9 @@ from uastb.autonomy.trajectory import PlannerConfig
 from uastb.sim.authority import AuthorityTable, StationMode
 from uastb.sim.formation_task import FormationTask
 from uastb.sim.messages import (
+    FLIGHT_MODE_AUTOPILOT,
+    FLIGHT_MODE_LOITER,
+    FLIGHT_MODE_WAYPOINT,
     GCS_ID,
     AuthorisationRequest,
     AuthorisationResponse,
@@ -37,16 +40,24 @@ from uastb.sim.messages import (
     FormationCommand,
     LoiterCommand,
     Message,
+    ModeCommand,
     ObstacleTracks,
     ReferenceBeacon,
     SearchCommand,
     StateReport,
+    SteeringCommand,
     TargetDetection,
     TargetReport,
     TourComplete,
 )
 
-COMMAND_NUMBER = {SearchCommand: 800, LoiterCommand: 800, FormationCommand: 50001}
+COMMAND_NUMBER = {
+    SearchCommand: 800,
+    LoiterCommand: 800,
+    FormationCommand: 50001,
+    SteeringCommand: 43,
+    ModeCommand: 42,
+}
 """STANAG message that carries each command (its LOI need: sim.authority.REQUIRED_LOI)."""
 ACK_ACCEPTED, ACK_NOT_AUTHORISED = 0, 2
 
@@ -163,6 +174,10 @@ class UavAgent:
             self._start_loiter(msg)
         elif isinstance(msg, FormationCommand):
             self._start_formation(msg)
+        elif isinstance(msg, SteeringCommand):
+            self._start_manual(msg)
+        elif isinstance(msg, ModeCommand):
+            self._set_flight_mode(msg)
 
     def _authorise(self, t_s: float, req: AuthorisationRequest, source: int) -> None:
         if req.vehicle_id != self.uav_id:
@@ -262,6 +277,32 @@ class UavAgent:
         self.mode = FlightMode.FORMATION_JOIN
         self._join_goal_s = -math.inf
 
+    def _start_manual(self, cmd: SteeringCommand) -> None:
+        if self.mode is not FlightMode.MANUAL:
+            self._manual = [None, self.cfg.limits.cruise_mps]
+            self.formation = None
+        if cmd.heading_rad is not None:
+            self._manual[0] = cmd.heading_rad
+        if cmd.speed_mps is not None:
+            self._manual[1] = cmd.speed_mps
+        self.mode = FlightMode.MANUAL
+
+    def _set_flight_mode(self, cmd: ModeCommand) -> None:
+        if cmd.mode == FLIGHT_MODE_LOITER:  # loiter where it is
+            self.formation, self._loiter, self.mode = None, None, FlightMode.IDLE
+        elif cmd.mode == FLIGHT_MODE_AUTOPILOT:  # hold the current heading
+            self._start_manual(SteeringCommand(cmd.t_s, None, None))
+        elif cmd.mode == FLIGHT_MODE_WAYPOINT and self._tour_index < len(self._tour):
+            self.formation, self._loiter, self.mode = None, None, FlightMode.SEARCH
+            self._aim_next_waypoint()
+
+    def _fly_manual(self, theta: float) -> tuple[float, float]:
+        """Operator steering: turn toward the commanded heading (1/s gain), commanded speed."""
+        if self._manual[0] is None:
+            self._manual[0] = theta
+        self.status = "manual"
+        return self._manual[1], 1.0 * wrap_angle(self._manual[0] - theta)
+
     # -- control -------------------------------------------------------------------------------
     def control(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
         """Speed and turn-rate command for this tick (eq. 1 inputs), within the limits."""
@@ -275,6 +316,8 @@ class UavAgent:
             v1, v2 = self._join(t_s, x, y, theta)
         elif self.mode in (FlightMode.FORMATION, FlightMode.AVOID):
             v1, v2 = self._formation(t_s, x, y, theta)
+        elif self.mode is FlightMode.MANUAL:
+            v1, v2 = self._fly_manual(theta)
         else:  # IDLE: hold over the current position
             self._hold_here(t_s, x, y)
             v1, v2 = self._fly_loiter(t_s, x, y, theta)

@@ -17,6 +17,8 @@ ReferenceBeacon    #50007 Reference Beacon
 AuthorisationReq.  #1 CUCS Authorisation Request (LOI as the bit map of levels 2…L)
 AuthorisationResp. #21 VSM Authorisation Response
 CommandAck         #17000 Message Acknowledgement
+SteeringCommand    #43 Vehicle Steering Command (heading as bearing, speed, altitude)
+ModeCommand        #42 Vehicle Operating Mode Command (flight path control mode)
 AgentTick          #4000 (the agent's own vehicle state) + #50010 Agent Tick
 AgentTickDone      #43 Vehicle Steering Command (speed, turn rate) + #3002 (mode) + #50011
 =================  ==========================================================================
@@ -47,11 +49,13 @@ from uastb.sim.messages import (
     FormationCommand,
     LoiterCommand,
     Message,
+    ModeCommand,
     ObstacleTrack,
     ObstacleTracks,
     ReferenceBeacon,
     SearchCommand,
     StateReport,
+    SteeringCommand,
     TargetDetection,
     TargetReport,
     TourComplete,
@@ -368,6 +372,21 @@ class WireAdapter:
             (3002, {"time_stamp_s": ts, "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode)}),
         ]
 
+    def _enc_SteeringCommand(self, m: SteeringCommand) -> list[tuple[int, dict]]:
+        v: dict = {"time_stamp_s": self._ts(m.t_s), "heading_command_type": 0,
+                   "altitude_command_type": 0}
+        if m.heading_rad is not None:
+            v.update(heading_command_type=1, commanded_heading_rad=math.pi / 2 - m.heading_rad)
+        if m.speed_mps is not None:
+            v.update(commanded_speed_mps=m.speed_mps, speed_type=1)
+        if m.altitude_m is not None:
+            v.update(altitude_command_type=1, commanded_altitude_m=m.altitude_m,
+                     altitude_type=_WGS84)
+        return [(43, v)]
+
+    def _enc_ModeCommand(self, m: ModeCommand) -> list[tuple[int, dict]]:
+        return [(42, {"time_stamp_s": self._ts(m.t_s), "select_flight_path_control_mode": m.mode})]
+
     def _enc_CommandAck(self, m: CommandAck) -> list[tuple[int, dict]]:
         return [
             (
@@ -458,6 +477,15 @@ class WireAdapter:
                 v["datagrams_sent"],
                 v["planner_fallbacks"],
             )
+        if kind == 43:
+            heading = None
+            if v.get("heading_command_type") == 1:
+                heading = math.remainder(math.pi / 2 - v["commanded_heading_rad"], 2 * math.pi)
+            alt = v.get("commanded_altitude_m") if v.get("altitude_command_type") == 1 else None
+            return SteeringCommand(self._t(v["time_stamp_s"]), heading,
+                                   v.get("commanded_speed_mps"), alt)
+        if kind == 42:
+            return ModeCommand(self._t(v["time_stamp_s"]), v["select_flight_path_control_mode"])
         if kind == 1:
             return AuthorisationRequest(
                 self._t(v["time_stamp_s"]),

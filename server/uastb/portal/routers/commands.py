@@ -1,0 +1,252 @@
+"""Operator commands to a session's UAVs and handoff between operators.
+
+Every command becomes a STANAG message from the GCS (#43 steering, #42 flight mode, #800/#802/#803
+loiter zone and routes, #50001 formation) and the answer is the UAV's #17000 acknowledgement
+(accepted, or rejected with the reason), or "pending" while the session is paused. A vehicle
+operator commands only the UAV whose position they hold; instructors and mission commanders
+command any UAV and the swarm.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Request
+from pydantic import BaseModel, Field
+
+from uastb.geo import bearing_deg_to_theta_rad
+from uastb.portal.deps import AuthUser, current_user, require
+from uastb.portal.roles import Perm, Role, has_perm
+from uastb.portal.sessions import Position, SessionError, TrainingSession
+from uastb.sim.messages import (
+    FLIGHT_MODE_AUTOPILOT,
+    FLIGHT_MODE_LOITER,
+    FLIGHT_MODE_WAYPOINT,
+    FormationCommand,
+    LoiterCommand,
+    ModeCommand,
+    SearchCommand,
+    SteeringCommand,
+)
+
+router = APIRouter(prefix="/api/sessions/{session_id}", tags=["commands"])
+LonLat = tuple[float, float]
+
+
+class Steer(BaseModel):
+    heading_deg: float | None = Field(None, ge=0, lt=360, description="bearing, clockwise from N")
+    speed_mps: float | None = Field(None, gt=0, lt=100)
+    altitude_m: float | None = Field(None, ge=0, le=20000)
+
+
+class Mode(BaseModel):
+    mode: Literal["waypoint", "loiter", "autopilot"]
+
+
+class Loiter(BaseModel):
+    lon_deg: float = Field(..., ge=-180, le=180)
+    lat_deg: float = Field(..., ge=-90, le=90)
+    radius_m: float = Field(450.0, ge=100, le=5000)
+    direction: Literal["ccw", "cw"] = "ccw"
+
+
+class Route(BaseModel):
+    waypoints: list[LonLat] = Field(..., min_length=1, max_length=200)
+    accept_radius_m: float = Field(100.0, ge=10, le=2000)
+
+
+class SwarmFormation(BaseModel):
+    waypoints: list[LonLat] = Field(..., min_length=2, max_length=200)
+    formation: str | None = None
+    speed_mps: float = Field(30.0, gt=5, lt=100)
+    closed: bool = False
+    laps: int = Field(1, ge=1, le=100)
+    lead_in_m: float = Field(3000.0, ge=0, le=20000)
+
+
+class Handoff(BaseModel):
+    action: Literal["request", "grant", "deny"]
+    to: str | None = None
+
+
+class Answer(BaseModel):
+    uav: int
+    message: int
+    t_s: float
+    result: str
+
+
+def _session(request: Request, session_id: int) -> TrainingSession:
+    try:
+        return request.app.state.sessions.get(session_id)
+    except SessionError as exc:
+        raise HTTPException(404, detail={"error": "not_found", "reason": str(exc)}) from None
+
+
+def vehicle_commander(
+    request: Request,
+    session_id: int,
+    uav_id: int,
+    user: Annotated[AuthUser, Depends(require(Perm.STEER_VEHICLE))],
+) -> AuthUser:
+    """STEER_VEHICLE, scoped: the vehicle-operator position of this UAV, or swarm command."""
+    if has_perm(Role(user.role), Perm.COMMAND_SWARM):
+        return user
+    sess = _session(request, session_id)
+    if not sess.holds(user.name, Position.VEHICLE_OPERATOR, uav_id):
+        raise HTTPException(
+            403,
+            detail={
+                "error": "forbidden",
+                "reason": f"{user.name} does not hold the vehicle-operator position of UAV {uav_id}"
+                f" (held by {sess.holder(Position.VEHICLE_OPERATOR, uav_id) or 'nobody'})",
+            },
+        )
+    return user
+
+
+async def _send(sess: TrainingSession, uav_ids: list[int], make) -> list[dict]:
+    try:
+        return await sess.command(uav_ids, make)
+    except SessionError as exc:
+        raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+
+
+def _local(sess: TrainingSession, lon: float, lat: float) -> tuple[float, float]:
+    x, y = sess.mission.sim.frame.to_local(lon, lat) if sess.mission else (0.0, 0.0)
+    return float(x), float(y)
+
+
+@router.post("/uavs/{uav_id}/steer", response_model=list[Answer])
+async def steer(
+    session_id: int,
+    uav_id: int,
+    body: Steer,
+    request: Request,
+    user: Annotated[AuthUser, Depends(vehicle_commander)],
+):
+    heading = (
+        None if body.heading_deg is None else float(bearing_deg_to_theta_rad(body.heading_deg))
+    )
+    sess = _session(request, session_id)
+    return await _send(
+        sess, [uav_id], lambda t: SteeringCommand(t, heading, body.speed_mps, body.altitude_m)
+    )
+
+
+@router.post("/uavs/{uav_id}/mode", response_model=list[Answer])
+async def mode(
+    session_id: int,
+    uav_id: int,
+    body: Mode,
+    request: Request,
+    user: Annotated[AuthUser, Depends(vehicle_commander)],
+):
+    value = {
+        "waypoint": FLIGHT_MODE_WAYPOINT,
+        "loiter": FLIGHT_MODE_LOITER,
+        "autopilot": FLIGHT_MODE_AUTOPILOT,
+    }[body.mode]
+    return await _send(_session(request, session_id), [uav_id], lambda t: ModeCommand(t, value))
+
+
+@router.post("/uavs/{uav_id}/loiter", response_model=list[Answer])
+async def loiter(
+    session_id: int,
+    uav_id: int,
+    body: Loiter,
+    request: Request,
+    user: Annotated[AuthUser, Depends(vehicle_commander)],
+):
+    sess = _session(request, session_id)
+    centre = _local(sess, body.lon_deg, body.lat_deg)
+    direction = 1 if body.direction == "ccw" else -1
+    return await _send(
+        sess, [uav_id], lambda t: LoiterCommand(t, centre, body.radius_m, direction, None)
+    )
+
+
+@router.post("/uavs/{uav_id}/route", response_model=list[Answer])
+async def execute_route(
+    session_id: int,
+    uav_id: int,
+    body: Route,
+    request: Request,
+    user: Annotated[AuthUser, Depends(vehicle_commander)],
+):
+    sess = _session(request, session_id)
+    wps = tuple(_local(sess, lon, lat) for lon, lat in body.waypoints)
+    return await _send(sess, [uav_id], lambda t: SearchCommand(t, wps, body.accept_radius_m))
+
+
+@router.post("/formation", response_model=list[Answer])
+async def formation(
+    session_id: int,
+    body: SwarmFormation,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.COMMAND_SWARM))],
+):
+    """Formation waypoints to the swarm (the seed's cooperative phase)."""
+    sess = _session(request, session_id)
+    forms = {f.id: f for f in sess.scenario.formations}
+    if not forms:
+        raise HTTPException(422, detail={"error": "invalid", "reason": "scenario has no formation"})
+    form = forms.get(body.formation or next(iter(forms)))
+    if form is None:
+        raise HTTPException(
+            422, detail={"error": "invalid", "reason": f"unknown formation; have {sorted(forms)}"}
+        )
+    wps = tuple(_local(sess, lon, lat) for lon, lat in body.waypoints)
+    if body.closed and len(wps) < 3:
+        raise HTTPException(422, detail={"error": "invalid", "reason": "a loop needs 3 points"})
+    slots = tuple((s.uav_id, s.along_m, s.cross_m) for s in form.slots)
+    uavs = [s[0] for s in slots]
+    return await _send(
+        sess,
+        uavs,
+        lambda t: FormationCommand(
+            t, "operator", wps, body.closed, body.laps, body.lead_in_m, t, body.speed_mps, slots
+        ),
+    )
+
+
+@router.post("/uavs/{uav_id}/handoff")
+async def handoff(
+    session_id: int,
+    uav_id: int,
+    body: Handoff,
+    request: Request,
+    user: Annotated[AuthUser, Depends(current_user)],
+):
+    """request (REQUEST_HANDOFF); grant / deny by the holder (GRANT_HANDOFF) or an instructor."""
+    sess = _session(request, session_id)
+    role = Role(user.role)
+    need = Perm.REQUEST_HANDOFF if body.action == "request" else Perm.GRANT_HANDOFF
+    override = has_perm(role, Perm.CONTROL_SESSION)
+    if not has_perm(role, need) and not override:
+        raise HTTPException(
+            403,
+            detail={"error": "forbidden", "reason": f"a {role} may not {body.action} a handoff"},
+        )
+    if uav_id not in {u.id for u in sess.scenario.uavs}:
+        raise HTTPException(404, detail={"error": "not_found", "reason": f"no UAV {uav_id}"})
+    db = request.app.state.db
+    try:
+        if body.action == "request":
+            return sess.request_handoff(user.name, role, uav_id)
+        if not body.to:
+            raise SessionError("grant/deny need 'to': the requesting user")
+        if body.action == "grant":
+            from uastb.portal.db import find_user
+
+            with db.session() as s:
+                target = find_user(s, body.to)
+                to_role = Role(target.role) if target is not None else None
+            if to_role is None:
+                raise SessionError(f"no user {body.to}")
+            return sess.grant_handoff(user.name, override, uav_id, body.to, to_role)
+        return sess.deny_handoff(user.name, override, uav_id, body.to)
+    except PermissionError as exc:
+        raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
+    except SessionError as exc:
+        raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None

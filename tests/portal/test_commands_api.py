@@ -1,0 +1,178 @@
+"""Operator commands become STANAG messages from the GCS and come back acknowledged by the UAV;
+per-UAV scoping of vehicle operators; swarm formation commands; handoff between operators."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from uastb.portal.app import create_app
+from uastb.portal.db import DB_FILENAME, Database
+from uastb.portal.deps import PortalSettings
+from uastb.portal.users_cli import add_user, bootstrap_instructor
+
+USERS = {
+    "op1": "vehicle_operator",
+    "op2": "vehicle_operator",
+    "op3": "vehicle_operator",
+    "watcher": "observer",
+}
+
+
+@pytest.fixture
+def client(tmp_path: Path):
+    settings = PortalSettings(
+        data_dir=tmp_path, secret_key="k" * 32, throttle_base_delay_s=0.0, throttle_max_delay_s=0.0
+    )
+    pw = bootstrap_instructor(Database(tmp_path / DB_FILENAME))
+    for name, role in USERS.items():
+        add_user(tmp_path, name, role, f"pw-{name}-123")
+    with TestClient(create_app(settings)) as c:
+        c.pw = {"instructor": pw} | {n: f"pw-{n}-123" for n in USERS}
+        yield c
+
+
+def h(client, name):
+    r = client.post("/api/auth/token", data={"username": name, "password": client.pw[name]})
+    return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+
+@pytest.fixture
+def running(client):
+    inst = h(client, "instructor")
+    sid = client.post(
+        "/api/sessions", headers=inst, json={"scenario": "crossing", "time_scale": 20}
+    ).json()["id"]
+    client.post(f"/api/sessions/{sid}/start", headers=inst)
+    yield sid, inst
+    client.post(f"/api/sessions/{sid}/stop", headers=inst)
+
+
+def uav(client, sid, headers, uid):
+    token = headers["Authorization"].split()[1]
+    with client.websocket_connect(f"/api/sessions/{sid}/live?token={token}&rate_hz=20") as ws:
+        for _ in range(40):
+            pic = ws.receive_json()
+            found = [u for u in pic.get("uavs", []) if u["id"] == uid]
+            if found:
+                return found[0]
+    raise AssertionError("no picture of the UAV")
+
+
+def test_steering_is_acknowledged_and_flown(client, running):
+    sid, inst = running
+    r = client.post(
+        f"/api/sessions/{sid}/uavs/1/steer", headers=inst, json={"heading_deg": 0, "speed_mps": 25}
+    )
+    assert r.status_code == 200, r.text
+    assert r.json() == [{"uav": 1, "message": 43, "t_s": r.json()[0]["t_s"], "result": "accepted"}]
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        u = uav(client, sid, inst, 1)
+        if u["mode"] == "manual" and min(u["bearing_deg"], 360 - u["bearing_deg"]) < 3:
+            break
+        time.sleep(0.2)
+    assert u["mode"] == "manual" and min(u["bearing_deg"], 360 - u["bearing_deg"]) < 3
+    assert abs(u["speed_mps"] - 25) < 0.5
+
+
+def test_loiter_route_and_mode_commands(client, running):
+    sid, inst = running
+    r = client.post(
+        f"/api/sessions/{sid}/uavs/2/loiter",
+        headers=inst,
+        json={"lon_deg": 69.184, "lat_deg": 34.54, "radius_m": 500},
+    )
+    assert r.json()[0]["result"] == "accepted" and r.json()[0]["message"] == 800
+    r = client.post(
+        f"/api/sessions/{sid}/uavs/3/route",
+        headers=inst,
+        json={"waypoints": [[69.17, 34.53], [69.19, 34.55]]},
+    )
+    assert r.json()[0]["result"] == "accepted"
+    r = client.post(f"/api/sessions/{sid}/uavs/3/mode", headers=inst, json={"mode": "loiter"})
+    assert r.json()[0] == r.json()[0] | {"message": 42, "result": "accepted"}
+    r = client.post(
+        f"/api/sessions/{sid}/formation",
+        headers=inst,
+        json={"waypoints": [[69.16, 34.53], [69.21, 34.535]]},
+    )
+    assert [a["result"] for a in r.json()] == ["accepted"] * 4
+    assert (
+        client.post(
+            f"/api/sessions/{sid}/uavs/9/mode", headers=inst, json={"mode": "loiter"}
+        ).status_code
+        == 409
+    )
+
+
+def test_vehicle_operators_command_only_the_uav_they_hold(client, running):
+    sid, _ = running
+    op1, watcher = h(client, "op1"), h(client, "watcher")
+    refused = client.post(f"/api/sessions/{sid}/uavs/2/steer", headers=op1, json={"speed_mps": 25})
+    assert refused.status_code == 403 and "does not hold" in refused.json()["detail"]["reason"]
+    client.post(
+        f"/api/sessions/{sid}/join", headers=op1, json={"position": "vehicle_operator", "uav_id": 2}
+    )
+    ok = client.post(f"/api/sessions/{sid}/uavs/2/steer", headers=op1, json={"speed_mps": 25})
+    assert ok.status_code == 200 and ok.json()[0]["result"] == "accepted"
+    assert (
+        client.post(
+            f"/api/sessions/{sid}/uavs/3/steer", headers=op1, json={"speed_mps": 25}
+        ).status_code
+        == 403
+    )
+    obs = client.post(f"/api/sessions/{sid}/uavs/2/steer", headers=watcher, json={"speed_mps": 25})
+    assert obs.status_code == 403 and obs.json()["detail"]["reason"]
+    swarm = client.post(
+        f"/api/sessions/{sid}/formation",
+        headers=op1,
+        json={"waypoints": [[69.16, 34.53], [69.21, 34.535]]},
+    )
+    assert swarm.status_code == 403
+
+
+def test_handoff_between_operators(client, running):
+    sid, inst = running
+    op1, op2, op3 = h(client, "op1"), h(client, "op2"), h(client, "op3")
+    first = client.post(
+        f"/api/sessions/{sid}/uavs/2/handoff", headers=op1, json={"action": "request"}
+    ).json()
+    assert first["granted"] and first["position"] == "vehicle_operator:2"  # nobody held it
+    p2 = client.post(f"/api/sessions/{sid}/uavs/2/handoff", headers=op2, json={"action": "request"})
+    p3 = client.post(f"/api/sessions/{sid}/uavs/2/handoff", headers=op3, json={"action": "request"})
+    assert not p2.json()["granted"] and p3.json()["pending"] == ["op2", "op3"]
+    stolen = client.post(
+        f"/api/sessions/{sid}/uavs/2/handoff", headers=op3, json={"action": "grant", "to": "op3"}
+    )
+    assert stolen.status_code == 403  # only the holder or an instructor grants
+    g = client.post(
+        f"/api/sessions/{sid}/uavs/2/handoff", headers=op1, json={"action": "grant", "to": "op2"}
+    ).json()
+    assert g["granted"] and g["previous"] == "op1" and g["pending"] == ["op3"]
+    assert (
+        client.post(
+            f"/api/sessions/{sid}/uavs/2/steer", headers=op1, json={"speed_mps": 25}
+        ).status_code
+        == 403
+    )  # op1 lost it
+    assert (
+        client.post(
+            f"/api/sessions/{sid}/uavs/2/steer", headers=op2, json={"speed_mps": 25}
+        ).status_code
+        == 200
+    )
+    d = client.post(
+        f"/api/sessions/{sid}/uavs/2/handoff", headers=inst, json={"action": "deny", "to": "op3"}
+    ).json()
+    assert d["denied"] == "op3" and d["pending"] == []
+
+
+def test_commands_need_a_running_session(client):
+    inst = h(client, "instructor")
+    sid = client.post("/api/sessions", headers=inst, json={"scenario": "crossing"}).json()["id"]
+    r = client.post(f"/api/sessions/{sid}/uavs/1/steer", headers=inst, json={"speed_mps": 25})
+    assert r.status_code == 409 and "start it first" in r.json()["detail"]["reason"]
