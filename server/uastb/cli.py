@@ -157,10 +157,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from uastb.comms.prosody import prosody_available
-    from uastb.portal.app import REPO_ROOT, create_app
+    from uastb.portal.app import create_app
     from uastb.portal.db import DB_FILENAME, Database
     from uastb.portal.deps import PortalSettings
-    from uastb.portal.sessions import SessionError, SessionManager, SessionParams
+    from uastb.portal.sessions import SessionError, SessionParams
     from uastb.portal.users_cli import bootstrap_instructor
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
@@ -180,8 +180,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         transport = "inproc"
-    manager = SessionManager(REPO_ROOT / "scenarios")
-    app = create_app(settings, manager)
+    app = create_app(settings)
+    manager = app.state.sessions
     url = f"http://{args.host}:{args.port}"
 
     async def main() -> None:

@@ -207,3 +207,34 @@ def test_bad_parameters_are_refused_clearly(client):
     r = client.post("/api/sessions", headers=h, json={"scenario": "kabul", "n_uavs": 9})
     assert r.status_code == 422 and "n_uavs" in r.json()["detail"]["reason"]
     assert client.get("/api/sessions").status_code == 401
+
+
+def test_restart_keeps_users_and_session_records(tmp_path: Path):
+    settings = PortalSettings(
+        data_dir=tmp_path, secret_key="k" * 32, throttle_base_delay_s=0.0, throttle_max_delay_s=0.0
+    )
+    pw = bootstrap_instructor(Database(tmp_path / DB_FILENAME))
+    with TestClient(create_app(settings)) as c:
+        c.passwords = {"instructor": pw}
+        h = auth(c, "instructor")
+        sid = c.post(
+            "/api/sessions", headers=h, json={"scenario": "crossing", "time_scale": 50}
+        ).json()["id"]
+        c.post(f"/api/sessions/{sid}/start", headers=h)
+        c.post(
+            "/api/users",
+            headers=h,
+            json={"name": "newbie", "role": "observer", "password": "pw-newbie-123"},
+        )
+    # the server went down with the session running; a new one starts on the same data dir
+    with TestClient(create_app(settings)) as c:
+        c.passwords = {"instructor": pw, "newbie": "pw-newbie-123"}
+        h = auth(c, "instructor")
+        assert auth(c, "newbie")  # the account survived
+        history = c.get("/api/sessions/history", headers=h).json()
+        assert [(r["id"], r["scenario"], r["state"]) for r in history] == [
+            (sid, "crossing", "stopped")
+        ]
+        assert history[0]["params"]["time_scale"] == 50
+        nxt = c.post("/api/sessions", headers=h, json={"scenario": "crossing"}).json()["id"]
+        assert nxt == sid + 1

@@ -22,7 +22,11 @@ def create_app(
     scenarios_dir: Path | None = None,
 ) -> FastAPI:
     """Build the portal; sessions are stopped (their worlds and data links torn down) on exit."""
-    manager = manager or SessionManager(scenarios_dir or REPO_ROOT / "scenarios")
+    db = Database(Path(settings.data_dir) / DB_FILENAME)
+    if manager is None:
+        from uastb.portal.records import SessionRecords
+
+        manager = SessionManager(scenarios_dir or REPO_ROOT / "scenarios", SessionRecords(db))
 
     @contextlib.asynccontextmanager
     async def lifespan(_app: FastAPI):
@@ -34,7 +38,6 @@ def create_app(
         description="Training portal: accounts and roles, training sessions, live GCS picture.",
         lifespan=lifespan,
     )
-    db = Database(Path(settings.data_dir) / DB_FILENAME)
     install(app, settings, db)
     app.state.sessions = manager
     app.include_router(sessions_router.router)

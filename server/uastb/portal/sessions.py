@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import enum
 import itertools
 import logging
@@ -141,6 +142,7 @@ class TrainingSession:
     handoff_requests: dict[int, list[str]] = field(default_factory=dict)  # UAV → requesters
     mission: WireMission | None = None
     error: str | None = None
+    on_change: object = None  # called with the session after every state change
     _task: asyncio.Task | None = None
     _running: asyncio.Event = field(default_factory=asyncio.Event)
 
@@ -149,6 +151,8 @@ class TrainingSession:
         if new not in TRANSITIONS[self.state]:
             raise SessionError(f"session {self.id} is {self.state}; cannot become {new}")
         self.state = new
+        if callable(self.on_change):
+            self.on_change(self)
 
     async def start(self) -> None:
         self._move(SessionState.RUNNING)
@@ -217,6 +221,8 @@ class TrainingSession:
             log.exception("session %s failed", self.id)
             self.error = f"{type(exc).__name__}: {exc}"
             self.state = SessionState.STOPPED
+            if callable(self.on_change):
+                self.on_change(self)
 
     # -- positions ------------------------------------------------------------------------------
     def join(self, user: str, role: Role, position: str, uav_id: int | None = None) -> str:
@@ -400,10 +406,24 @@ class TrainingSession:
 class SessionManager:
     """All sessions of one server; each is isolated (own world, own data link)."""
 
-    def __init__(self, scenarios_dir: Path) -> None:
+    def __init__(self, scenarios_dir: Path, records=None) -> None:
+        """``records`` (portal.records.SessionRecords) keeps sessions' records across restarts."""
         self.scenarios_dir = Path(scenarios_dir)
         self.sessions: dict[int, TrainingSession] = {}
-        self._ids = itertools.count(1)
+        self.records = records
+        first = 1
+        if records is not None:
+            records.mark_interrupted()
+            first = max((r["id"] for r in records.all()), default=0) + 1
+        self._ids = itertools.count(first)
+
+    def record(self, sess: TrainingSession) -> None:
+        if self.records is not None:
+            self.records.save(sess.summary(), dataclasses.asdict(sess.params))
+
+    def history(self) -> list[dict]:
+        """Records of every session this portal ran, including before a restart."""
+        return self.records.all() if self.records is not None else []
 
     def scenario_names(self) -> list[str]:
         return sorted(p.stem for p in self.scenarios_dir.glob("*.xml"))
@@ -421,7 +441,9 @@ class SessionManager:
             raise SessionError(str(exc)) from exc
         sess = TrainingSession(next(self._ids), owner, params, customise(base, params))
         sess.set_time_scale(params.time_scale)
+        sess.on_change = self.record
         self.sessions[sess.id] = sess
+        self.record(sess)
         return sess
 
     def get(self, session_id: int) -> TrainingSession:

@@ -86,6 +86,14 @@ async def list_sessions(
     return [s.summary() for s in manager_of(request).sessions.values()]
 
 
+@router.get("/history")
+async def session_history(
+    request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
+):
+    """Records of every session, including those of before a server restart."""
+    return manager_of(request).history()
+
+
 @router.get("/scenarios")
 async def list_scenarios(
     request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
