@@ -165,6 +165,8 @@ def test_live_picture_is_tailored_by_role_and_needs_credentials(client):
                 break
         assert {u["id"] for u in pic["uavs"]} == {1, 2, 3, 4}
         assert all(69.0 < u["lon_deg"] < 69.4 and u["link_age_s"] >= 0 for u in pic["uavs"])
+        assert all(0 < u["health"]["link_quality"] <= 1 for u in pic["uavs"])
+        assert all("route" in u or "loiter" in u for u in pic["uavs"])  # what the GCS assigned
         assert "truth" in pic  # instructors see ground truth beside the GCS picture
     ptoken = auth(client, "planner")["Authorization"].split()[1]
     with client.websocket_connect(f"/api/sessions/{sid}/live?token={ptoken}") as ws:

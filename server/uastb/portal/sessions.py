@@ -25,7 +25,7 @@ from uastb.geo import theta_rad_to_bearing_deg
 from uastb.portal.roles import Perm, Role, can_take, has_perm
 from uastb.runtime import WireMission
 from uastb.scenario.schema import Scenario
-from uastb.sim.messages import GCS_ID
+from uastb.sim.messages import GCS_ID, FormationCommand, LoiterCommand, SearchCommand
 from uastb.sim.uav_agent import COMMAND_NUMBER
 
 log = logging.getLogger(__name__)
@@ -326,6 +326,7 @@ class TrainingSession:
         number = COMMAND_NUMBER[type(msg)]
         start = len(sim.gcs.acks)
         for uid in uav_ids:
+            sim.gcs.note_command(uid, msg)
             sim.links.send(t, GCS_ID, uid, msg)
         deadline = time.monotonic() + timeout_s
         answers: dict[int, str] = {}
@@ -357,6 +358,27 @@ class TrainingSession:
             "error": self.error,
         }
 
+    def _task_of(self, uid: int) -> dict:
+        """The route or loiter zone the GCS last gave this UAV, in lon/lat (for the map)."""
+        sim = self.mission.sim
+        msg = sim.gcs.commanded.get(uid)
+
+        def ll(x: float, y: float) -> list[float]:
+            lon, lat = sim.frame.to_geodetic(x, y)
+            return [round(float(lon), 7), round(float(lat), 7)]
+
+        if isinstance(msg, SearchCommand | FormationCommand):
+            return {"route": [ll(x, y) for x, y in msg.waypoints_m]}
+        if isinstance(msg, LoiterCommand):
+            return {
+                "loiter": {
+                    "centre": ll(*msg.centre_m),
+                    "radius_m": msg.radius_m,
+                    "direction": "ccw" if msg.direction > 0 else "cw",
+                }
+            }
+        return {}
+
     def picture(self, role: Role) -> dict:
         """The GCS picture (what arrived over the data link), tailored to the role."""
         out = {"type": "picture", "session": self.summary()}
@@ -366,11 +388,21 @@ class TrainingSession:
         frame = sim.frame
         t = sim.t_s
         uavs = []
+        rate = self.scenario.sim.state_rate_hz
         for uid in sim.uav_ids:
             rep = sim.gcs.states.get(uid)
             if rep is None:
                 continue
             lon, lat = frame.to_geodetic(rep.x_m, rep.y_m)
+            age = t - rep.t_s
+            quality = sim.gcs.link_quality(uid, t, rate)
+            warnings = []
+            if age > 3.0:
+                warnings.append("link lost")
+            elif quality < 0.5:
+                warnings.append("degraded link")
+            if rep.mode.value == "manual":
+                warnings.append("under manual steering")
             uavs.append(
                 {
                     "id": uid,
@@ -379,8 +411,14 @@ class TrainingSession:
                     "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
                     "speed_mps": round(rep.speed_mps, 2),
                     "mode": rep.mode.value,
-                    "link_age_s": round(t - rep.t_s, 2),
+                    "link_age_s": round(age, 2),
                     "controlled_by_gcs": sim.gcs.in_control.get(uid, False),
+                    "health": {
+                        "link_quality": round(quality, 2),
+                        "autopilot_mode": rep.mode.value,
+                        "warnings": warnings,
+                    },
+                    **self._task_of(uid),
                 }
             )
         out["t_s"] = round(t, 2)

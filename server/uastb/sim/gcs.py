@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,12 +104,15 @@ class MissionController:
         self.in_control: dict[int, bool] = {}
         self.acks: list[tuple[float, CommandAck]] = []
         self.acks_from: list[tuple[float, int, CommandAck]] = []  # (t, UAV, ack)
+        self.arrivals: dict[int, deque[float]] = {}  # arrival times of each UAV's state reports
+        self.commanded: dict[int, Message] = {}  # the last route/loiter/formation/steering sent
         self._asked_control = False
 
     # -- inputs --------------------------------------------------------------------------------
     def receive(self, t_s: float, msg: Message, source: int | None = None) -> None:
         if isinstance(msg, StateReport):
             self.states[msg.uav_id] = msg
+            self.arrivals.setdefault(msg.uav_id, deque(maxlen=256)).append(t_s)
         elif isinstance(msg, TargetReport):
             if msg.target_id not in self.found:
                 self.found[msg.target_id] = (msg.x_m, msg.y_m, t_s, msg.reporter_id)
@@ -123,6 +127,18 @@ class MissionController:
         elif isinstance(msg, CommandAck):
             self.acks.append((t_s, msg))
             self.acks_from.append((t_s, source, msg))
+
+    def note_command(self, uav_id: int, msg: Message) -> None:
+        """Remember what a UAV was last told to fly (for the picture)."""
+        if isinstance(msg, SearchCommand | LoiterCommand | FormationCommand) or hasattr(
+            msg, "heading_rad"
+        ):
+            self.commanded[uav_id] = msg
+
+    def link_quality(self, uav_id: int, t_s: float, rate_hz: float, window_s: float = 5.0) -> float:
+        """Fraction of the state reports expected in the last ``window_s`` that arrived."""
+        got = sum(1 for a in self.arrivals.get(uav_id, ()) if a > t_s - window_s)
+        return min(1.0, got / max(1.0, window_s * rate_hz))
 
     @property
     def done(self) -> bool:

@@ -210,6 +210,7 @@ class Simulation:
         before = self.gcs.current
         self.gcs.tick(t)
         for dest, msg in self.gcs.outbox:
+            self.gcs.note_command(dest, msg)
             self.links.send(t, GCS_ID, dest, msg)
         self.gcs.outbox.clear()
         if self.gcs.current != before:
