@@ -373,15 +373,19 @@ class WireAdapter:
         ]
 
     def _enc_SteeringCommand(self, m: SteeringCommand) -> list[tuple[int, dict]]:
-        v: dict = {"time_stamp_s": self._ts(m.t_s), "heading_command_type": 0,
-                   "altitude_command_type": 0}
+        v: dict = {
+            "time_stamp_s": self._ts(m.t_s),
+            "heading_command_type": 0,
+            "altitude_command_type": 0,
+        }
         if m.heading_rad is not None:
             v.update(heading_command_type=1, commanded_heading_rad=math.pi / 2 - m.heading_rad)
         if m.speed_mps is not None:
             v.update(commanded_speed_mps=m.speed_mps, speed_type=1)
         if m.altitude_m is not None:
-            v.update(altitude_command_type=1, commanded_altitude_m=m.altitude_m,
-                     altitude_type=_WGS84)
+            v.update(
+                altitude_command_type=1, commanded_altitude_m=m.altitude_m, altitude_type=_WGS84
+            )
         return [(43, v)]
 
     def _enc_ModeCommand(self, m: ModeCommand) -> list[tuple[int, dict]]:
@@ -482,8 +486,9 @@ class WireAdapter:
             if v.get("heading_command_type") == 1:
                 heading = math.remainder(math.pi / 2 - v["commanded_heading_rad"], 2 * math.pi)
             alt = v.get("commanded_altitude_m") if v.get("altitude_command_type") == 1 else None
-            return SteeringCommand(self._t(v["time_stamp_s"]), heading,
-                                   v.get("commanded_speed_mps"), alt)
+            return SteeringCommand(
+                self._t(v["time_stamp_s"]), heading, v.get("commanded_speed_mps"), alt
+            )
         if kind == 42:
             return ModeCommand(self._t(v["time_stamp_s"]), v["select_flight_path_control_mode"])
         if kind == 1:

@@ -1,0 +1,308 @@
+"""Route XML uploads: the route library (files under data_dir/routes) and per-session routes.
+
+Uploads need upload_routes, reads view_map (in each signature). A route is validated against a
+bundled scenario (library) or the session's scenario before anything is stored, so a rejected
+upload changes nothing. Errors: 413 oversize, 400 malformed XML or DOCTYPE, 422 schema or
+semantic problems; each body is {"error": "invalid_route", "kind", "reason", "line", "column"}.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import re
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
+from pydantic import BaseModel
+from starlette.concurrency import run_in_threadpool
+
+from uastb.portal.deps import AuthUser, require
+from uastb.portal.roles import Perm
+from uastb.scenario.loader import ScenarioError, load_scenario
+from uastb.scenario.routes import MAX_BYTES, RouteDoc, RouteError, validate_route
+from uastb.scenario.schema import Scenario
+
+router = APIRouter(prefix="/api", tags=["routes"])
+
+INDEX_FILE = "index.json"
+_MULTIPART_OVERHEAD = 16 * 1024
+_STATUS = {"size": 413, "syntax": 400, "doctype": 400, "schema": 422, "semantic": 422}
+_XML_TYPES = ("application/xml", "text/xml", "application/octet-stream", "text/plain")
+_LOCK = threading.Lock()
+
+Uploader = Annotated[AuthUser, Depends(require(Perm.UPLOAD_ROUTES))]
+Viewer = Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
+
+
+class LoiterOut(BaseModel):
+    lon_deg: float
+    lat_deg: float
+    radius_m: float
+    direction: str
+    duration_s: float | None
+
+
+class RouteOut(BaseModel):
+    """A stored route as the API shows it."""
+
+    id: str
+    name: str
+    scenario: str
+    closed: bool
+    speed_mps: float
+    waypoint_count: int
+    waypoints: list[tuple[float, float]]
+    loiters: list[LoiterOut]
+    formation: str | None
+
+    @classmethod
+    def of(cls, route_id: str, route: RouteDoc, scenario: str) -> RouteOut:
+        return cls(
+            id=route_id,
+            name=route.name,
+            scenario=scenario,
+            closed=route.closed,
+            speed_mps=route.speed_mps,
+            waypoint_count=len(route.waypoints),
+            waypoints=[(w.lon_deg, w.lat_deg) for w in route.waypoints],
+            loiters=[LoiterOut(**z.model_dump()) for z in route.loiters],
+            formation=route.formation_id,
+        )
+
+
+def route_id(name: str) -> str:
+    """File-safe id of a route name: lower-case [a-z0-9_-], at most 64 characters."""
+    slug = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")[:64].strip("-")
+    return slug or "route-" + hashlib.sha256(name.encode()).hexdigest()[:12]
+
+
+# ---------------------------------------------------------------------------------- errors
+def _invalid(status: int, kind: str, reason: str, line=None, column=None, **extra) -> HTTPException:
+    detail = {"error": "invalid_route", "kind": kind, "reason": reason}
+    return HTTPException(status, detail=detail | {"line": line, "column": column} | extra)
+
+
+def _route_error(exc: RouteError) -> HTTPException:
+    problems = [{"line": ln, "column": col, "reason": r} for ln, col, r in exc.problems]
+    return _invalid(
+        _STATUS[exc.kind], exc.kind, exc.reason, exc.line, exc.column, problems=problems
+    )
+
+
+def _not_found(reason: str) -> HTTPException:
+    return HTTPException(404, detail={"error": "not_found", "reason": reason})
+
+
+# ---------------------------------------------------------------------------------- body
+async def _read_capped(request: Request, cap: int) -> bytes:
+    """The request body, refused with 413 as soon as it exceeds `cap` bytes."""
+    declared = request.headers.get("content-length", "")
+    too_big = _invalid(413, "size", f"upload larger than {MAX_BYTES} bytes")
+    if declared.isdigit() and int(declared) > cap:
+        raise too_big
+    buf = bytearray()
+    async for chunk in request.stream():
+        buf += chunk
+        if len(buf) > cap:
+            raise too_big
+    return bytes(buf)
+
+
+async def _upload_bytes(request: Request) -> bytes:
+    """Route XML from a raw XML body or from the multipart field "file"."""
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype == "multipart/form-data":
+        return await _multipart_file(request)
+    if ctype and ctype not in _XML_TYPES and not ctype.endswith("+xml"):
+        raise HTTPException(
+            415,
+            detail={
+                "error": "unsupported_media_type",
+                "reason": f"send application/xml or multipart/form-data, not {ctype}",
+            },
+        )
+    return await _read_capped(request, MAX_BYTES)
+
+
+async def _multipart_file(request: Request) -> bytes:
+    body = await _read_capped(request, MAX_BYTES + _MULTIPART_OVERHEAD)
+
+    async def replay() -> dict[str, Any]:
+        return {"type": "http.request", "body": body, "more_body": False}
+
+    try:
+        form = await Request(request.scope, replay).form(max_files=1, max_fields=8)
+    except Exception as exc:  # starlette raises several types for bad multipart bodies
+        raise _invalid(400, "request", f"unreadable multipart body: {exc}") from None
+    try:
+        item = form.get("file")
+        if item is None:
+            raise _invalid(400, "request", "multipart upload needs a 'file' field")
+        if isinstance(item, str):
+            return item.encode("utf-8")
+        return await item.read(MAX_BYTES + 1)
+    finally:
+        await form.close()
+
+
+# ---------------------------------------------------------------------------------- scenarios
+def _bundled_scenario(request: Request, name: str) -> Scenario:
+    manager = request.app.state.sessions
+    if name not in manager.scenario_names():
+        raise _not_found(f"no scenario {name!r}; have {manager.scenario_names()}")
+    path = Path(manager.scenarios_dir) / f"{name}.xml"
+    try:
+        return _load_cached(str(path), path.stat().st_mtime_ns)
+    except (ScenarioError, OSError) as exc:
+        raise HTTPException(500, detail={"error": "scenario", "reason": str(exc)}) from None
+
+
+@functools.lru_cache(maxsize=16)
+def _load_cached(path: str, _mtime_ns: int) -> Scenario:
+    return load_scenario(path)
+
+
+def _session(request: Request, session_id: int):
+    try:
+        return request.app.state.sessions.get(session_id)
+    except (KeyError, ValueError) as exc:
+        raise _not_found(str(exc)) from None
+
+
+async def _validated(data: bytes, scenario: Scenario, source: str) -> RouteDoc:
+    try:
+        return await run_in_threadpool(validate_route, data, scenario, source)
+    except RouteError as exc:
+        raise _route_error(exc) from None
+
+
+# ---------------------------------------------------------------------------------- library
+class RouteLibrary:
+    """Route XML files plus index.json under one directory; writes are atomic and serialised."""
+
+    def __init__(self, directory: Path) -> None:
+        self.dir = Path(directory)
+
+    def index(self) -> dict[str, dict[str, Any]]:
+        try:
+            return json.loads((self.dir / INDEX_FILE).read_text("utf-8"))["routes"]
+        except FileNotFoundError:
+            return {}
+
+    def get(self, key: str) -> dict[str, Any] | None:
+        idx = self.index()
+        if key in idx:
+            return idx[key]
+        return next((e for e in idx.values() if e["route"]["name"] == key), None)
+
+    def xml(self, entry: dict[str, Any]) -> bytes:
+        return (self.dir / f"{entry['route']['id']}.xml").read_bytes()
+
+    def add(self, out: RouteOut, data: bytes, user: str) -> None:
+        """Store a validated route (XML first, then the index); 409 if its id or name is taken."""
+        with _LOCK:
+            idx = self.index()
+            clash = out.id in idx or any(e["route"]["name"] == out.name for e in idx.values())
+            if clash:
+                raise HTTPException(
+                    409,
+                    detail={"error": "exists", "reason": f"route {out.name!r} ({out.id}) exists"},
+                )
+            self.dir.mkdir(parents=True, exist_ok=True)
+            xml_path = self.dir / f"{out.id}.xml"
+            _atomic_write(xml_path, data)
+            idx[out.id] = {
+                "route": out.model_dump(mode="json"),
+                "uploaded_by": user,
+                "uploaded_at": time.time(),
+                "sha256": hashlib.sha256(data).hexdigest(),
+            }
+            try:
+                _atomic_write(self.dir / INDEX_FILE, json.dumps({"routes": idx}).encode())
+            except OSError:
+                xml_path.unlink(missing_ok=True)
+                raise
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _library(request: Request) -> RouteLibrary:
+    return RouteLibrary(Path(request.app.state.settings.data_dir) / "routes")
+
+
+def _entry(request: Request, name: str) -> dict[str, Any]:
+    entry = _library(request).get(name)
+    if entry is None:
+        raise _not_found(f"no route {name!r} in the library")
+    return entry
+
+
+# ---------------------------------------------------------------------------------- endpoints
+@router.post("/routes", status_code=201, response_model=RouteOut)
+async def upload_route(
+    request: Request,
+    user: Uploader,
+    scenario: Annotated[str, Query(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")] = "kabul",
+) -> RouteOut:
+    """Validate route XML against a bundled scenario and add it to the route library."""
+    data = await _upload_bytes(request)
+    sc = _bundled_scenario(request, scenario)
+    route = await _validated(data, sc, "upload")
+    out = RouteOut.of(route_id(route.name), route, scenario)
+    await run_in_threadpool(_library(request).add, out, data, user.name)
+    return out
+
+
+@router.get("/routes", response_model=list[RouteOut])
+async def list_routes(request: Request, user: Viewer) -> list[dict]:
+    """Every route in the library, by id."""
+    idx = await run_in_threadpool(_library(request).index)
+    return [idx[k]["route"] for k in sorted(idx)]
+
+
+@router.get("/routes/{name}", response_model=RouteOut)
+async def get_route(name: str, request: Request, user: Viewer) -> dict:
+    """One library route (by id or by exact name)."""
+    return _entry(request, name)["route"]
+
+
+@router.get("/routes/{name}/xml")
+async def get_route_xml(name: str, request: Request, user: Viewer) -> Response:
+    """The stored XML of a library route, byte for byte."""
+    entry = _entry(request, name)
+    data = await run_in_threadpool(_library(request).xml, entry)
+    return Response(data, media_type="application/xml")
+
+
+@router.post("/sessions/{session_id}/routes", status_code=201, response_model=RouteOut)
+async def upload_session_route(session_id: int, request: Request, user: Uploader) -> RouteOut:
+    """Validate route XML against the session's scenario and attach it to the session."""
+    sess = _session(request, session_id)
+    data = await _upload_bytes(request)
+    route = await _validated(data, sess.scenario, f"session {session_id}")
+    out = RouteOut.of(route_id(route.name), route, sess.scenario.name)
+    routes: dict[str, dict[str, Any]] = getattr(sess, "routes", None) or {}
+    if out.id in routes:
+        raise HTTPException(
+            409, detail={"error": "exists", "reason": f"session route {out.name!r} exists"}
+        )
+    routes[out.id] = {"route": route, "out": out, "xml": data, "uploaded_by": user.name}
+    sess.routes = routes
+    return out
+
+
+@router.get("/sessions/{session_id}/routes", response_model=list[RouteOut])
+async def list_session_routes(session_id: int, request: Request, user: Viewer) -> list[RouteOut]:
+    """Routes uploaded to a session."""
+    routes = getattr(_session(request, session_id), "routes", None) or {}
+    return [routes[k]["out"] for k in sorted(routes)]
