@@ -15,13 +15,14 @@ import contextlib
 import dataclasses
 import enum
 import itertools
+import json
 import logging
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from uastb.geo import theta_rad_to_bearing_deg
+from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.roles import Perm, Role, can_take, has_perm
 from uastb.runtime import WireMission
 from uastb.scenario.schema import Scenario
@@ -143,6 +144,8 @@ class TrainingSession:
     mission: WireMission | None = None
     error: str | None = None
     on_change: object = None  # called with the session after every state change
+    _picture_cache: dict = field(default_factory=dict)
+    _map: object = None  # FastLocalMap of the scenario frame (the picture converts many points)
     _task: asyncio.Task | None = None
     _running: asyncio.Event = field(default_factory=asyncio.Event)
 
@@ -364,7 +367,7 @@ class TrainingSession:
         msg = sim.gcs.commanded.get(uid)
 
         def ll(x: float, y: float) -> list[float]:
-            lon, lat = sim.frame.to_geodetic(x, y)
+            lon, lat = self._map.to_geodetic(x, y)
             return [round(float(lon), 7), round(float(lat), 7)]
 
         if isinstance(msg, SearchCommand | FormationCommand):
@@ -379,13 +382,30 @@ class TrainingSession:
             }
         return {}
 
+    def picture_json(self, role: Role) -> str:
+        """``picture(role)`` serialised; built once per sim instant and view, shared by clients."""
+        sim_t = self.mission.sim.t_s if self.mission is not None else -1.0
+        key = (
+            sim_t,
+            self.state.value,
+            has_perm(role, Perm.VIEW_MAP),
+            has_perm(role, Perm.VIEW_TRUTH),
+        )
+        cached = self._picture_cache.get(key)
+        if cached is None:
+            cached = json.dumps(self.picture(role), separators=(",", ":"))
+            self._picture_cache = {key: cached}  # only the latest instant is kept
+        return cached
+
     def picture(self, role: Role) -> dict:
         """The GCS picture (what arrived over the data link), tailored to the role."""
         out = {"type": "picture", "session": self.summary()}
         if self.mission is None or not has_perm(role, Perm.VIEW_MAP):
             return out
         sim = self.mission.sim
-        frame = sim.frame
+        if self._map is None:
+            self._map = FastLocalMap(sim.frame)
+        frame = self._map
         t = sim.t_s
         uavs = []
         rate = self.scenario.sim.state_rate_hz

@@ -238,10 +238,18 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
         await websocket.close(code=4404, reason=str(exc))
         return
     await websocket.accept()
+    period = 1.0 / rate_hz
+    loop = asyncio.get_running_loop()
+    next_at = loop.time()
     try:
         while True:
-            await websocket.send_json(sess.picture(role))  # first message: the full picture
-            await asyncio.sleep(1.0 / rate_hz)
+            await websocket.send_text(sess.picture_json(role))  # first: the full picture
+            next_at += period
+            delay = next_at - loop.time()
+            if delay < -period:  # fell behind (slow client): skip, do not burst
+                next_at = loop.time()
+                delay = 0.0
+            await asyncio.sleep(max(delay, 0.0))
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
