@@ -240,3 +240,29 @@ def test_restart_keeps_users_and_session_records(tmp_path: Path):
         assert history[0]["params"]["time_scale"] == 50
         nxt = c.post("/api/sessions", headers=h, json={"scenario": "crossing"}).json()["id"]
         assert nxt == sid + 1
+
+
+def test_session_over_its_own_managed_prosody(client):
+    import os
+
+    from uastb.comms.prosody import prosody_available
+
+    if not prosody_available():
+        if os.environ.get("CI"):
+            pytest.fail("Prosody is not installed; CI must install it", pytrace=False)
+        pytest.skip("Prosody is not installed")
+    h = auth(client, "instructor")
+    sid = client.post(
+        "/api/sessions",
+        headers=h,
+        json={"scenario": "crossing", "transport": "xmpp", "time_scale": 50},
+    ).json()["id"]
+    assert client.post(f"/api/sessions/{sid}/start", headers=h).json()["transport"] == "xmpp"
+    wait_until(lambda: client.get(f"/api/sessions/{sid}", headers=h).json()["sim_time_s"] > 10)
+    r = client.post(f"/api/sessions/{sid}/uavs/1/mode", headers=h, json={"mode": "loiter"})
+    assert r.json()[0]["result"] == "accepted"  # a #42 over XMPP, its #17000 back
+    sess = client.app.state.sessions.get(sid)
+    server = sess.mission.info["prosody"]
+    assert server.running
+    client.post(f"/api/sessions/{sid}/stop", headers=h)
+    assert not server.running  # the session's own Prosody went with it
