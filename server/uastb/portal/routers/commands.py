@@ -69,6 +69,15 @@ class Handoff(BaseModel):
     to: str | None = None
 
 
+class HandoffOut(BaseModel):
+    granted: bool
+    position: str | None = None
+    previous: str | None = None
+    holder: str | None = None
+    denied: str | None = None
+    pending: list[str] = []
+
+
 class Answer(BaseModel):
     uav: int
     message: int
@@ -210,7 +219,7 @@ async def formation(
     )
 
 
-@router.post("/uavs/{uav_id}/handoff")
+@router.post("/uavs/{uav_id}/handoff", response_model=HandoffOut)
 async def handoff(
     session_id: int,
     uav_id: int,

@@ -40,6 +40,40 @@ class CreateSession(BaseModel):
     practice: bool = False
 
 
+class SessionOut(BaseModel):
+    """A training session as listed (no secrets: positions name users, nothing more)."""
+
+    id: int
+    name: str
+    scenario: str
+    owner: str
+    state: str
+    practice: bool
+    time_scale: float
+    transport: str
+    sim_time_s: float
+    uavs: list[int]
+    positions: dict[str, str]
+    error: str | None = None
+
+
+class JoinOut(BaseModel):
+    position: str
+    session: SessionOut
+
+
+class RecordOut(BaseModel):
+    id: int
+    name: str
+    scenario: str
+    owner: str
+    state: str
+    sim_time_s: float
+    params: dict
+    created_at: str
+    updated_at: str
+
+
 class TimeScale(BaseModel):
     time_scale: float = Field(..., ge=0.1, le=1000)
 
@@ -79,14 +113,14 @@ def _may_control(user, sess: TrainingSession) -> None:
     )
 
 
-@router.get("")
+@router.get("", response_model=list[SessionOut])
 async def list_sessions(
     request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
 ):
     return [s.summary() for s in manager_of(request).sessions.values()]
 
 
-@router.get("/history")
+@router.get("/history", response_model=list[RecordOut])
 async def session_history(
     request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
 ):
@@ -94,14 +128,14 @@ async def session_history(
     return manager_of(request).history()
 
 
-@router.get("/scenarios")
+@router.get("/scenarios", response_model=list[str])
 async def list_scenarios(
     request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
 ):
     return manager_of(request).scenario_names()
 
 
-@router.post("", status_code=201)
+@router.post("", status_code=201, response_model=SessionOut)
 async def create_session(
     body: CreateSession,
     request: Request,
@@ -123,14 +157,14 @@ async def create_session(
     return sess.summary()
 
 
-@router.get("/{session_id}")
+@router.get("/{session_id}", response_model=SessionOut)
 async def get_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
 ):
     return _session(request, session_id).summary()
 
 
-@router.post("/{session_id}/start")
+@router.post("/{session_id}/start", response_model=SessionOut)
 async def start_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
@@ -143,7 +177,7 @@ async def start_session(
     return sess.summary()
 
 
-@router.post("/{session_id}/pause")
+@router.post("/{session_id}/pause", response_model=SessionOut)
 async def pause_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
@@ -156,7 +190,7 @@ async def pause_session(
     return sess.summary()
 
 
-@router.post("/{session_id}/resume")
+@router.post("/{session_id}/resume", response_model=SessionOut)
 async def resume_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
@@ -169,7 +203,7 @@ async def resume_session(
     return sess.summary()
 
 
-@router.post("/{session_id}/stop")
+@router.post("/{session_id}/stop", response_model=SessionOut)
 async def stop_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
@@ -182,7 +216,7 @@ async def stop_session(
     return sess.summary()
 
 
-@router.put("/{session_id}/time_scale")
+@router.put("/{session_id}/time_scale", response_model=SessionOut)
 async def set_time_scale(
     session_id: int,
     body: TimeScale,
@@ -198,7 +232,7 @@ async def set_time_scale(
     return sess.summary()
 
 
-@router.post("/{session_id}/join")
+@router.post("/{session_id}/join", response_model=JoinOut)
 async def join_session(
     session_id: int, body: Join, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
@@ -212,7 +246,7 @@ async def join_session(
     return {"position": key, "session": sess.summary()}
 
 
-@router.post("/{session_id}/leave")
+@router.post("/{session_id}/leave", response_model=SessionOut)
 async def leave_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
