@@ -114,6 +114,13 @@ def _validate_xsd(root: etree._Element, source: str) -> None:
 
 def _from_validation(exc: ValidationError, lines: Mapping[Loc, int], source: str) -> ScenarioError:
     """First pydantic error → ScenarioError at the line of the element that produced it."""
+    loc, msg = first_validation_error(exc)
+    reason = f"{_loc_text(loc)}: {msg}" if loc else msg
+    return ScenarioError(source, _line_of(loc, lines), reason)
+
+
+def first_validation_error(exc: ValidationError) -> tuple[Loc, str]:
+    """Location and message of pydantic's first error (a SpecError carries its own location)."""
     errors = exc.errors()
     err = errors[0]
     loc: Loc = tuple(err["loc"])
@@ -127,8 +134,7 @@ def _from_validation(exc: ValidationError, lines: Mapping[Loc, int], source: str
             msg += f" (got {err['input']!r})"
     if len(errors) > 1:
         msg += f" (and {len(errors) - 1} more)"
-    reason = f"{_loc_text(loc)}: {msg}" if loc else msg
-    return ScenarioError(source, _line_of(loc, lines), reason)
+    return loc, msg
 
 
 def _line_of(loc: Loc, lines: Mapping[Loc, int]) -> int | None:

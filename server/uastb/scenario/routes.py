@@ -17,7 +17,7 @@ from lxml import etree
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from uastb.autonomy.path import ReferencePath
-from uastb.scenario.loader import _attrs, _loc_text, _local, _parser
+from uastb.scenario.loader import _attrs, _loc_text, _local, _parser, first_validation_error
 from uastb.scenario.schema import FormationSpec, Scenario, SpecError
 
 NS = "urn:uastb:route:1"
@@ -244,21 +244,8 @@ def _byte_position(data: bytes, offset: int) -> tuple[int, int]:
 
 
 def _first_error(exc: ValidationError) -> tuple[Loc, str]:
-    """Location and message of pydantic's first error (a SpecError carries its own location)."""
-    errors = exc.errors()
-    err = errors[0]
-    loc: Loc = tuple(err["loc"])
-    cause = (err.get("ctx") or {}).get("error")
-    if isinstance(cause, SpecError):
-        loc += cause.loc
-        msg = cause.msg
-    else:
-        msg = err["msg"]
-        if isinstance(err.get("input"), str | int | float):
-            msg += f" (got {err['input']!r})"
-    if len(errors) > 1:
-        msg += f" (and {len(errors) - 1} more)"
-    return loc, msg
+    """Location and message of pydantic's first error (the scenario loader's reading)."""
+    return first_validation_error(exc)
 
 
 def _convert(root: etree._Element) -> tuple[dict[str, Any], dict[Loc, etree._Element]]:

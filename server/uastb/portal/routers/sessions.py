@@ -164,56 +164,45 @@ async def get_session(
     return _session(request, session_id).summary()
 
 
+async def _control(request: Request, session_id: int, user: AuthUser, action) -> dict:
+    """Apply a life-cycle action to a session the user may control; 409 if the state forbids it."""
+    sess = _session(request, session_id)
+    _may_control(user, sess)
+    try:
+        result = action(sess)
+        if asyncio.iscoroutine(result):
+            await result
+    except SessionError as exc:
+        _refuse(exc)
+    return sess.summary()
+
+
 @router.post("/{session_id}/start", response_model=SessionOut)
 async def start_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
-    sess = _session(request, session_id)
-    _may_control(user, sess)
-    try:
-        await sess.start()
-    except SessionError as exc:
-        _refuse(exc)
-    return sess.summary()
+    return await _control(request, session_id, user, lambda s: s.start())
 
 
 @router.post("/{session_id}/pause", response_model=SessionOut)
 async def pause_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
-    sess = _session(request, session_id)
-    _may_control(user, sess)
-    try:
-        sess.pause()
-    except SessionError as exc:
-        _refuse(exc)
-    return sess.summary()
+    return await _control(request, session_id, user, lambda s: s.pause())
 
 
 @router.post("/{session_id}/resume", response_model=SessionOut)
 async def resume_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
-    sess = _session(request, session_id)
-    _may_control(user, sess)
-    try:
-        sess.resume()
-    except SessionError as exc:
-        _refuse(exc)
-    return sess.summary()
+    return await _control(request, session_id, user, lambda s: s.resume())
 
 
 @router.post("/{session_id}/stop", response_model=SessionOut)
 async def stop_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
-    sess = _session(request, session_id)
-    _may_control(user, sess)
-    try:
-        await sess.stop()
-    except SessionError as exc:
-        _refuse(exc)
-    return sess.summary()
+    return await _control(request, session_id, user, lambda s: s.stop())
 
 
 @router.put("/{session_id}/time_scale", response_model=SessionOut)
@@ -223,13 +212,7 @@ async def set_time_scale(
     request: Request,
     user: Annotated[AuthUser, Depends(current_user)],
 ):
-    sess = _session(request, session_id)
-    _may_control(user, sess)
-    try:
-        sess.set_time_scale(body.time_scale)
-    except SessionError as exc:
-        _refuse(exc)
-    return sess.summary()
+    return await _control(request, session_id, user, lambda s: s.set_time_scale(body.time_scale))
 
 
 @router.post("/{session_id}/join", response_model=JoinOut)
