@@ -40,6 +40,8 @@ def _out(a: np.ndarray) -> float | np.ndarray:
 
 def wrap_angle(a: ArrayLike) -> float | np.ndarray:
     """Wrap an angle (rad) to (−π, π]."""
+    if isinstance(a, float | int):  # scalar fast path, same formula
+        return float(a) - 2.0 * math.pi * math.ceil((float(a) - math.pi) / (2.0 * math.pi))
     arr = np.asarray(a, dtype=float)
     return _out(arr - 2.0 * np.pi * np.ceil((arr - np.pi) / (2.0 * np.pi)))
 

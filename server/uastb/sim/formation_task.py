@@ -38,6 +38,9 @@ class FormationTask:
 
     def arc_at(self, t_s: float | np.ndarray) -> float | np.ndarray:
         """Arc length on the path of the reference point at time t (laps wrap on closed routes)."""
+        if isinstance(t_s, float | int) and not self.path.closed:  # scalar fast path
+            s = self.command.speed_mps * (t_s - self.command.t_start_s)
+            return min(max(s, 0.0), self.end_s)
         travelled = np.clip(
             self.command.speed_mps * (np.asarray(t_s) - self.command.t_start_s), 0.0, self.end_s
         )

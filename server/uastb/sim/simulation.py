@@ -168,9 +168,10 @@ class Simulation:
     def sense(self) -> None:
         """The environment reports obstacle tracks and new detections to the UAVs (its link)."""
         t = self.world.t_s
-        if self._tick % self._sense_every == 0:
-            for uid, tracks in zip(self.uav_ids, self.environment.obstacle_tracks(), strict=True):
-                self.links.send(t, ENV_ID, uid, tracks)
+        if self._tick % self._sense_every:
+            return  # sensing runs at 1 / SENSING_PERIOD_S
+        for uid, tracks in zip(self.uav_ids, self.environment.obstacle_tracks(), strict=True):
+            self.links.send(t, ENV_ID, uid, tracks)
         for row, det in self.environment.new_detections():
             self.links.send(t, ENV_ID, self.uav_ids[row], det)
             self.events.append((t, f"UAV {self.uav_ids[row]} detected {det.target_id}"))
