@@ -176,3 +176,42 @@ def test_commands_need_a_running_session(client):
     sid = client.post("/api/sessions", headers=inst, json={"scenario": "crossing"}).json()["id"]
     r = client.post(f"/api/sessions/{sid}/uavs/1/steer", headers=inst, json={"speed_mps": 25})
     assert r.status_code == 409 and "start it first" in r.json()["detail"]["reason"]
+
+
+def test_payload_steering_scoped_to_the_sensor_operator_and_hidden_from_planners(client, running):
+    sid, _ = running
+    add_user(client.app.state.settings.data_dir, "eye", "sensor_operator", "pw-eye-12345")
+    add_user(client.app.state.settings.data_dir, "map", "planner", "pw-map-12345")
+    client.pw |= {"eye": "pw-eye-12345", "map": "pw-map-12345"}
+    eye, op1, plan = h(client, "eye"), h(client, "op1"), h(client, "map")
+    body = {"azimuth_deg": 90, "elevation_deg": -45, "hfov_deg": 20}
+    refused = client.post(f"/api/sessions/{sid}/uavs/2/payload", headers=eye, json=body)
+    assert refused.status_code == 403 and "sensor-operator" in refused.json()["detail"]["reason"]
+    client.post(
+        f"/api/sessions/{sid}/join", headers=eye, json={"position": "sensor_operator", "uav_id": 2}
+    )
+    r = client.post(f"/api/sessions/{sid}/uavs/2/payload", headers=eye, json=body)
+    assert r.status_code == 200 and r.json()[0] | {"t_s": 0} == {
+        "uav": 2,
+        "message": 200,
+        "t_s": 0,
+        "result": "accepted",
+    }
+    assert (
+        client.post(f"/api/sessions/{sid}/uavs/2/payload", headers=op1, json=body).status_code
+        == 403
+    )  # vehicle operators do not steer payloads
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        p = uav(client, sid, eye, 2).get("payload", {})
+        if p.get("azimuth_deg") == 90.0:
+            break
+        time.sleep(0.2)
+    assert p["azimuth_deg"] == 90.0 and p["elevation_deg"] == -45.0 and p["hfov_deg"] == 20.0
+    # at 45° down from 1000 m the boresight meets the ground ~1 km abeam, FOV 20° → ~250 m radius
+    assert 240 < p["footprint"]["radius_m"] < 260
+    look = client.post(
+        f"/api/sessions/{sid}/uavs/2/payload", headers=eye, json={"look_at": [69.184, 34.5376]}
+    )
+    assert look.json()[0]["result"] == "accepted"
+    assert "payload" not in uav(client, sid, plan, 2)  # a planner gets no sensor data

@@ -397,6 +397,27 @@ class TrainingSession:
             self._picture_cache = {key: cached}  # only the latest instant is kept
         return cached
 
+    def _payload_of(self, uid: int) -> dict:
+        """Where the UAV's EO/IR payload looks (sensor data: not for planners)."""
+        p = self.mission.sim.gcs.payload.get(uid)
+        if p is None:
+            return {}
+        out = {
+            "azimuth_deg": round(math.degrees(p.azimuth_rad), 2),
+            "elevation_deg": round(math.degrees(p.elevation_rad), 2),
+            "hfov_deg": round(math.degrees(p.hfov_rad), 2),
+        }
+        if p.centre_m is not None:
+            rep = self.mission.sim.gcs.states.get(uid)
+            alt = next(u.alt_m for u in self.scenario.uavs if u.id == uid)
+            slant = math.hypot(alt, math.dist(p.centre_m, (rep.x_m, rep.y_m)) if rep else 0.0)
+            lon, lat = self._map.to_geodetic(*p.centre_m)
+            out["footprint"] = {
+                "centre": [round(float(lon), 7), round(float(lat), 7)],
+                "radius_m": round(slant * math.tan(p.hfov_rad / 2), 1),
+            }
+        return {"payload": out}
+
     def picture(self, role: Role) -> dict:
         """The GCS picture (what arrived over the data link), tailored to the role."""
         out = {"type": "picture", "session": self.summary()}
@@ -439,6 +460,7 @@ class TrainingSession:
                         "warnings": warnings,
                     },
                     **self._task_of(uid),
+                    **(self._payload_of(uid) if has_perm(role, Perm.VIEW_SENSOR) else {}),
                 }
             )
         out["t_s"] = round(t, 2)

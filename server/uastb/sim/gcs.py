@@ -35,6 +35,7 @@ from uastb.sim.messages import (
     FormationCommand,
     LoiterCommand,
     Message,
+    PayloadStatus,
     ReferenceBeacon,
     SearchCommand,
     StateReport,
@@ -102,6 +103,8 @@ class MissionController:
         self.finished_s: float | None = None
         self.lost: set[int] = set()
         self.in_control: dict[int, bool] = {}
+        self.payload_control: dict[int, bool] = {}
+        self.payload: dict[int, PayloadStatus] = {}
         self.acks: list[tuple[float, CommandAck]] = []
         self.acks_from: list[tuple[float, int, CommandAck]] = []  # (t, UAV, ack)
         self.arrivals: dict[int, deque[float]] = {}  # arrival times of each UAV's state reports
@@ -123,7 +126,12 @@ class MissionController:
         elif isinstance(msg, TourComplete):
             self.tours_done.add(msg.uav_id)
         elif isinstance(msg, AuthorisationResponse):
-            self.in_control[msg.vehicle_id] = msg.in_control
+            if msg.station == 0:
+                self.in_control[msg.vehicle_id] = msg.in_control
+            else:
+                self.payload_control[msg.vehicle_id] = msg.in_control
+        elif isinstance(msg, PayloadStatus):
+            self.payload[msg.uav_id] = msg
         elif isinstance(msg, CommandAck):
             self.acks.append((t_s, msg))
             self.acks_from.append((t_s, source, msg))
@@ -153,8 +161,9 @@ class MissionController:
         """Advance the phase machine; queue commands and the virtual-leader beacons."""
         if not self._asked_control:
             self._asked_control = True
-            for uid in self.uav_ids:  # take control (LOI 4) of every UAV before commanding it
+            for uid in self.uav_ids:  # control of each UAV (LOI 4) and its payload (LOI 3)
                 self.outbox.append((uid, AuthorisationRequest(t_s, uid, 0, 4, 1)))
+                self.outbox.append((uid, AuthorisationRequest(t_s, uid, 1, 3, 1)))
         if self.done:
             return
         if self.current < 0 and len(self.states) < len(self.uav_ids):

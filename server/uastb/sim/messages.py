@@ -177,6 +177,34 @@ class ModeCommand:
 
 
 @dataclass(frozen=True, slots=True)
+class PayloadCommand:
+    """Sensor operator → UAV via the GCS: steer and zoom the EO/IR payload (STANAG #200).
+
+    Azimuth is relative to the nose, clockwise positive; elevation below the horizon is negative
+    (−π/2 = straight down); ``look_at_m`` points the boresight at a ground point instead.
+    """
+
+    t_s: float
+    azimuth_rad: float | None = None
+    elevation_rad: float | None = None
+    hfov_rad: float | None = None
+    look_at_m: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PayloadStatus:
+    """UAV → GCS: where the payload looks (STANAG #302); ``centre_m`` is the boresight's ground
+    point (None above the horizon)."""
+
+    uav_id: int
+    t_s: float
+    azimuth_rad: float
+    elevation_rad: float
+    hfov_rad: float
+    centre_m: tuple[float, float] | None
+
+
+@dataclass(frozen=True, slots=True)
 class AuthorisationRequest:
     """Control station → UAV: request, release or override control (STANAG #1).
 
@@ -263,4 +291,6 @@ Message = (
     | AgentTickDone
     | SteeringCommand
     | ModeCommand
+    | PayloadCommand
+    | PayloadStatus
 )

@@ -62,6 +62,7 @@ def make_agent(scenario: Scenario, spec, stations: dict[int, tuple[int, bool]]) 
         loiter_radius_m=sc.control.loiter_radius_m,
         neighbour_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
         reference_fresh_s=1.5 / sc.sim.state_rate_hz + 1e-6,
+        altitude_m=spec.alt_m,
         station_loi={sid: loi for sid, (loi, _) in stations.items()},
         override_stations=frozenset(sid for sid, (_, ov) in stations.items() if ov),
     )

@@ -42,6 +42,8 @@ from uastb.sim.messages import (
     Message,
     ModeCommand,
     ObstacleTracks,
+    PayloadCommand,
+    PayloadStatus,
     ReferenceBeacon,
     SearchCommand,
     StateReport,
@@ -57,6 +59,7 @@ COMMAND_NUMBER = {
     FormationCommand: 50001,
     SteeringCommand: 43,
     ModeCommand: 42,
+    PayloadCommand: 200,
 }
 """STANAG message that carries each command (its LOI need: sim.authority.REQUIRED_LOI)."""
 ACK_ACCEPTED, ACK_NOT_AUTHORISED = 0, 2
@@ -88,6 +91,8 @@ class AgentConfig:
     reflex_range_m: float = 700.0
     reflex_horizon_s: float = 12.0
     reflex_period_s: float = 0.5
+    altitude_m: float = 1000.0
+    payload_status_period_s: float = 1.0
     station_loi: dict[int, int] = field(default_factory=lambda: {GCS_ID: 5})
     override_stations: frozenset[int] = frozenset({GCS_ID})
 
@@ -130,6 +135,9 @@ class UavAgent:
         self.status = "idle"
         self.fallbacks = 0
         self.reflex_count = 0
+        self.gimbal = [0.0, -math.pi / 2, math.radians(60.0)]  # azimuth, elevation, hfov (rad)
+        self._look_at: tuple[float, float] | None = None
+        self._payload_t = -math.inf
         self._reflex_t = -math.inf
         self._evading = False
         self._last_fallback = False
@@ -178,6 +186,8 @@ class UavAgent:
             self._start_manual(msg)
         elif isinstance(msg, ModeCommand):
             self._set_flight_mode(msg)
+        elif isinstance(msg, PayloadCommand):
+            self._steer_payload(msg)
 
     def _authorise(self, t_s: float, req: AuthorisationRequest, source: int) -> None:
         if req.vehicle_id != self.uav_id:
@@ -277,6 +287,39 @@ class UavAgent:
         self.mode = FlightMode.FORMATION_JOIN
         self._join_goal_s = -math.inf
 
+    # payload (EO/IR gimbal) --------------------------------------------------------------------
+    def _steer_payload(self, cmd: PayloadCommand) -> None:
+        """#200: azimuth (from the nose, clockwise), elevation (−π/2 down … 0), FOV; or look at."""
+        if cmd.look_at_m is not None:
+            self._look_at = cmd.look_at_m
+        if cmd.azimuth_rad is not None or cmd.elevation_rad is not None:
+            self._look_at = None
+        if cmd.azimuth_rad is not None:
+            self.gimbal[0] = wrap_angle(cmd.azimuth_rad)
+        if cmd.elevation_rad is not None:
+            self.gimbal[1] = min(0.0, max(-math.pi / 2, cmd.elevation_rad))
+        if cmd.hfov_rad is not None:
+            self.gimbal[2] = min(math.radians(90.0), max(math.radians(0.5), cmd.hfov_rad))
+
+    def _payload_tick(self, t_s: float, x: float, y: float, theta: float) -> None:
+        """Keep a look-at point in view and report where the payload looks (#302, 1 Hz)."""
+        alt = self.cfg.altitude_m
+        nose = math.pi / 2 - theta  # bearing of the nose
+        if self._look_at is not None:
+            dx, dy = self._look_at[0] - x, self._look_at[1] - y
+            self.gimbal[0] = wrap_angle(math.atan2(dx, dy) - nose)
+            self.gimbal[1] = -math.atan2(alt, max(math.hypot(dx, dy), 1e-6))
+        if t_s - self._payload_t < self.cfg.payload_status_period_s - 1e-9:
+            return
+        self._payload_t = t_s
+        az, el, fov = self.gimbal
+        centre = None
+        if el < -0.01:
+            ground = alt / math.tan(-el)
+            b = nose + az
+            centre = (x + ground * math.sin(b), y + ground * math.cos(b))
+        self.outbox.append((GCS_ID, PayloadStatus(self.uav_id, t_s, az, el, fov, centre)))
+
     def _start_manual(self, cmd: SteeringCommand) -> None:
         if self.mode is not FlightMode.MANUAL:
             self._manual = [None, self.cfg.limits.cruise_mps]
@@ -308,6 +351,7 @@ class UavAgent:
         """Speed and turn-rate command for this tick (eq. 1 inputs), within the limits."""
         if self.mode is FlightMode.LOST:
             return 0.0, 0.0
+        self._payload_tick(t_s, x, y, theta)
         if self.mode is FlightMode.SEARCH:
             v1, v2 = self._search(t_s, x, y, theta)
         elif self.mode in (FlightMode.TRANSIT, FlightMode.LOITER):

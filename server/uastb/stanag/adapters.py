@@ -19,6 +19,8 @@ AuthorisationResp. #21 VSM Authorisation Response
 CommandAck         #17000 Message Acknowledgement
 SteeringCommand    #43 Vehicle Steering Command (heading as bearing, speed, altitude)
 ModeCommand        #42 Vehicle Operating Mode Command (flight path control mode)
+PayloadCommand     #200 Payload Steering Command (station 1: azimuth, elevation, FOV, look-at)
+PayloadStatus      #302 EO/IR/Laser Operating State (actual azimuth, elevation, FOV, ground point)
 AgentTick          #4000 (the agent's own vehicle state) + #50010 Agent Tick
 AgentTickDone      #43 Vehicle Steering Command (speed, turn rate) + #3002 (mode) + #50011
 =================  ==========================================================================
@@ -52,6 +54,8 @@ from uastb.sim.messages import (
     ModeCommand,
     ObstacleTrack,
     ObstacleTracks,
+    PayloadCommand,
+    PayloadStatus,
     ReferenceBeacon,
     SearchCommand,
     StateReport,
@@ -391,6 +395,30 @@ class WireAdapter:
     def _enc_ModeCommand(self, m: ModeCommand) -> list[tuple[int, dict]]:
         return [(42, {"time_stamp_s": self._ts(m.t_s), "select_flight_path_control_mode": m.mode})]
 
+    def _enc_PayloadCommand(self, m: PayloadCommand) -> list[tuple[int, dict]]:
+        v: dict = {"time_stamp_s": self._ts(m.t_s), "station_number": 1}
+        if m.azimuth_rad is not None:
+            v["set_centreline_azimuth_angle_rad"] = m.azimuth_rad
+        if m.elevation_rad is not None:
+            v["set_centreline_elevation_angle_rad"] = m.elevation_rad
+        if m.hfov_rad is not None:
+            v["set_horizontal_fov_rad"] = m.hfov_rad
+        if m.look_at_m is not None:
+            v.update(self._latlon(*m.look_at_m))
+        return [(200, v)]
+
+    def _enc_PayloadStatus(self, m: PayloadStatus) -> list[tuple[int, dict]]:
+        v: dict = {
+            "time_stamp_s": self._ts(m.t_s),
+            "station_number": 1,
+            "actual_centreline_azimuth_angle_rad": m.azimuth_rad,
+            "actual_centreline_elevation_angle_rad": m.elevation_rad,
+            "actual_horizontal_fov_rad": m.hfov_rad,
+        }
+        if m.centre_m is not None:
+            v.update(self._latlon(*m.centre_m))
+        return [(302, v)]
+
     def _enc_CommandAck(self, m: CommandAck) -> list[tuple[int, dict]]:
         return [
             (
@@ -488,6 +516,29 @@ class WireAdapter:
             alt = v.get("commanded_altitude_m") if v.get("altitude_command_type") == 1 else None
             return SteeringCommand(
                 self._t(v["time_stamp_s"]), heading, v.get("commanded_speed_mps"), alt
+            )
+        if kind == 200:
+            look = None
+            if "latitude_rad" in v:
+                look = self._xy(v["latitude_rad"], v["longitude_rad"])
+            return PayloadCommand(
+                self._t(v["time_stamp_s"]),
+                v.get("set_centreline_azimuth_angle_rad"),
+                v.get("set_centreline_elevation_angle_rad"),
+                v.get("set_horizontal_fov_rad"),
+                look,
+            )
+        if kind == 302:
+            centre = None
+            if "latitude_rad" in v:
+                centre = self._xy(v["latitude_rad"], v["longitude_rad"])
+            return PayloadStatus(
+                entity_id(first.source_id),
+                self._t(v["time_stamp_s"]),
+                v["actual_centreline_azimuth_angle_rad"],
+                v["actual_centreline_elevation_angle_rad"],
+                v["actual_horizontal_fov_rad"],
+                centre,
             )
         if kind == 42:
             return ModeCommand(self._t(v["time_stamp_s"]), v["select_flight_path_control_mode"])

@@ -9,6 +9,7 @@ command any UAV and the swarm.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Request
@@ -25,6 +26,7 @@ from uastb.sim.messages import (
     FormationCommand,
     LoiterCommand,
     ModeCommand,
+    PayloadCommand,
     SearchCommand,
     SteeringCommand,
 )
@@ -78,6 +80,13 @@ class HandoffOut(BaseModel):
     pending: list[str] = []
 
 
+class Payload(BaseModel):
+    azimuth_deg: float | None = Field(None, ge=-180, le=180, description="from the nose, cw +")
+    elevation_deg: float | None = Field(None, ge=-90, le=0, description="-90 = straight down")
+    hfov_deg: float | None = Field(None, ge=0.5, le=90, description="zoom as field of view")
+    look_at: LonLat | None = Field(None, description="point the payload at [lon, lat]")
+
+
 class Answer(BaseModel):
     uav: int
     message: int
@@ -109,6 +118,29 @@ def vehicle_commander(
                 "error": "forbidden",
                 "reason": f"{user.name} does not hold the vehicle-operator position of UAV {uav_id}"
                 f" (held by {sess.holder(Position.VEHICLE_OPERATOR, uav_id) or 'nobody'})",
+            },
+        )
+    return user
+
+
+def payload_commander(
+    request: Request,
+    session_id: int,
+    uav_id: int,
+    user: Annotated[AuthUser, Depends(require(Perm.STEER_PAYLOAD))],
+) -> AuthUser:
+    """STEER_PAYLOAD, scoped: the sensor-operator position of this UAV, or swarm command."""
+    if has_perm(Role(user.role), Perm.COMMAND_SWARM):
+        return user
+    sess = _session(request, session_id)
+    if not sess.holds(user.name, Position.SENSOR_OPERATOR, uav_id):
+        holder = sess.holder(Position.SENSOR_OPERATOR, uav_id) or "nobody"
+        raise HTTPException(
+            403,
+            detail={
+                "error": "forbidden",
+                "reason": f"{user.name} does not hold the sensor-operator position of UAV {uav_id}"
+                f" (held by {holder})",
             },
         )
     return user
@@ -186,6 +218,30 @@ async def execute_route(
     sess = _session(request, session_id)
     wps = tuple(_local(sess, lon, lat) for lon, lat in body.waypoints)
     return await _send(sess, [uav_id], lambda t: SearchCommand(t, wps, body.accept_radius_m))
+
+
+@router.post("/uavs/{uav_id}/payload", response_model=list[Answer])
+async def steer_payload(
+    session_id: int,
+    uav_id: int,
+    body: Payload,
+    request: Request,
+    user: Annotated[AuthUser, Depends(payload_commander)],
+):
+    """Payload steering and zoom (#200), or look at a ground point."""
+    sess = _session(request, session_id)
+    look = _local(sess, *body.look_at) if body.look_at is not None else None
+
+    def rad(d: float | None) -> float | None:
+        return None if d is None else math.radians(d)
+
+    return await _send(
+        sess,
+        [uav_id],
+        lambda t: PayloadCommand(
+            t, rad(body.azimuth_deg), rad(body.elevation_deg), rad(body.hfov_deg), look
+        ),
+    )
 
 
 @router.post("/formation", response_model=list[Answer])
