@@ -266,3 +266,30 @@ def test_session_over_its_own_managed_prosody(client):
     assert server.running
     client.post(f"/api/sessions/{sid}/stop", headers=h)
     assert not server.running  # the session's own Prosody went with it
+
+
+def test_gcs_link_settings_are_session_parameters(client):
+    h = auth(client, "instructor")
+    r = client.post(
+        "/api/sessions",
+        headers=h,
+        json={
+            "scenario": "crossing",
+            "telemetry_rate_hz": 2,
+            "link_latency_s": 0.5,
+            "link_loss": 0.2,
+            "time_scale": 50,
+        },
+    )
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    client.post(f"/api/sessions/{sid}/start", headers=h)
+    sess = client.app.state.sessions.get(sid)
+    assert sess.scenario.sim.state_rate_hz == 2.0
+    links = sess.mission.sim.links
+    assert (links.latency_s, links.loss) == (0.5, 0.2)
+    wait_until(lambda: client.get(f"/api/sessions/{sid}", headers=h).json()["sim_time_s"] > 20)
+    assert links.dropped > 0  # telemetry is being lost as configured
+    client.post(f"/api/sessions/{sid}/stop", headers=h)
+    bad = client.post("/api/sessions", headers=h, json={"scenario": "crossing", "link_loss": 1.5})
+    assert bad.status_code == 422

@@ -80,6 +80,10 @@ class SessionParams:
     time_scale: float = 1.0
     transport: str = "inproc"
     practice: bool = False
+    # GCS / data-link settings
+    telemetry_rate_hz: float | None = None  # state reports per second (UAV → GCS and neighbours)
+    link_latency_s: float | None = None
+    link_loss: float | None = None  # telemetry loss probability
 
 
 def customise(scenario: Scenario, params: SessionParams) -> Scenario:
@@ -116,6 +120,15 @@ def customise(scenario: Scenario, params: SessionParams) -> Scenario:
             new.append(u.model_copy(update=changes))
         uavs = new
     update["uavs"] = tuple(uavs)
+    if params.telemetry_rate_hz is not None:
+        update["sim"] = scenario.sim.model_copy(update={"state_rate_hz": params.telemetry_rate_hz})
+    link = {
+        k: v
+        for k, v in (("latency_s", params.link_latency_s), ("loss", params.link_loss))
+        if v is not None
+    }
+    if link:
+        update["links"] = scenario.links.model_copy(update=link)
     data = scenario.model_dump(exclude_unset=True)
     for key, value in update.items():
         if isinstance(value, tuple):

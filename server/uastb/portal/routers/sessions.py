@@ -38,6 +38,9 @@ class CreateSession(BaseModel):
     time_scale: float = Field(1.0, ge=0.1, le=1000)
     transport: str = Field("inproc", pattern="^(inproc|xmpp)$")
     practice: bool = False
+    telemetry_rate_hz: float | None = Field(None, gt=0.1, le=20, description="GCS link rate")
+    link_latency_s: float | None = Field(None, ge=0, le=5)
+    link_loss: float | None = Field(None, ge=0, lt=1)
 
 
 class SessionOut(BaseModel):
