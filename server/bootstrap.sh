@@ -12,15 +12,16 @@ VENV="$ROOT/.venv"
 as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
 
 apt_packages=(python3 python3-venv python3-dev gcc prosody tcpdump)
+# A Python 3.11+ on PATH that can make venvs with pip (e.g. pyenv) makes Debian's python3 optional.
+python_ok=0
+if python3 -c 'import sys, venv, ensurepip; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
+    python_ok=1
+fi
 missing=()
 for p in "${apt_packages[@]}"; do
+    case "$p" in python3*) [ "$python_ok" -eq 1 ] && continue ;; esac
     dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
 done
-# A Python 3.11+ already on PATH (e.g. pyenv) makes Debian's python3 optional.
-if python3 -c 'import sys, venv; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
-    missing=("${missing[@]/python3}"); missing=("${missing[@]/python3-venv}"); missing=("${missing[@]/python3-dev}")
-fi
-missing=($(printf '%s\n' "${missing[@]}" | grep -v '^$' || true))
 if [ ${#missing[@]} -gt 0 ] && command -v apt-get >/dev/null; then
     echo "[bootstrap] installing system packages: ${missing[*]}"
     as_root apt-get update -qq
