@@ -39,7 +39,9 @@ fi
 stamp="$VENV/.installed-$(sha1sum pyproject.toml | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
     echo "[bootstrap] installing the uastb package and its dependencies"
-    VIRTUAL_ENV="$VENV" "$VENV/bin/uv" pip install -q --python "$VENV/bin/python" -e ".[dev]"
+    # --system-certs: trust the system's CA store (sites behind a TLS-inspecting proxy), as pip does
+    VIRTUAL_ENV="$VENV" "$VENV/bin/uv" pip install -q --system-certs --python "$VENV/bin/python" \
+        -e ".[dev]"
     rm -f "$VENV"/.installed-*; touch "$stamp"
 fi
 
