@@ -65,10 +65,22 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _xmpp_or_inproc(consequence: str) -> str:
+    """'xmpp' when Prosody is installed; otherwise say so plainly and fall back to 'inproc'."""
+    from uastb.comms.prosody import prosody_available
+
+    if prosody_available():
+        return "xmpp"
+    print(
+        f"uastb: Prosody is not installed (Debian package 'prosody'); {consequence}",
+        file=sys.stderr,
+    )
+    return "inproc"
+
+
 def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
     import asyncio
 
-    from uastb.comms.prosody import prosody_available
     from uastb.runtime import ExternalXmpp, run_mission
 
     transport = args.transport
@@ -77,13 +89,8 @@ def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
         external = ExternalXmpp(
             args.xmpp_host, args.xmpp_port, args.xmpp_domain, args.xmpp_password or ""
         )
-    elif transport == "xmpp" and not prosody_available():
-        print(
-            "uastb: Prosody is not installed (Debian package 'prosody'); "
-            "using the in-process bus instead",
-            file=sys.stderr,
-        )
-        transport = "inproc"
+    elif transport == "xmpp":
+        transport = _xmpp_or_inproc("using the in-process bus instead")
     remote = {int(x) for x in args.remote_agents.split(",") if x.strip()}
     if remote and not (transport == "xmpp" and external is not None):
         print(
@@ -156,7 +163,6 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from uastb.comms.prosody import prosody_available
     from uastb.portal.app import create_app
     from uastb.portal.db import DB_FILENAME, Database
     from uastb.portal.deps import PortalSettings
@@ -173,13 +179,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     settings = PortalSettings(data_dir=data_dir, secret_key=key_file.read_text().strip())
     password = bootstrap_instructor(Database(data_dir / DB_FILENAME))
     transport = args.transport
-    if transport == "xmpp" and not prosody_available():
-        print(
-            "uastb: Prosody is not installed (Debian package 'prosody'); sessions use the "
-            "in-process bus",
-            file=sys.stderr,
-        )
-        transport = "inproc"
+    if transport == "xmpp":
+        transport = _xmpp_or_inproc("sessions use the in-process bus")
     app = create_app(settings)
     manager = app.state.sessions
     url = f"http://{args.host}:{args.port}"

@@ -101,6 +101,27 @@ def _session(request: Request, session_id: int) -> TrainingSession:
         raise HTTPException(404, detail={"error": "not_found", "reason": str(exc)}) from None
 
 
+def _holds_position(
+    request: Request, session_id: int, uav_id: int, user: AuthUser, position: Position
+) -> AuthUser:
+    """The user commands the swarm, or holds ``position`` of this UAV; else 403 with a reason."""
+    if has_perm(Role(user.role), Perm.COMMAND_SWARM):
+        return user
+    sess = _session(request, session_id)
+    if not sess.holds(user.name, position, uav_id):
+        holder = sess.holder(position, uav_id) or "nobody"
+        name = position.value.replace("_", "-")
+        raise HTTPException(
+            403,
+            detail={
+                "error": "forbidden",
+                "reason": f"{user.name} does not hold the {name} position of UAV {uav_id}"
+                f" (held by {holder})",
+            },
+        )
+    return user
+
+
 def vehicle_commander(
     request: Request,
     session_id: int,
@@ -108,19 +129,7 @@ def vehicle_commander(
     user: Annotated[AuthUser, Depends(require(Perm.STEER_VEHICLE))],
 ) -> AuthUser:
     """STEER_VEHICLE, scoped: the vehicle-operator position of this UAV, or swarm command."""
-    if has_perm(Role(user.role), Perm.COMMAND_SWARM):
-        return user
-    sess = _session(request, session_id)
-    if not sess.holds(user.name, Position.VEHICLE_OPERATOR, uav_id):
-        raise HTTPException(
-            403,
-            detail={
-                "error": "forbidden",
-                "reason": f"{user.name} does not hold the vehicle-operator position of UAV {uav_id}"
-                f" (held by {sess.holder(Position.VEHICLE_OPERATOR, uav_id) or 'nobody'})",
-            },
-        )
-    return user
+    return _holds_position(request, session_id, uav_id, user, Position.VEHICLE_OPERATOR)
 
 
 def payload_commander(
@@ -130,20 +139,7 @@ def payload_commander(
     user: Annotated[AuthUser, Depends(require(Perm.STEER_PAYLOAD))],
 ) -> AuthUser:
     """STEER_PAYLOAD, scoped: the sensor-operator position of this UAV, or swarm command."""
-    if has_perm(Role(user.role), Perm.COMMAND_SWARM):
-        return user
-    sess = _session(request, session_id)
-    if not sess.holds(user.name, Position.SENSOR_OPERATOR, uav_id):
-        holder = sess.holder(Position.SENSOR_OPERATOR, uav_id) or "nobody"
-        raise HTTPException(
-            403,
-            detail={
-                "error": "forbidden",
-                "reason": f"{user.name} does not hold the sensor-operator position of UAV {uav_id}"
-                f" (held by {holder})",
-            },
-        )
-    return user
+    return _holds_position(request, session_id, uav_id, user, Position.SENSOR_OPERATOR)
 
 
 async def _send(sess: TrainingSession, uav_ids: list[int], make) -> list[dict]:
