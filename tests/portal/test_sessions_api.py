@@ -293,3 +293,27 @@ def test_gcs_link_settings_are_session_parameters(client):
     client.post(f"/api/sessions/{sid}/stop", headers=h)
     bad = client.post("/api/sessions", headers=h, json={"scenario": "crossing", "link_loss": 1.5})
     assert bad.status_code == 422
+
+
+def test_worlds_tick_on_the_simulation_thread_and_the_scene_is_served(client):
+    import threading
+
+    h = auth(client, "instructor")
+    sid = client.post("/api/sessions", headers=h, json={"scenario": "crossing"}).json()["id"]
+    client.post(f"/api/sessions/{sid}/start", headers=h)
+    sim = client.app.state.sessions.get(sid).mission.sim
+    threads: set[str] = set()
+    act = sim.act
+
+    def recording_act() -> None:
+        threads.add(threading.current_thread().name)
+        act()
+
+    sim.act = recording_act
+    wait_until(lambda: threads)
+    assert threads == {"simulation"}  # not the thread serving HTTP and websockets
+    scene = client.get(f"/api/sessions/{sid}/scene", headers=auth(client, "planner"))
+    assert scene.status_code == 200
+    assert scene.json()["name"] == "crossing" and len(scene.json()["area"]) >= 3
+    assert client.get(f"/api/sessions/{sid}/scene").status_code == 401
+    client.post(f"/api/sessions/{sid}/stop", headers=h)

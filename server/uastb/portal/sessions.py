@@ -2,10 +2,13 @@
 
 A session owns one WireMission (its own world, its own data link: in-process bus or its own
 managed Prosody, so sessions are isolated) and a task that paces the lockstep ticks against the
-wall clock × ``time_scale``. Its state follows an explicit transition table; an illegal change
-raises SessionError. Trainees take positions (vehicle or sensor operator of one UAV, observer,
-planner) as their role permits. ``picture()`` is the GCS's picture — what the data link
-delivered — tailored by role; instructors may add ground truth.
+wall clock × ``time_scale``. The world runs on the simulation thread's loop (portal.simthread), so
+the portal's loop only serves; after ticks the session publishes an immutable snapshot
+(sim.snapshot) that the portal's threads read. Its state follows an explicit transition table;
+an illegal change raises SessionError. Trainees take positions (vehicle or sensor operator of one
+UAV, observer, planner) as their role permits. ``picture()`` is the GCS's picture of the latest
+snapshot — what the data link delivered — tailored by role (portal.picture); instructors may
+add ground truth.
 """
 
 from __future__ import annotations
@@ -22,11 +25,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
-from uastb.portal.roles import Perm, Role, can_take, has_perm
+from uastb.geo import FastLocalMap
+from uastb.portal import picture
+from uastb.portal.roles import Role, can_take
+from uastb.portal.simthread import SimulationThread
 from uastb.runtime import WireMission
 from uastb.scenario.schema import Scenario
-from uastb.sim.messages import GCS_ID, FormationCommand, LoiterCommand, SearchCommand
+from uastb.sim.messages import GCS_ID
+from uastb.sim.snapshot import Snapshot
+from uastb.sim.snapshot import take as take_snapshot
 from uastb.sim.uav_agent import COMMAND_NUMBER
 
 log = logging.getLogger(__name__)
@@ -157,10 +164,15 @@ class TrainingSession:
     mission: WireMission | None = None
     error: str | None = None
     on_change: object = None  # called with the session after every state change
+    sim_thread: SimulationThread | None = None  # where the world runs (None: the caller's loop)
+    snapshot: Snapshot | None = None  # the latest published instant (read from any thread)
+    controllers: dict = field(default_factory=dict)  # (UAV, station) → control station holding it
+    publish_interval_s: float = 0.01  # wall time between snapshots (at most 100 per second)
+    _seq: int = 0
     _picture_cache: dict = field(default_factory=dict)
     _map: object = None  # FastLocalMap of the scenario frame (the picture converts many points)
     _task: asyncio.Task | None = None
-    _running: asyncio.Event = field(default_factory=asyncio.Event)
+    _running: asyncio.Event | None = None  # created on the simulation loop
 
     # -- life cycle ------------------------------------------------------------------------------
     def _move(self, new: SessionState) -> None:
@@ -170,24 +182,48 @@ class TrainingSession:
         if callable(self.on_change):
             self.on_change(self)
 
+    async def _on_sim(self, coro):
+        """Run ``coro`` where the world lives: the simulation thread's loop, if there is one."""
+        if self.sim_thread is None:
+            return await coro
+        return await self.sim_thread.run(coro)
+
     async def start(self) -> None:
         self._move(SessionState.RUNNING)
-        self.mission = WireMission(self.scenario, transport=self.params.transport)
         try:
-            await self.mission.__aenter__()
+            await self._on_sim(self._start_here())
         except Exception as exc:
             self.state, self.error = SessionState.STOPPED, f"could not start: {exc}"
+            if callable(self.on_change):
+                self.on_change(self)
             raise SessionError(self.error) from exc
+
+    async def _start_here(self) -> None:
+        self.mission = WireMission(self.scenario, transport=self.params.transport)
+        await self.mission.__aenter__()
+        self._map = FastLocalMap(self.mission.sim.frame)
+        self._publish()
+        self._running = asyncio.Event()
         self._running.set()
         self._task = asyncio.create_task(self._run(), name=f"session-{self.id}")
 
-    def pause(self) -> None:
+    async def pause(self) -> None:
+        """Hold sim time; returns once the world has stopped (its snapshot is the paused one)."""
         self._move(SessionState.PAUSED)
-        self._running.clear()
+        await self._on_sim(self._set_running(False))
 
-    def resume(self) -> None:
+    async def resume(self) -> None:
         self._move(SessionState.RUNNING)
-        self._running.set()
+        await self._on_sim(self._set_running(True))
+
+    async def _set_running(self, running: bool) -> None:
+        if self._running is None:
+            return
+        if running:
+            self._running.set()
+        else:
+            self._running.clear()
+            self._publish()
 
     def set_time_scale(self, scale: float) -> None:
         if not 0.1 <= scale <= 1000.0 or not math.isfinite(scale):
@@ -199,7 +235,13 @@ class TrainingSession:
     async def stop(self) -> None:
         if self.state not in (SessionState.STOPPED, SessionState.FINISHED):
             self._move(SessionState.STOPPED)
-        self._running.set()  # let a paused loop notice
+        if self.mission is None and self._task is None:
+            return
+        await self._on_sim(self._stop_here())
+
+    async def _stop_here(self) -> None:
+        if self._running is not None:
+            self._running.set()  # let a paused loop notice
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -209,14 +251,16 @@ class TrainingSession:
                 await self.mission.__aexit__(None, None, None)
 
     async def _run(self) -> None:
-        """Pace lockstep ticks: sim time advances at wall time × time_scale."""
+        """Pace lockstep ticks: sim time advances at wall time × time_scale (simulation loop)."""
         mission = self.mission
         sim = mission.sim
         try:
             anchor_wall, anchor_sim = time.monotonic(), sim.t_s
             scale = self.time_scale
+            published = time.monotonic()
             while not sim.gcs.done and sim.t_s < self.scenario.sim.duration_s:
                 if not self._running.is_set():
+                    self._publish()
                     await self._running.wait()
                     anchor_wall, anchor_sim = time.monotonic(), sim.t_s
                 if self.state is SessionState.STOPPED:
@@ -225,11 +269,16 @@ class TrainingSession:
                     scale = self.time_scale
                     anchor_wall, anchor_sim = time.monotonic(), sim.t_s
                 await mission.tick()
-                ahead = (sim.t_s - anchor_sim) / scale - (time.monotonic() - anchor_wall)
+                now = time.monotonic()
+                if now - published >= self.publish_interval_s:
+                    self._publish()
+                    published = now
+                ahead = (sim.t_s - anchor_sim) / scale - (now - anchor_wall)
                 if ahead > 0:
                     await asyncio.sleep(ahead)
                 else:
                     await asyncio.sleep(0)
+            self._publish()
             self._move(SessionState.FINISHED)
         except asyncio.CancelledError:
             raise
@@ -333,10 +382,13 @@ class TrainingSession:
         """Send a command built by ``make(t_s)`` from the GCS to each UAV; await its #17000."""
         if self.mission is None or self.state not in (SessionState.RUNNING, SessionState.PAUSED):
             raise SessionError(f"session {self.id} is {self.state}; start it first")
-        sim = self.mission.sim
-        known = set(sim.uav_ids)
+        known = set(self.mission.sim.uav_ids)
         if not set(uav_ids) <= known:
             raise SessionError(f"no UAV {sorted(set(uav_ids) - known)} in session {self.id}")
+        return await self._on_sim(self._command_here(uav_ids, make, timeout_s))
+
+    async def _command_here(self, uav_ids: list[int], make, timeout_s: float) -> list[dict]:
+        sim = self.mission.sim
         t = sim.t_s
         msg = make(t)
         number = COMMAND_NUMBER[type(msg)]
@@ -351,6 +403,7 @@ class TrainingSession:
                 if ack.original_type == number and abs(ack.original_t_s - t) < 1e-3:
                     answers[source] = ACK_NAMES.get(ack.result, str(ack.result))
             await asyncio.sleep(0.02)
+        self._publish()
         return [
             {"uav": uid, "message": number, "t_s": t, "result": answers.get(uid, "pending")}
             for uid in uav_ids
@@ -358,7 +411,7 @@ class TrainingSession:
 
     # -- the picture ------------------------------------------------------------------------------
     def summary(self) -> dict:
-        sim = self.mission.sim if self.mission else None
+        snap = self.snapshot
         return {
             "id": self.id,
             "name": self.params.name or f"{self.scenario.name} #{self.id}",
@@ -368,140 +421,47 @@ class TrainingSession:
             "practice": self.params.practice,
             "time_scale": self.time_scale,
             "transport": self.params.transport,
-            "sim_time_s": round(sim.t_s, 2) if sim else 0.0,
+            "sim_time_s": round(snap.t_s, 2) if snap is not None else 0.0,
             "uavs": [u.id for u in self.scenario.uavs],
             "positions": dict(self.positions),
             "error": self.error,
         }
 
-    def _task_of(self, uid: int) -> dict:
-        """The route or loiter zone the GCS last gave this UAV, in lon/lat (for the map)."""
-        sim = self.mission.sim
-        msg = sim.gcs.commanded.get(uid)
+    def _publish(self) -> None:
+        """Take a snapshot of the world for readers on other threads (on the simulation loop)."""
+        self._seq += 1
+        self.snapshot = take_snapshot(self.mission.sim, self._seq, self.controllers)
 
-        def ll(x: float, y: float) -> list[float]:
-            lon, lat = self._map.to_geodetic(x, y)
-            return [round(float(lon), 7), round(float(lat), 7)]
-
-        if isinstance(msg, SearchCommand | FormationCommand):
-            return {"route": [ll(x, y) for x, y in msg.waypoints_m]}
-        if isinstance(msg, LoiterCommand):
-            return {
-                "loiter": {
-                    "centre": ll(*msg.centre_m),
-                    "radius_m": msg.radius_m,
-                    "direction": "ccw" if msg.direction > 0 else "cw",
-                }
-            }
-        return {}
+    def picture(self, role: Role) -> dict:
+        """The GCS picture (what arrived over the data link) of the latest snapshot, for a role."""
+        if self._map is None and self.mission is not None:
+            self._map = FastLocalMap(self.mission.sim.frame)
+        return picture.build(
+            self.snapshot, self.scenario, self._map, self.summary(), picture.View.of(role)
+        )
 
     def picture_json(self, role: Role) -> str:
-        """``picture(role)`` serialised; built once per sim instant and view, shared by clients."""
-        sim_t = self.mission.sim.t_s if self.mission is not None else -1.0
-        key = (
-            sim_t,
-            self.state.value,
-            has_perm(role, Perm.VIEW_MAP),
-            has_perm(role, Perm.VIEW_TRUTH),
-        )
+        """``picture(role)`` serialised; built once per snapshot and view, shared by clients."""
+        snap = self.snapshot
+        view = picture.View.of(role)
+        key = (snap.seq if snap is not None else -1, self.state.value, view)
         cached = self._picture_cache.get(key)
         if cached is None:
             cached = json.dumps(self.picture(role), separators=(",", ":"))
-            self._picture_cache = {key: cached}  # only the latest instant is kept
+            cache = {k: v for k, v in self._picture_cache.items() if k[:2] == key[:2]}
+            cache[key] = cached  # only the latest snapshot is kept, one entry per view
+            self._picture_cache = cache
         return cached
-
-    def _payload_of(self, uid: int) -> dict:
-        """Where the UAV's EO/IR payload looks (sensor data: not for planners)."""
-        p = self.mission.sim.gcs.payload.get(uid)
-        if p is None:
-            return {}
-        out = {
-            "azimuth_deg": round(math.degrees(p.azimuth_rad), 2),
-            "elevation_deg": round(math.degrees(p.elevation_rad), 2),
-            "hfov_deg": round(math.degrees(p.hfov_rad), 2),
-        }
-        if p.centre_m is not None:
-            rep = self.mission.sim.gcs.states.get(uid)
-            alt = next(u.alt_m for u in self.scenario.uavs if u.id == uid)
-            slant = math.hypot(alt, math.dist(p.centre_m, (rep.x_m, rep.y_m)) if rep else 0.0)
-            lon, lat = self._map.to_geodetic(*p.centre_m)
-            out["footprint"] = {
-                "centre": [round(float(lon), 7), round(float(lat), 7)],
-                "radius_m": round(slant * math.tan(p.hfov_rad / 2), 1),
-            }
-        return {"payload": out}
-
-    def picture(self, role: Role) -> dict:
-        """The GCS picture (what arrived over the data link), tailored to the role."""
-        out = {"type": "picture", "session": self.summary()}
-        if self.mission is None or not has_perm(role, Perm.VIEW_MAP):
-            return out
-        sim = self.mission.sim
-        if self._map is None:
-            self._map = FastLocalMap(sim.frame)
-        frame = self._map
-        t = sim.t_s
-        uavs = []
-        rate = self.scenario.sim.state_rate_hz
-        for uid in sim.uav_ids:
-            rep = sim.gcs.states.get(uid)
-            if rep is None:
-                continue
-            lon, lat = frame.to_geodetic(rep.x_m, rep.y_m)
-            age = t - rep.t_s
-            quality = sim.gcs.link_quality(uid, t, rate)
-            warnings = []
-            if age > 3.0:
-                warnings.append("link lost")
-            elif quality < 0.5:
-                warnings.append("degraded link")
-            if rep.mode.value == "manual":
-                warnings.append("under manual steering")
-            uavs.append(
-                {
-                    "id": uid,
-                    "lon_deg": round(float(lon), 7),
-                    "lat_deg": round(float(lat), 7),
-                    "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
-                    "speed_mps": round(rep.speed_mps, 2),
-                    "mode": rep.mode.value,
-                    "link_age_s": round(age, 2),
-                    "controlled_by_gcs": sim.gcs.in_control.get(uid, False),
-                    "health": {
-                        "link_quality": round(quality, 2),
-                        "autopilot_mode": rep.mode.value,
-                        "warnings": warnings,
-                    },
-                    **self._task_of(uid),
-                    **(self._payload_of(uid) if has_perm(role, Perm.VIEW_SENSOR) else {}),
-                }
-            )
-        out["t_s"] = round(t, 2)
-        out["uavs"] = uavs
-        out["obstacles"] = [
-            dict(
-                zip(("lon_deg", "lat_deg"), map(float, frame.to_geodetic(o[0], o[1])), strict=True)
-            )
-            | {"radius_m": float(o[4])}
-            for o in sim.world.active_obstacles()
-        ]
-        out["targets_found"] = sorted(sim.gcs.found)
-        phase = sim.gcs.phase
-        out["phase"] = phase.spec.kind if phase is not None else "done"
-        if has_perm(role, Perm.VIEW_TRUTH):
-            out["truth"] = [
-                {"id": uid, "x_m": float(sim.world.uav.x_m[k]), "y_m": float(sim.world.uav.y_m[k])}
-                for k, uid in enumerate(sim.uav_ids)
-            ]
-        return out
 
 
 class SessionManager:
     """All sessions of one server; each is isolated (own world, own data link)."""
 
-    def __init__(self, scenarios_dir: Path, records=None) -> None:
-        """``records`` (portal.records.SessionRecords) keeps sessions' records across restarts."""
+    def __init__(self, scenarios_dir: Path, records=None, threaded: bool = True) -> None:
+        """``records`` (portal.records.SessionRecords) keeps sessions' records across restarts;
+        ``threaded``: worlds run on the simulation thread's loop, not the caller's."""
         self.scenarios_dir = Path(scenarios_dir)
+        self.sim_thread = SimulationThread() if threaded else None
         self.sessions: dict[int, TrainingSession] = {}
         self.records = records
         first = 1
@@ -535,6 +495,7 @@ class SessionManager:
         sess = TrainingSession(next(self._ids), owner, params, customise(base, params))
         sess.set_time_scale(params.time_scale)
         sess.on_change = self.record
+        sess.sim_thread = self.sim_thread
         self.sessions[sess.id] = sess
         self.record(sess)
         return sess
@@ -547,3 +508,5 @@ class SessionManager:
 
     async def shutdown(self) -> None:
         await asyncio.gather(*(s.stop() for s in self.sessions.values()), return_exceptions=True)
+        if self.sim_thread is not None:
+            self.sim_thread.stop()

@@ -98,6 +98,8 @@ class MissionController:
         self.tours_done: set[int] = set()
         self.search_centres: np.ndarray = np.zeros((0, 2))
         self.search_labels: np.ndarray = np.zeros(0, dtype=int)
+        self.search_visited: np.ndarray = np.zeros(0, dtype=bool)  # centres a report passed
+        self._visit_radius_m = 0.0
         self.formation_command: FormationCommand | None = None
         self.outbox: list[tuple[int, Message]] = []
         self.finished_s: float | None = None
@@ -116,6 +118,8 @@ class MissionController:
         if isinstance(msg, StateReport):
             self.states[msg.uav_id] = msg
             self.arrivals.setdefault(msg.uav_id, deque(maxlen=256)).append(t_s)
+            if len(self.search_centres):
+                self._mark_visited(msg.x_m, msg.y_m)
         elif isinstance(msg, TargetReport):
             if msg.target_id not in self.found:
                 self.found[msg.target_id] = (msg.x_m, msg.y_m, t_s, msg.reporter_id)
@@ -135,6 +139,11 @@ class MissionController:
         elif isinstance(msg, CommandAck):
             self.acks.append((t_s, msg))
             self.acks_from.append((t_s, source, msg))
+
+    def _mark_visited(self, x_m: float, y_m: float) -> None:
+        """Coverage progress as the GCS sees it: search centres some report came close to."""
+        d2 = (self.search_centres[:, 0] - x_m) ** 2 + (self.search_centres[:, 1] - y_m) ** 2
+        self.search_visited |= d2 <= self._visit_radius_m**2
 
     def note_command(self, uav_id: int, msg: Message) -> None:
         """Remember what a UAV was last told to fly (for the picture)."""
@@ -239,6 +248,9 @@ class MissionController:
         assign = assign_balanced if self.cfg.assignment == "balanced" else assign_voronoi
         labels = assign(centres, uav_xy)
         self.search_centres, self.search_labels = centres, labels
+        self.search_visited = np.zeros(len(centres), dtype=bool)
+        # a waypoint is reached within accept_fraction·r; reports come ~1 s apart (≤ 60 m)
+        self._visit_radius_m = self.cfg.accept_fraction * radius + 60.0
         ph.detail.update(centres=len(centres), per_uav={})
         for k, uid in enumerate(ids):
             mine = centres[labels == k]

@@ -22,6 +22,7 @@ from fastapi import (
 )
 from pydantic import BaseModel, Field
 
+from uastb.portal import picture
 from uastb.portal.deps import AuthUser, current_user, require, user_from_websocket
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import SessionError, SessionManager, SessionParams, TrainingSession
@@ -178,6 +179,66 @@ async def _control(request: Request, session_id: int, user: AuthUser, action) ->
     except SessionError as exc:
         _refuse(exc)
     return sess.summary()
+
+
+class SceneObstacle(BaseModel):
+    id: str
+    lon_deg: float
+    lat_deg: float
+    radius_m: float
+    moving: bool
+    appears_at_s: float | None = None
+
+
+class SceneRoute(BaseModel):
+    id: str
+    name: str
+    closed: bool
+    waypoints: list[list[float]] = Field(description="[lon, lat] pairs")
+
+
+class SceneSlot(BaseModel):
+    uav_id: int
+    along_m: float
+    cross_m: float
+
+
+class SceneFormation(BaseModel):
+    id: str
+    slots: list[SceneSlot]
+
+
+class SceneUav(BaseModel):
+    id: int
+    name: str
+    alt_m: float
+    sensor_radius_m: float
+    cruise_mps: float
+    v_min_mps: float
+    v_max_mps: float
+    min_turn_radius_m: float
+
+
+class SceneOut(BaseModel):
+    """Static map layers of a session: area, obstacles as planned, routes, formations, UAVs."""
+
+    name: str
+    description: str
+    area: list[list[float]] = Field(description="search-area polygon, [lon, lat] pairs")
+    obstacles: list[SceneObstacle]
+    routes: list[SceneRoute]
+    formations: list[SceneFormation]
+    uavs: list[SceneUav]
+    loiter_radius_m: float
+    duration_s: float
+
+
+@router.get("/{session_id}/scene", response_model=SceneOut)
+async def get_scene(
+    session_id: int, request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
+):
+    """The static layers of the session's map (the live picture carries what moves)."""
+    return picture.scene(_session(request, session_id).scenario)
 
 
 @router.post("/{session_id}/start", response_model=SessionOut)

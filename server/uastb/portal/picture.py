@@ -1,0 +1,252 @@
+"""The live GCS picture of a session, built from a simulation snapshot and tailored to a role.
+
+What the picture shows is what the data link delivered to the GCS (state reports, payload
+status, authorisation responses) plus what the GCS itself commanded; ground truth is added for
+roles with VIEW_TRUTH, sensor data only for roles with VIEW_SENSOR. Pure: a snapshot in, a dict
+out (no simulation object is touched, so any thread may build it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
+from uastb.portal.roles import Perm, Role, has_perm
+from uastb.scenario.schema import Scenario
+from uastb.sim.messages import FormationCommand, LoiterCommand, SearchCommand
+from uastb.sim.snapshot import Snapshot
+
+LINK_LOST_S = 3.0
+"""A UAV whose last report is older than this is shown as "link lost"."""
+
+
+@dataclass(frozen=True)
+class View:
+    """What a role may see; pictures are cached per view, not per role."""
+
+    map: bool
+    sensor: bool
+    truth: bool
+
+    @classmethod
+    def of(cls, role: Role) -> View:
+        return cls(
+            has_perm(role, Perm.VIEW_MAP),
+            has_perm(role, Perm.VIEW_SENSOR),
+            has_perm(role, Perm.VIEW_TRUTH),
+        )
+
+
+def _ll(frame: FastLocalMap, x: float, y: float) -> list[float]:
+    lon, lat = frame.to_geodetic(x, y)
+    return [round(float(lon), 7), round(float(lat), 7)]
+
+
+def task_of(snap: Snapshot, frame: FastLocalMap, uid: int) -> dict:
+    """The route or loiter zone the GCS last gave this UAV, in lon/lat (for the map)."""
+    msg = snap.commanded.get(uid)
+    if isinstance(msg, SearchCommand | FormationCommand):
+        return {"route": [_ll(frame, x, y) for x, y in msg.waypoints_m]}
+    if isinstance(msg, LoiterCommand):
+        return {
+            "loiter": {
+                "centre": _ll(frame, *msg.centre_m),
+                "radius_m": msg.radius_m,
+                "direction": "ccw" if msg.direction > 0 else "cw",
+            }
+        }
+    return {}
+
+
+def payload_of(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float) -> dict:
+    """Where the UAV's EO/IR payload looks and its ground footprint (sensor data)."""
+    p = snap.payload.get(uid)
+    if p is None:
+        return {}
+    out: dict = {
+        "azimuth_deg": round(math.degrees(p.azimuth_rad), 2),
+        "elevation_deg": round(math.degrees(p.elevation_rad), 2),
+        "hfov_deg": round(math.degrees(p.hfov_rad), 2),
+    }
+    if p.centre_m is not None:
+        rep = snap.reports.get(uid)
+        ground = math.dist(p.centre_m, (rep.x_m, rep.y_m)) if rep is not None else 0.0
+        slant = math.hypot(alt_m, ground)
+        out["footprint"] = {
+            "centre": _ll(frame, *p.centre_m),
+            "radius_m": round(slant * math.tan(p.hfov_rad / 2), 1),
+        }
+    return {"payload": out}
+
+
+def _uav(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float, view: View) -> dict | None:
+    rep = snap.reports.get(uid)
+    if rep is None:
+        return None
+    lon, lat = frame.to_geodetic(rep.x_m, rep.y_m)
+    age = snap.t_s - rep.t_s
+    quality = snap.link_quality.get(uid, 0.0)
+    warnings = []
+    if age > LINK_LOST_S:
+        warnings.append("link lost")
+    elif quality < 0.5:
+        warnings.append("degraded link")
+    if rep.mode.value == "manual":
+        warnings.append("under manual steering")
+    return {
+        "id": uid,
+        "lon_deg": round(float(lon), 7),
+        "lat_deg": round(float(lat), 7),
+        "alt_m": alt_m,
+        "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
+        "speed_mps": round(rep.speed_mps, 2),
+        "mode": rep.mode.value,
+        "link_age_s": round(age, 2),
+        "controlled_by_gcs": snap.in_control.get(uid, False),
+        "vehicle_station": snap.controller(uid, 0),
+        "payload_station": snap.controller(uid, 1),
+        "health": {
+            "link_quality": round(quality, 2),
+            "autopilot_mode": rep.mode.value,
+            "warnings": warnings,
+        },
+        **task_of(snap, frame, uid),
+        **(payload_of(snap, frame, uid, alt_m) if view.sensor else {}),
+    }
+
+
+def build(
+    snap: Snapshot | None, scenario: Scenario, frame: FastLocalMap, summary: dict, view: View
+) -> dict:
+    """The picture: the session summary, and (for map viewers) UAVs, obstacles, targets …"""
+    out: dict = {"type": "picture", "session": summary}
+    if snap is None or not view.map:
+        return out
+    alt = {u.id: u.alt_m for u in scenario.uavs}
+    uavs = [_uav(snap, frame, uid, alt.get(uid, 0.0), view) for uid in snap.uav_ids]
+    out["t_s"] = round(snap.t_s, 2)
+    out["uavs"] = [u for u in uavs if u is not None]
+    out["obstacles"] = [
+        dict(zip(("lon_deg", "lat_deg"), map(float, frame.to_geodetic(o[0], o[1])), strict=True))
+        | {"radius_m": float(o[4])}
+        for o in snap.obstacles
+    ]
+    out["targets_found"] = sorted(snap.found)
+    out["targets"] = [
+        {
+            "id": tid,
+            **_lonlat(frame, x, y),
+            "found_t_s": round(float(t), 2),
+            "reporter": int(reporter),
+        }
+        for tid, (x, y, t, reporter) in sorted(snap.found.items())
+    ]
+    out["phase"] = snap.phase
+    out["search"] = _search(snap, frame)
+    if view.truth:
+        out["truth"] = _truth(snap, frame)
+    return out
+
+
+def _lonlat(frame: FastLocalMap, x: float, y: float) -> dict:
+    lon, lat = frame.to_geodetic(x, y)
+    return {"lon_deg": round(float(lon), 7), "lat_deg": round(float(lat), 7)}
+
+
+def _search(snap: Snapshot, frame: FastLocalMap) -> dict:
+    """The GCS's coverage plan and its progress (centres some report passed)."""
+    if not len(snap.search_centres):
+        return {"centres": [], "uav": [], "visited": [], "progress": 0.0}
+    lon, lat = frame.to_geodetic(snap.search_centres[:, 0], snap.search_centres[:, 1])
+    visited = [bool(v) for v in snap.search_visited]
+    return {
+        "centres": np.round(np.column_stack((lon, lat)), 7).tolist(),
+        "uav": [int(snap.uav_ids[k]) for k in snap.search_labels],
+        "visited": visited,
+        "progress": round(sum(visited) / len(visited), 3),
+    }
+
+
+def _truth(snap: Snapshot, frame: FastLocalMap) -> dict:
+    """Ground truth beside the GCS picture (instructors): true UAV states, all targets."""
+    uavs = []
+    for k, uid in enumerate(snap.uav_ids):
+        x, y = snap.truth_xy_m[k]
+        uavs.append(
+            {
+                "id": uid,
+                **_lonlat(frame, x, y),
+                "bearing_deg": round(float(theta_rad_to_bearing_deg(snap.truth_theta_rad[k])), 2),
+                "alive": bool(snap.alive[k]),
+            }
+        )
+    targets = [
+        {"id": tid, **_lonlat(frame, row[0], row[1]), "found": tid in snap.found}
+        for tid, row in zip(snap.target_ids, snap.targets, strict=True)
+    ]
+    return {
+        "uavs": uavs,
+        "targets": targets,
+        "coverage_fraction": round(snap.coverage_fraction, 4),
+    }
+
+
+def scene(scenario: Scenario) -> dict:
+    """The static layers of a session's map (the same for every role that may see the map)."""
+
+    def ll(p) -> list[float]:
+        return [p.lon_deg, p.lat_deg]
+
+    return {
+        "name": scenario.name,
+        "description": scenario.description,
+        "area": [ll(p) for p in scenario.area.polygon],
+        "obstacles": [
+            {
+                "id": o.id,
+                "lon_deg": o.center.lon_deg,
+                "lat_deg": o.center.lat_deg,
+                "radius_m": o.radius_m,
+                "moving": bool(o.velocity_east_mps or o.velocity_north_mps),
+                "appears_at_s": o.appears_at_s,
+            }
+            for o in scenario.obstacles
+        ],
+        "routes": [
+            {
+                "id": r.id,
+                "name": r.name,
+                "closed": r.closed,
+                "waypoints": [ll(p) for p in r.waypoints],
+            }
+            for r in scenario.routes
+        ],
+        "formations": [
+            {
+                "id": f.id,
+                "slots": [
+                    {"uav_id": s.uav_id, "along_m": s.along_m, "cross_m": s.cross_m}
+                    for s in f.slots
+                ],
+            }
+            for f in scenario.formations
+        ],
+        "uavs": [
+            {
+                "id": u.id,
+                "name": u.name,
+                "alt_m": u.alt_m,
+                "sensor_radius_m": u.sensor_radius_m,
+                "cruise_mps": u.limits.cruise_mps,
+                "v_min_mps": u.limits.v_min_mps,
+                "v_max_mps": u.limits.v_max_mps,
+                "min_turn_radius_m": round(u.limits.min_turn_radius_m, 1),
+            }
+            for u in scenario.uavs
+        ],
+        "loiter_radius_m": scenario.control.loiter_radius_m,
+        "duration_s": scenario.sim.duration_s,
+    }
