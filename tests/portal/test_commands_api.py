@@ -215,3 +215,34 @@ def test_payload_steering_scoped_to_the_sensor_operator_and_hidden_from_planners
     )
     assert look.json()[0]["result"] == "accepted"
     assert "payload" not in uav(client, sid, plan, 2)  # a planner gets no sensor data
+
+
+def test_instructor_injects_reach_the_world_and_others_are_refused(client, running):
+    sid, inst = running
+    url = f"/api/sessions/{sid}/inject"
+    pic = uav(client, sid, inst, 1)
+    n_obs = len(client.app.state.sessions.get(sid).mission.sim.world.obstacle_ids)
+    body = {"kind": "obstacle", "lon_deg": pic["lon_deg"] + 0.02, "lat_deg": pic["lat_deg"]}
+    r = client.post(url, headers=h(client, "watcher"), json=body)
+    assert r.status_code == 403  # observers may not inject …
+    r = client.post(url, headers=h(client, "op1"), json=body)
+    assert r.status_code == 403  # … nor vehicle operators
+    assert len(client.app.state.sessions.get(sid).mission.sim.world.obstacle_ids) == n_obs
+    r = client.post(url, headers=inst, json=body | {"radius_m": 400})
+    assert r.status_code == 200, r.text
+    assert r.json()["kind"] == "obstacle" and r.json()["id"].startswith("pop-")
+    token = inst["Authorization"].split()[1]
+    with client.websocket_connect(f"/api/sessions/{sid}/live?token={token}") as ws:
+        obstacles = ws.receive_json()["obstacles"]
+    assert any(o["radius_m"] == 400.0 for o in obstacles)  # on the map at once
+    assert client.post(url, headers=inst, json={"kind": "uav_lost", "uav": 2}).status_code == 200
+    again = client.post(url, headers=inst, json={"kind": "uav_lost", "uav": 2})
+    assert again.status_code == 409 and "already lost" in again.json()["detail"]["reason"]
+    r = client.post(url, headers=inst, json={"kind": "link_down", "uavs": [1, 3]})
+    assert r.status_code == 200 and "cut" in r.json()["detail"]
+    assert (
+        client.post(url, headers=inst, json={"kind": "link_up", "uavs": [1, 99]}).status_code == 409
+    )
+    assert client.post(url, headers=inst, json={"kind": "wind"}).status_code == 422
+    sess = client.app.state.sessions.get(sid)
+    assert [i.kind for i in sess.injects] == ["obstacle", "uav_lost", "link_down"]

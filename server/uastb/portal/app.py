@@ -13,6 +13,7 @@ from uastb.portal.routers import commands as commands_router
 from uastb.portal.routers import routes as routes_router
 from uastb.portal.routers import sessions as sessions_router
 from uastb.portal.sessions import SessionManager
+from uastb.portal.web import router as web_router
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 
@@ -44,6 +45,7 @@ def create_app(
     app.include_router(sessions_router.router)
     app.include_router(commands_router.router)
     app.include_router(routes_router.router)
+    app.include_router(web_router)
 
     @app.get("/api/health", tags=["meta"])
     async def health() -> dict:

@@ -31,6 +31,8 @@ from uastb.portal.roles import Role, can_take
 from uastb.portal.simthread import SimulationThread
 from uastb.runtime import WireMission
 from uastb.scenario.schema import Scenario
+from uastb.sim import injects
+from uastb.sim.injects import Inject
 from uastb.sim.messages import GCS_ID
 from uastb.sim.snapshot import Snapshot
 from uastb.sim.snapshot import take as take_snapshot
@@ -167,6 +169,7 @@ class TrainingSession:
     sim_thread: SimulationThread | None = None  # where the world runs (None: the caller's loop)
     snapshot: Snapshot | None = None  # the latest published instant (read from any thread)
     controllers: dict = field(default_factory=dict)  # (UAV, station) → control station holding it
+    injects: list = field(default_factory=list)  # sim.injects.Inject records, in order
     publish_interval_s: float = 0.01  # wall time between snapshots (at most 100 per second)
     _seq: int = 0
     _picture_cache: dict = field(default_factory=dict)
@@ -408,6 +411,42 @@ class TrainingSession:
             {"uav": uid, "message": number, "t_s": t, "result": answers.get(uid, "pending")}
             for uid in uav_ids
         ]
+
+    # -- instructor injects (ground truth changes; the GCS learns of them as in flight) -----------
+    async def inject(self, kind: str, **args) -> Inject:
+        """Apply one inject (sim.injects) to the running world; the record is kept."""
+        if self.mission is None or self.state not in (SessionState.RUNNING, SessionState.PAUSED):
+            raise SessionError(f"session {self.id} is {self.state}; start it first")
+        return await self._on_sim(self._inject_here(kind, args))
+
+    async def _inject_here(self, kind: str, args: dict) -> Inject:
+        sim = self.mission.sim
+        try:
+            if kind == "obstacle":
+                x, y = sim.frame.to_local(args["lon_deg"], args["lat_deg"])
+                rec = injects.add_obstacle(
+                    sim,
+                    float(x),
+                    float(y),
+                    args["radius_m"],
+                    args.get("velocity_east_mps", 0.0),
+                    args.get("velocity_north_mps", 0.0),
+                )
+            elif kind == "target":
+                x, y = sim.frame.to_local(args["lon_deg"], args["lat_deg"])
+                rec = injects.add_target(sim, float(x), float(y))
+            elif kind in ("link_down", "link_up"):
+                a, b = args["uavs"]
+                rec = injects.set_link(sim, a, b, up=kind == "link_up")
+            elif kind == "uav_lost":
+                rec = injects.lose_uav(sim, args["uav"])
+            else:
+                raise SessionError(f"unknown inject {kind!r}")
+        except injects.InjectError as exc:
+            raise SessionError(str(exc)) from None
+        self.injects.append(rec)
+        self._publish()
+        return rec
 
     # -- the picture ------------------------------------------------------------------------------
     def summary(self) -> dict:

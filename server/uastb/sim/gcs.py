@@ -43,6 +43,9 @@ from uastb.sim.messages import (
     TourComplete,
 )
 
+LOST_AFTER_S = 10.0
+"""A UAV that has not reported for this long is lost to the GCS (planned around) until it does."""
+
 
 class PhaseState(enum.Enum):
     PENDING = "pending"
@@ -168,6 +171,7 @@ class MissionController:
     # -- the phase machine ---------------------------------------------------------------------
     def tick(self, t_s: float) -> None:
         """Advance the phase machine; queue commands and the virtual-leader beacons."""
+        self.lost = {u for u, rep in self.states.items() if t_s - rep.t_s > LOST_AFTER_S}
         if not self._asked_control:
             self._asked_control = True
             for uid in self.uav_ids:  # control of each UAV (LOI 4) and its payload (LOI 3)

@@ -127,6 +127,7 @@ class Simulation:
         self.remote = remote_agents or {}  # UAV id → stand-in for an agent in another process
         self.agents = [self._make_agent(u) for u in scenario.uavs]
         self._by_id = {a.uav_id: a for a in self.agents}
+        self._row = {uid: k for k, uid in enumerate(self.uav_ids)}
         self.inboxes: dict[int, list[tuple[float, int, object]]] = {}
         self.gcs = MissionController(
             scenario,
@@ -184,7 +185,8 @@ class Simulation:
             if dest == GCS_ID:
                 self.gcs.receive(t, msg, source)
             elif dest in self._by_id:
-                self._by_id[dest].receive(t, msg, source)
+                if self.world.uav.alive[self._row[dest]]:  # a lost UAV hears nothing
+                    self._by_id[dest].receive(t, msg, source)
             else:  # another control station (tests, operator positions): its inbox
                 self.inboxes.setdefault(dest, []).append((t, source, msg))
 

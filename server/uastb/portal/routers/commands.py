@@ -311,3 +311,58 @@ async def handoff(
         raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
     except SessionError as exc:
         raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+
+
+class InjectObstacle(BaseModel):
+    kind: Literal["obstacle"]
+    lon_deg: float = Field(..., ge=-180, le=180)
+    lat_deg: float = Field(..., ge=-90, le=90)
+    radius_m: float = Field(600.0, gt=0, le=20000)
+    velocity_east_mps: float = Field(0.0, ge=-100, le=100)
+    velocity_north_mps: float = Field(0.0, ge=-100, le=100)
+
+
+class InjectTarget(BaseModel):
+    kind: Literal["target"]
+    lon_deg: float = Field(..., ge=-180, le=180)
+    lat_deg: float = Field(..., ge=-90, le=90)
+
+
+class InjectLink(BaseModel):
+    kind: Literal["link_down", "link_up"]
+    uavs: tuple[int, int] = Field(..., description="two UAV ids, or a UAV and 0 for the GCS link")
+
+
+class InjectUavLost(BaseModel):
+    kind: Literal["uav_lost"]
+    uav: int
+
+
+InjectIn = Annotated[
+    InjectObstacle | InjectTarget | InjectLink | InjectUavLost, Field(discriminator="kind")
+]
+
+
+class InjectOut(BaseModel):
+    kind: str
+    t_s: float
+    id: str | None = None
+    detail: str
+
+
+@router.post("/inject", response_model=InjectOut)
+async def inject(
+    session_id: int,
+    body: InjectIn,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.INJECT_EVENTS))],
+):
+    """An instructor inject: a pop-up (moving) obstacle, a new target, a link cut or restored
+    (between two UAVs — an S(t) override — or a UAV and the GCS), a UAV lost."""
+    sess = _session(request, session_id)
+    args = body.model_dump(exclude={"kind"})
+    try:
+        rec = await sess.inject(body.kind, **args)
+    except SessionError as exc:
+        raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+    return {"kind": rec.kind, "t_s": rec.t_s, "id": rec.id, "detail": rec.detail}

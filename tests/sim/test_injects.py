@@ -1,0 +1,101 @@
+"""Instructor injects change the truth only, and the swarm reacts as in flight: a pop-up obstacle
+in a UAV's path is sensed and avoided; a new target is found; a cut GCS link makes the UAV lost
+to the GCS until it is restored; a lost UAV stops and the search completes without it."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uastb.scenario.loader import load_scenario
+from uastb.sim import injects
+from uastb.sim.gcs import LOST_AFTER_S
+from uastb.sim.simulation import Simulation
+
+ROOT = Path(__file__).resolve().parents[2]
+CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")
+KABUL = load_scenario(ROOT / "scenarios" / "kabul.xml")
+
+
+def run(sim: Simulation, seconds: float, every=None) -> None:
+    for _ in range(round(seconds / sim.dt)):
+        sim.step()
+        if every is not None:
+            every(sim)
+
+
+def test_a_pop_up_obstacle_ahead_is_sensed_and_avoided():
+    sim = Simulation(CROSSING)
+    run(sim, 20)
+    u = sim.world.uav
+    ahead = 1800.0
+    x = u.x_m[0] + ahead * math.cos(u.theta_rad[0])
+    y = u.y_m[0] + ahead * math.sin(u.theta_rad[0])
+    rec = injects.add_obstacle(sim, x, y, 300.0)
+    assert rec.kind == "obstacle" and rec.id in sim.world.obstacle_ids
+    closest = []
+    run(
+        sim,
+        150,
+        lambda s: closest.append(math.hypot(s.world.uav.x_m[0] - x, s.world.uav.y_m[0] - y)),
+    )
+    assert min(closest) > 300.0  # never inside it
+    assert min(closest) < ahead  # it did fly past it (the obstacle was on its way)
+    assert any("inject obstacle" in e for _, e in sim.events)
+
+
+def test_an_injected_target_is_found_by_a_passing_uav():
+    sim = Simulation(CROSSING)
+    run(sim, 10)
+    u = sim.world.uav
+    x = u.x_m[1] + 600.0 * math.cos(u.theta_rad[1])
+    y = u.y_m[1] + 600.0 * math.sin(u.theta_rad[1])
+    rec = injects.add_target(sim, x, y)
+    run(sim, 60)
+    assert rec.id in sim.gcs.found  # detected, reported over the data link
+
+
+def test_a_cut_gcs_link_loses_the_uav_to_the_gcs_until_restored():
+    sim = Simulation(CROSSING)
+    run(sim, 10)
+    injects.set_link(sim, 0, 2, up=False)
+    run(sim, LOST_AFTER_S + 2)
+    assert 2 in sim.gcs.lost and 1 not in sim.gcs.lost
+    assert sim.world.uav.alive.all()  # the UAV itself flies on
+    injects.set_link(sim, 2, 0, up=True)
+    run(sim, 3)
+    assert 2 not in sim.gcs.lost
+
+
+def test_a_lost_uav_stops_and_the_search_completes_without_it():
+    sim = Simulation(KABUL)
+    run(sim, 60)
+    injects.lose_uav(sim, 3)
+    k = sim.uav_ids.index(3)
+    where = (sim.world.uav.x_m[k], sim.world.uav.y_m[k])
+    with pytest.raises(injects.InjectError):
+        injects.lose_uav(sim, 3)
+    while sim.gcs.phase is not None and sim.gcs.phase.spec.kind == "search" and sim.t_s < 2500:
+        sim.step()
+    assert 3 in sim.gcs.lost
+    assert sim.gcs.phase is None or sim.gcs.phase.spec.kind != "search"  # not stuck waiting on 3
+    assert (sim.world.uav.x_m[k], sim.world.uav.y_m[k]) == where
+
+
+def test_bad_injects_are_refused_and_change_nothing():
+    sim = Simulation(CROSSING)
+    cut = set(sim.links.cut_links)
+    for bad in (
+        lambda: injects.set_link(sim, 1, 1, up=False),
+        lambda: injects.set_link(sim, 1, 99, up=False),
+        lambda: injects.lose_uav(sim, 99),
+        lambda: injects.add_obstacle(sim, 0.0, 0.0, 0.0),
+    ):
+        with pytest.raises(injects.InjectError):
+            bad()
+    assert sim.links.cut_links == cut and sim.world.uav.alive.all()
+    assert len(sim.world.obstacles) == len(CROSSING.obstacles)
+    np.testing.assert_array_equal(sim.world.obstacle_appears_s.shape, (len(CROSSING.obstacles),))
