@@ -68,7 +68,16 @@ def test_steering_is_acknowledged_and_flown(client, running):
         f"/api/sessions/{sid}/uavs/1/steer", headers=inst, json={"heading_deg": 0, "speed_mps": 25}
     )
     assert r.status_code == 200, r.text
-    assert r.json() == [{"uav": 1, "message": 43, "t_s": r.json()[0]["t_s"], "result": "accepted"}]
+    assert r.json() == [
+        {
+            "uav": 1,
+            "message": 43,
+            "t_s": r.json()[0]["t_s"],
+            "result": "accepted",
+            "reason": None,
+            "station": "gcs",
+        }
+    ]
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:
         u = uav(client, sid, inst, 1)
@@ -196,6 +205,8 @@ def test_payload_steering_scoped_to_the_sensor_operator_and_hidden_from_planners
         "message": 200,
         "t_s": 0,
         "result": "accepted",
+        "reason": None,
+        "station": "eye",  # from the sensor operator's own control station (LOI 3)
     }
     assert (
         client.post(f"/api/sessions/{sid}/uavs/2/payload", headers=op1, json=body).status_code
@@ -246,3 +257,55 @@ def test_instructor_injects_reach_the_world_and_others_are_refused(client, runni
     assert client.post(url, headers=inst, json={"kind": "wind"}).status_code == 422
     sess = client.app.state.sessions.get(sid)
     assert [i.kind for i in sess.injects] == ["obstacle", "uav_lost", "link_down"]
+
+
+def test_handoff_moves_stanag_control_between_operator_stations(client, running):
+    """Seats are STANAG control: the seat's operator station holds the UAV (#1 request, #21
+    grant); a handoff releases it from the previous holder's station; an empty seat goes back
+    to the GCS; a station that lost control is refused by the UAV itself."""
+    from uastb.sim.messages import STATION_BASE, AuthorisationResponse, SteeringCommand
+
+    sid, inst = running
+    op1, op2 = h(client, "op1"), h(client, "op2")
+    url = f"/api/sessions/{sid}/uavs/2"
+    joined = client.post(
+        f"/api/sessions/{sid}/join", headers=op1, json={"position": "vehicle_operator", "uav_id": 2}
+    ).json()
+    assert joined["control"] == [{"uav": 2, "station": 0, "holder": "op1", "result": "granted"}]
+    assert uav(client, sid, inst, 2)["vehicle_holder"] == "op1"
+    assert uav(client, sid, inst, 3)["vehicle_holder"] == "gcs"
+    held = client.post(f"{url}/steer", headers=inst, json={"speed_mps": 26}).json()[0]
+    assert held["result"] == "refused" and "held by op1" in held["reason"]  # not sent at all
+    sess = client.app.state.sessions.get(sid)
+    sim = sess.mission.sim
+    op1_station = sess.desk.stations["op1"]
+    assert op1_station > STATION_BASE and sim.controllers[(2, 0)] == op1_station
+
+    client.post(f"{url}/handoff", headers=op2, json={"action": "request"})
+    g = client.post(f"{url}/handoff", headers=op1, json={"action": "grant", "to": "op2"}).json()
+    assert g["control"] == [{"uav": 2, "station": 0, "holder": "op2", "result": "granted"}]
+    op2_station = sess.desk.stations["op2"]
+    agent = next(a for a in sim.agents if a.uav_id == 2)
+    assert agent.authority.holder(2, 0) == op2_station  # the UAV's VSM says so too
+    told = [m for _t, _s, m in sim.inboxes[op1_station] if isinstance(m, AuthorisationResponse)]
+    assert told[-1].in_control is False  # op1's station was told it released the UAV
+    ok = client.post(f"{url}/steer", headers=op2, json={"speed_mps": 27}).json()[0]
+    assert ok["result"] == "accepted" and ok["station"] == "op2"
+
+    # op1's station, bypassing the portal, is refused by the UAV (#17000 not authorised)
+    rejected = len(agent.rejected)
+
+    async def rogue():
+        sim.links.send(sim.t_s, op1_station, 2, SteeringCommand(sim.t_s, None, 30.0, None))
+
+    client.portal.call(sess.sim_thread.run, rogue())
+    deadline = time.monotonic() + 5
+    while len(agent.rejected) == rejected and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert agent.rejected[-1][1] == op1_station and agent.rejected[-1][2] == 43
+
+    left = client.post(f"{url}/handoff", headers=op2, json={"action": "release"}).json()
+    assert left["previous"] == "op2" and left["control"][0]["holder"] == "gcs"
+    assert left["control"][0]["result"] == "granted"
+    back = client.post(f"{url}/steer", headers=inst, json={"speed_mps": 28}).json()[0]
+    assert back["result"] == "accepted" and back["station"] == "gcs"

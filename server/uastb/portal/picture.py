@@ -82,7 +82,9 @@ def payload_of(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float) -> d
     return {"payload": out}
 
 
-def _uav(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float, view: View) -> dict | None:
+def _uav(
+    snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float, view: View, names: dict[int, str]
+) -> dict | None:
     rep = snap.reports.get(uid)
     if rep is None:
         return None
@@ -108,6 +110,8 @@ def _uav(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float, view: View
         "controlled_by_gcs": snap.in_control.get(uid, False),
         "vehicle_station": snap.controller(uid, 0),
         "payload_station": snap.controller(uid, 1),
+        "vehicle_holder": _holder(names, snap.controller(uid, 0)),
+        "payload_holder": _holder(names, snap.controller(uid, 1)),
         "health": {
             "link_quality": round(quality, 2),
             "autopilot_mode": rep.mode.value,
@@ -118,15 +122,28 @@ def _uav(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float, view: View
     }
 
 
+def _holder(names: dict[int, str], station_id: int | None) -> str | None:
+    return None if station_id is None else names.get(station_id, str(station_id))
+
+
 def build(
-    snap: Snapshot | None, scenario: Scenario, frame: FastLocalMap, summary: dict, view: View
+    snap: Snapshot | None,
+    scenario: Scenario,
+    frame: FastLocalMap,
+    summary: dict,
+    view: View,
+    names: dict[int, str] | None = None,
 ) -> dict:
-    """The picture: the session summary, and (for map viewers) UAVs, obstacles, targets …"""
+    """The picture: the session summary, and (for map viewers) UAVs, obstacles, targets …
+
+    ``names`` maps control-station ids to who sits there (the GCS, an operator), to show who
+    holds each UAV's vehicle and payload."""
     out: dict = {"type": "picture", "session": summary}
     if snap is None or not view.map:
         return out
     alt = {u.id: u.alt_m for u in scenario.uavs}
-    uavs = [_uav(snap, frame, uid, alt.get(uid, 0.0), view) for uid in snap.uav_ids]
+    names = names or {}
+    uavs = [_uav(snap, frame, uid, alt.get(uid, 0.0), view, names) for uid in snap.uav_ids]
     out["t_s"] = round(snap.t_s, 2)
     out["uavs"] = [u for u in uavs if u is not None]
     out["obstacles"] = [

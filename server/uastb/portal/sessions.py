@@ -27,13 +27,14 @@ from pathlib import Path
 
 from uastb.geo import FastLocalMap
 from uastb.portal import picture
+from uastb.portal.control import SENSOR_SEAT, VEHICLE_SEAT, ControlDesk, slot_of_message
 from uastb.portal.roles import Role, can_take
 from uastb.portal.simthread import SimulationThread
 from uastb.runtime import WireMission
 from uastb.scenario.schema import Scenario
 from uastb.sim import injects
 from uastb.sim.injects import Inject
-from uastb.sim.messages import GCS_ID
+from uastb.sim.messages import GCS_ID, CommandAck
 from uastb.sim.snapshot import Snapshot
 from uastb.sim.snapshot import take as take_snapshot
 from uastb.sim.uav_agent import COMMAND_NUMBER
@@ -162,20 +163,25 @@ class TrainingSession:
     time_scale: float = 1.0
     created_at: float = field(default_factory=time.time)
     positions: dict[str, str] = field(default_factory=dict)  # "vehicle_operator:3" → user
-    handoff_requests: dict[int, list[str]] = field(default_factory=dict)  # UAV → requesters
+    handoff_requests: dict[str, list[str]] = field(default_factory=dict)  # seat → requesters
     mission: WireMission | None = None
     error: str | None = None
     on_change: object = None  # called with the session after every state change
     sim_thread: SimulationThread | None = None  # where the world runs (None: the caller's loop)
     snapshot: Snapshot | None = None  # the latest published instant (read from any thread)
-    controllers: dict = field(default_factory=dict)  # (UAV, station) → control station holding it
+    desk: ControlDesk | None = None  # operators' control stations (set in __post_init__)
     injects: list = field(default_factory=list)  # sim.injects.Inject records, in order
     publish_interval_s: float = 0.01  # wall time between snapshots (at most 100 per second)
     _seq: int = 0
     _picture_cache: dict = field(default_factory=dict)
     _map: object = None  # FastLocalMap of the scenario frame (the picture converts many points)
     _task: asyncio.Task | None = None
+    _reconciler: asyncio.Future | None = None
     _running: asyncio.Event | None = None  # created on the simulation loop
+
+    def __post_init__(self) -> None:
+        if self.desk is None:
+            self.desk = ControlDesk.for_uavs(tuple(u.id for u in self.scenario.uavs))
 
     # -- life cycle ------------------------------------------------------------------------------
     def _move(self, new: SessionState) -> None:
@@ -202,7 +208,9 @@ class TrainingSession:
             raise SessionError(self.error) from exc
 
     async def _start_here(self) -> None:
-        self.mission = WireMission(self.scenario, transport=self.params.transport)
+        self.mission = WireMission(
+            self.scenario, transport=self.params.transport, stations=self.desk.authorised()
+        )
         await self.mission.__aenter__()
         self._map = FastLocalMap(self.mission.sim.frame)
         self._publish()
@@ -260,7 +268,7 @@ class TrainingSession:
         try:
             anchor_wall, anchor_sim = time.monotonic(), sim.t_s
             scale = self.time_scale
-            published = time.monotonic()
+            published = reconciled = time.monotonic()
             while not sim.gcs.done and sim.t_s < self.scenario.sim.duration_s:
                 if not self._running.is_set():
                     self._publish()
@@ -273,6 +281,9 @@ class TrainingSession:
                     anchor_wall, anchor_sim = time.monotonic(), sim.t_s
                 await mission.tick()
                 now = time.monotonic()
+                if now - reconciled >= 1.0:  # seats whose control has not followed yet
+                    reconciled = now
+                    self._reconcile_soon()
                 if now - published >= self.publish_interval_s:
                     self._publish()
                     published = now
@@ -291,6 +302,42 @@ class TrainingSession:
             self.state = SessionState.STOPPED
             if callable(self.on_change):
                 self.on_change(self)
+
+    # -- control of the UAVs follows the seats (STANAG #1/#21 over the data link) ---------------
+    def _reconcile_soon(self) -> None:
+        sim = self.mission.sim
+        if self.desk.pending(sim, self.positions) and (
+            self._reconciler is None or self._reconciler.done()
+        ):
+            self._reconciler = asyncio.ensure_future(
+                self.desk.reconcile(sim, dict(self.positions), timeout_s=5.0)
+            )
+
+    async def sync_control(self, timeout_s: float = 4.0) -> list[dict]:
+        """Move control where the seats say (the seat's operator, else the GCS); per moved slot
+        the outcome: "granted", the reason it failed, or "pending" while the world is not
+        running (it follows when the session runs)."""
+        if self.mission is None or self.state is not SessionState.RUNNING:
+            want = self.desk.desired(self.positions)
+            return [
+                {"uav": u, "station": st, "holder": self._name(w), "result": "pending"}
+                for (u, st), w in want.items()
+                if w != GCS_ID
+            ]
+        return await self._on_sim(self._sync_here(timeout_s))
+
+    async def _sync_here(self, timeout_s: float) -> list[dict]:
+        sim = self.mission.sim
+        want = self.desk.desired(self.positions)
+        results = await self.desk.reconcile(sim, dict(self.positions), timeout_s)
+        self._publish()
+        return [
+            {"uav": u, "station": st, "holder": self._name(want[(u, st)]), "result": r}
+            for (u, st), r in results.items()
+        ]
+
+    def _name(self, station_id: int | None) -> str | None:
+        return None if station_id is None else self.desk.names().get(station_id, str(station_id))
 
     # -- positions ------------------------------------------------------------------------------
     def join(self, user: str, role: Role, position: str, uav_id: int | None = None) -> str:
@@ -335,7 +382,7 @@ class TrainingSession:
         holder = self.holder(position, uav_id)
         if holder in (None, user):
             return {"granted": True, "position": self.join(user, role, position, uav_id)}
-        queue = self.handoff_requests.setdefault(uav_id, [])
+        queue = self.handoff_requests.setdefault(f"{position}:{uav_id}", [])
         if user not in queue:
             queue.append(user)
         return {"granted": False, "pending": list(queue), "holder": holder}
@@ -355,14 +402,32 @@ class TrainingSession:
             raise PermissionError(
                 f"only the holder ({holder}) or an instructor may hand over UAV {uav_id}"
             )
-        queue = self.handoff_requests.get(uav_id, [])
+        queue = self.handoff_requests.get(f"{position}:{uav_id}", [])
         if to not in queue:
-            raise SessionError(f"{to} has not requested UAV {uav_id}")
+            raise SessionError(f"{to} has not requested {position} of UAV {uav_id}")
         queue.remove(to)
         if holder is not None:
             self.positions.pop(f"{position}:{uav_id}", None)
         key = self.join(to, role_of_to, position, uav_id)
         return {"granted": True, "position": key, "previous": holder, "pending": list(queue)}
+
+    def revoke(
+        self,
+        by: str,
+        may_override: bool,
+        uav_id: int,
+        position: Position = Position.VEHICLE_OPERATOR,
+    ) -> dict:
+        """Empty a seat: its holder releases it, or an instructor takes it from them; control of
+        the UAV station goes back to the GCS (``sync_control``)."""
+        holder = self.holder(position, uav_id)
+        if holder is None:
+            raise SessionError(f"nobody holds {position} of UAV {uav_id}")
+        if holder != by and not may_override:
+            raise PermissionError(f"only the holder ({holder}) or an instructor may release it")
+        self.positions.pop(f"{position}:{uav_id}", None)
+        queue = self.handoff_requests.get(f"{position}:{uav_id}", [])
+        return {"granted": False, "previous": holder, "pending": list(queue)}
 
     def deny_handoff(
         self,
@@ -375,42 +440,92 @@ class TrainingSession:
         holder = self.holder(position, uav_id)
         if holder != granter and not may_override:
             raise PermissionError(f"only the holder ({holder}) or an instructor may deny")
-        queue = self.handoff_requests.get(uav_id, [])
+        queue = self.handoff_requests.get(f"{position}:{uav_id}", [])
         if to in queue:
             queue.remove(to)
         return {"granted": False, "denied": to, "pending": list(queue)}
 
     # -- commands to the UAVs (through the GCS, as STANAG messages) ------------------------------
-    async def command(self, uav_ids: list[int], make, timeout_s: float = 3.0) -> list[dict]:
-        """Send a command built by ``make(t_s)`` from the GCS to each UAV; await its #17000."""
+    async def command(
+        self, uav_ids: list[int], make, timeout_s: float = 3.0, user: str | None = None
+    ) -> list[dict]:
+        """Send a command built by ``make(t_s)`` to each UAV and await its #17000.
+
+        It goes out from the station of ``user`` when they hold the seat of that UAV the command
+        needs (vehicle or sensor operator), else from the GCS (instructors, mission commanders).
+        A UAV whose control is held by another station is not sent to: its answer is "refused"
+        with the holder's name (an instructor takes a UAV back by emptying the seat)."""
         if self.mission is None or self.state not in (SessionState.RUNNING, SessionState.PAUSED):
             raise SessionError(f"session {self.id} is {self.state}; start it first")
         known = set(self.mission.sim.uav_ids)
         if not set(uav_ids) <= known:
             raise SessionError(f"no UAV {sorted(set(uav_ids) - known)} in session {self.id}")
-        return await self._on_sim(self._command_here(uav_ids, make, timeout_s))
+        return await self._on_sim(self._command_here(uav_ids, make, timeout_s, user))
 
-    async def _command_here(self, uav_ids: list[int], make, timeout_s: float) -> list[dict]:
+    def _source(self, user: str | None, uid: int, station: int) -> int:
+        seat = VEHICLE_SEAT if station == 0 else SENSOR_SEAT
+        if user is not None and self.positions.get(f"{seat}:{uid}") == user:
+            return self.desk.station_of(user)
+        return GCS_ID
+
+    async def _command_here(
+        self, uav_ids: list[int], make, timeout_s: float, user: str | None
+    ) -> list[dict]:
         sim = self.mission.sim
         t = sim.t_s
         msg = make(t)
         number = COMMAND_NUMBER[type(msg)]
-        start = len(sim.gcs.acks)
+        station = slot_of_message(number)
+        answers: dict[int, dict] = {}
+        sent: dict[int, int] = {}  # UAV → source station
         for uid in uav_ids:
+            source = self._source(user, uid, station)
+            holder = sim.controllers.get((uid, station))
+            if holder is not None and holder != source:
+                what = "vehicle" if station == 0 else "payload"
+                answers[uid] = {
+                    "result": "refused",
+                    "reason": f"UAV {uid}'s {what} is held by {self._name(holder)}",
+                }
+                continue
             sim.gcs.note_command(uid, msg)
-            sim.links.send(t, GCS_ID, uid, msg)
+            sim.links.send(t, source, uid, msg)
+            sent[uid] = source
+        gcs_start = len(sim.gcs.acks_from)
+        inbox_start = {s: len(sim.inboxes.get(s, ())) for s in set(sent.values()) - {GCS_ID}}
         deadline = time.monotonic() + timeout_s
-        answers: dict[int, str] = {}
-        while len(answers) < len(uav_ids) and time.monotonic() < deadline:
-            for _t, source, ack in sim.gcs.acks_from[start:]:
-                if ack.original_type == number and abs(ack.original_t_s - t) < 1e-3:
-                    answers[source] = ACK_NAMES.get(ack.result, str(ack.result))
+        while any(u not in answers for u in sent) and time.monotonic() < deadline:
             await asyncio.sleep(0.02)
+            for uid, source in sent.items():
+                if uid in answers:
+                    continue
+                ack = self._ack_for(sim, source, uid, number, t, gcs_start, inbox_start)
+                if ack is not None:
+                    answers[uid] = {"result": ACK_NAMES.get(ack.result, str(ack.result))}
         self._publish()
         return [
-            {"uav": uid, "message": number, "t_s": t, "result": answers.get(uid, "pending")}
+            {"uav": uid, "message": number, "t_s": t, "result": "pending"}
+            | answers.get(uid, {})
+            | ({"station": self._name(sent[uid])} if uid in sent else {})
             for uid in uav_ids
         ]
+
+    @staticmethod
+    def _ack_for(sim, source, uid, number, t, gcs_start, inbox_start):
+        """The UAV's #17000 to ``source`` for the message sent at ``t``, if it has arrived."""
+        if source == GCS_ID:
+            rows = ((src, m) for _t, src, m in sim.gcs.acks_from[gcs_start:])
+        else:
+            rows = ((src, m) for _t, src, m in sim.inboxes.get(source, [])[inbox_start[source] :])
+        for src, m in rows:
+            if (
+                src == uid
+                and isinstance(m, CommandAck)
+                and m.original_type == number
+                and abs(m.original_t_s - t) < 1e-3
+            ):
+                return m
+        return None
 
     # -- instructor injects (ground truth changes; the GCS learns of them as in flight) -----------
     async def inject(self, kind: str, **args) -> Inject:
@@ -463,20 +578,27 @@ class TrainingSession:
             "sim_time_s": round(snap.t_s, 2) if snap is not None else 0.0,
             "uavs": [u.id for u in self.scenario.uavs],
             "positions": dict(self.positions),
+            "handoff_requests": {k: list(v) for k, v in self.handoff_requests.items() if v},
             "error": self.error,
         }
 
     def _publish(self) -> None:
         """Take a snapshot of the world for readers on other threads (on the simulation loop)."""
         self._seq += 1
-        self.snapshot = take_snapshot(self.mission.sim, self._seq, self.controllers)
+        sim = self.mission.sim
+        self.snapshot = take_snapshot(sim, self._seq, sim.controllers)
 
     def picture(self, role: Role) -> dict:
         """The GCS picture (what arrived over the data link) of the latest snapshot, for a role."""
         if self._map is None and self.mission is not None:
             self._map = FastLocalMap(self.mission.sim.frame)
         return picture.build(
-            self.snapshot, self.scenario, self._map, self.summary(), picture.View.of(role)
+            self.snapshot,
+            self.scenario,
+            self._map,
+            self.summary(),
+            picture.View.of(role),
+            self.desk.names(),
         )
 
     def picture_json(self, role: Role) -> str:

@@ -24,7 +24,13 @@ from uastb.scenario.schema import Scenario
 from uastb.sim.environment import Environment
 from uastb.sim.gcs import GcsConfig, MissionController, route_arrays, static_obstacle_array
 from uastb.sim.links import LinkModel
-from uastb.sim.messages import ENV_ID, GCS_ID, FlightMode, FormationCommand
+from uastb.sim.messages import (
+    ENV_ID,
+    GCS_ID,
+    AuthorisationResponse,
+    FlightMode,
+    FormationCommand,
+)
 from uastb.sim.metrics import FormationTrace, MetricsCollector
 from uastb.sim.uav_agent import AgentConfig, UavAgent
 
@@ -129,6 +135,8 @@ class Simulation:
         self._by_id = {a.uav_id: a for a in self.agents}
         self._row = {uid: k for k, uid in enumerate(self.uav_ids)}
         self.inboxes: dict[int, list[tuple[float, int, object]]] = {}
+        self.controllers: dict[tuple[int, int], int | None] = {}  # (UAV, station) → holder
+        self.control_replies: dict[tuple[int, int, int], tuple[float, AuthorisationResponse]] = {}
         self.gcs = MissionController(
             scenario,
             self.world.area_m,
@@ -182,6 +190,8 @@ class Simulation:
         """Hand every message that has arrived by now to its addressee."""
         t = self.world.t_s
         for dest, source, msg in self.links.due_from(t):
+            if isinstance(msg, AuthorisationResponse):
+                self._note_control(t, dest, msg)
             if dest == GCS_ID:
                 self.gcs.receive(t, msg, source)
             elif dest in self._by_id:
@@ -189,6 +199,15 @@ class Simulation:
                     self._by_id[dest].receive(t, msg, source)
             else:  # another control station (tests, operator positions): its inbox
                 self.inboxes.setdefault(dest, []).append((t, source, msg))
+
+    def _note_control(self, t_s: float, station_id: int, msg: AuthorisationResponse) -> None:
+        """Who holds each (vehicle, station), as the #21 responses told the control stations."""
+        self.control_replies[(station_id, msg.vehicle_id, msg.station)] = (t_s, msg)
+        key = (msg.vehicle_id, msg.station)
+        if msg.in_control and msg.loi_granted >= 3:
+            self.controllers[key] = station_id
+        elif self.controllers.get(key) == station_id:
+            self.controllers[key] = None
 
     def act(self) -> None:
         """GCS and agents decide, the world moves, and the agents report."""

@@ -18,6 +18,7 @@ from pydantic import BaseModel, Field
 from uastb.geo import bearing_deg_to_theta_rad
 from uastb.portal.deps import AuthUser, current_user, require
 from uastb.portal.roles import Perm, Role, has_perm
+from uastb.portal.routers.sessions import ControlOut
 from uastb.portal.sessions import Position, SessionError, TrainingSession
 from uastb.sim.messages import (
     FLIGHT_MODE_AUTOPILOT,
@@ -67,8 +68,9 @@ class SwarmFormation(BaseModel):
 
 
 class Handoff(BaseModel):
-    action: Literal["request", "grant", "deny"]
-    to: str | None = None
+    action: Literal["request", "grant", "deny", "release"]
+    to: str | None = Field(None, description="grant / deny: the requesting user")
+    position: Literal["vehicle_operator", "sensor_operator"] = "vehicle_operator"
 
 
 class HandoffOut(BaseModel):
@@ -78,6 +80,7 @@ class HandoffOut(BaseModel):
     holder: str | None = None
     denied: str | None = None
     pending: list[str] = []
+    control: list[ControlOut] = []
 
 
 class Payload(BaseModel):
@@ -88,10 +91,14 @@ class Payload(BaseModel):
 
 
 class Answer(BaseModel):
+    """A UAV's answer to one command (its #17000), or why it was not sent."""
+
     uav: int
-    message: int
+    message: int = Field(description="STANAG message number sent")
     t_s: float
-    result: str
+    result: str = Field(description="accepted / rejected / not_authorised / pending / refused")
+    reason: str | None = None
+    station: str | None = Field(None, description='sent from: "gcs" or the operator')
 
 
 def _session(request: Request, session_id: int) -> TrainingSession:
@@ -142,9 +149,9 @@ def payload_commander(
     return _holds_position(request, session_id, uav_id, user, Position.SENSOR_OPERATOR)
 
 
-async def _send(sess: TrainingSession, uav_ids: list[int], make) -> list[dict]:
+async def _send(sess: TrainingSession, uav_ids: list[int], make, user: AuthUser) -> list[dict]:
     try:
-        return await sess.command(uav_ids, make)
+        return await sess.command(uav_ids, make, user=user.name)
     except SessionError as exc:
         raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
 
@@ -167,7 +174,7 @@ async def steer(
     )
     sess = _session(request, session_id)
     return await _send(
-        sess, [uav_id], lambda t: SteeringCommand(t, heading, body.speed_mps, body.altitude_m)
+        sess, [uav_id], lambda t: SteeringCommand(t, heading, body.speed_mps, body.altitude_m), user
     )
 
 
@@ -184,7 +191,9 @@ async def mode(
         "loiter": FLIGHT_MODE_LOITER,
         "autopilot": FLIGHT_MODE_AUTOPILOT,
     }[body.mode]
-    return await _send(_session(request, session_id), [uav_id], lambda t: ModeCommand(t, value))
+    return await _send(
+        _session(request, session_id), [uav_id], lambda t: ModeCommand(t, value), user
+    )
 
 
 @router.post("/uavs/{uav_id}/loiter", response_model=list[Answer])
@@ -199,7 +208,7 @@ async def loiter(
     centre = _local(sess, body.lon_deg, body.lat_deg)
     direction = 1 if body.direction == "ccw" else -1
     return await _send(
-        sess, [uav_id], lambda t: LoiterCommand(t, centre, body.radius_m, direction, None)
+        sess, [uav_id], lambda t: LoiterCommand(t, centre, body.radius_m, direction, None), user
     )
 
 
@@ -213,7 +222,7 @@ async def execute_route(
 ):
     sess = _session(request, session_id)
     wps = tuple(_local(sess, lon, lat) for lon, lat in body.waypoints)
-    return await _send(sess, [uav_id], lambda t: SearchCommand(t, wps, body.accept_radius_m))
+    return await _send(sess, [uav_id], lambda t: SearchCommand(t, wps, body.accept_radius_m), user)
 
 
 @router.post("/uavs/{uav_id}/payload", response_model=list[Answer])
@@ -237,6 +246,7 @@ async def steer_payload(
         lambda t: PayloadCommand(
             t, rad(body.azimuth_deg), rad(body.elevation_deg), rad(body.hfov_deg), look
         ),
+        user,
     )
 
 
@@ -268,6 +278,7 @@ async def formation(
         lambda t: FormationCommand(
             t, "operator", wps, body.closed, body.laps, body.lead_in_m, t, body.speed_mps, slots
         ),
+        user,
     )
 
 
@@ -279,7 +290,9 @@ async def handoff(
     request: Request,
     user: Annotated[AuthUser, Depends(current_user)],
 ):
-    """request (REQUEST_HANDOFF); grant / deny by the holder (GRANT_HANDOFF) or an instructor."""
+    """request (REQUEST_HANDOFF); grant / deny / release by the holder (GRANT_HANDOFF) or an
+    instructor. Control of the UAV's station follows the seat over the data link: the previous
+    holder's station releases it (#1), the new holder's requests it, the UAV answers (#21)."""
     sess = _session(request, session_id)
     role = Role(user.role)
     need = Perm.REQUEST_HANDOFF if body.action == "request" else Perm.GRANT_HANDOFF
@@ -292,12 +305,15 @@ async def handoff(
     if uav_id not in {u.id for u in sess.scenario.uavs}:
         raise HTTPException(404, detail={"error": "not_found", "reason": f"no UAV {uav_id}"})
     db = request.app.state.db
+    position = Position(body.position)
     try:
         if body.action == "request":
-            return sess.request_handoff(user.name, role, uav_id)
-        if not body.to:
+            out = sess.request_handoff(user.name, role, uav_id, position)
+        elif body.action == "release":
+            out = sess.revoke(user.name, override, uav_id, position)
+        elif not body.to:
             raise SessionError("grant/deny need 'to': the requesting user")
-        if body.action == "grant":
+        elif body.action == "grant":
             from uastb.portal.db import find_user
 
             with db.session() as s:
@@ -305,12 +321,17 @@ async def handoff(
                 to_role = Role(target.role) if target is not None else None
             if to_role is None:
                 raise SessionError(f"no user {body.to}")
-            return sess.grant_handoff(user.name, override, uav_id, body.to, to_role)
-        return sess.deny_handoff(user.name, override, uav_id, body.to)
+            out = sess.grant_handoff(user.name, override, uav_id, body.to, to_role, position)
+        else:
+            out = sess.deny_handoff(user.name, override, uav_id, body.to, position)
     except PermissionError as exc:
         raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
     except SessionError as exc:
         raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+    if body.action != "deny":
+        # the seat changed hands: STANAG release by the previous holder, request by the next
+        out["control"] = [c for c in await sess.sync_control() if c["uav"] == uav_id]
+    return out
 
 
 class InjectObstacle(BaseModel):

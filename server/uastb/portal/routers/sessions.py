@@ -58,12 +58,25 @@ class SessionOut(BaseModel):
     sim_time_s: float
     uavs: list[int]
     positions: dict[str, str]
+    handoff_requests: dict[str, list[str]] = Field(
+        default_factory=dict, description='seat ("vehicle_operator:3") → users asking for it'
+    )
     error: str | None = None
+
+
+class ControlOut(BaseModel):
+    """Where control of one UAV station went (STANAG #1 release/request, answered by #21)."""
+
+    uav: int
+    station: int = Field(description="0 the air vehicle, 1 its payload")
+    holder: str | None = Field(description='who should hold it: a user, or "gcs"')
+    result: str = Field(description='"granted", "pending" (session not running), or why not')
 
 
 class JoinOut(BaseModel):
     position: str
     session: SessionOut
+    control: list[ControlOut] = []
 
 
 class RecordOut(BaseModel):
@@ -290,7 +303,8 @@ async def join_session(
         raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
     except SessionError as exc:
         _refuse(exc)
-    return {"position": key, "session": sess.summary()}
+    control = await sess.sync_control()  # the seat's UAV station moves to the user's station
+    return {"position": key, "session": sess.summary(), "control": control}
 
 
 @router.post("/{session_id}/leave", response_model=SessionOut)
@@ -299,6 +313,7 @@ async def leave_session(
 ):
     sess = _session(request, session_id)
     sess.leave(user.name)
+    await sess.sync_control()  # control of a seat left empty goes back to the GCS
     return sess.summary()
 
 

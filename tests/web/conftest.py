@@ -1,0 +1,196 @@
+"""Browser-test fixtures: the real portal on a loopback port, Debian's Chromium via Playwright."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import pytest
+
+from uastb.portal import security
+from uastb.portal.app import create_app
+from uastb.portal.db import DB_FILENAME, Database
+from uastb.portal.deps import PortalSettings
+from uastb.portal.users_cli import add_user, bootstrap_instructor
+
+REPO = Path(__file__).resolve().parents[2]
+FAST_HASHER = security.make_hasher(1, 1024, 1)
+USERS = {
+    "mc": "mission_commander",
+    "vop": "vehicle_operator",
+    "pilot": "vehicle_operator",
+    "pilot2": "vehicle_operator",
+    "sop": "sensor_operator",
+    "obs": "observer",
+    "plan": "planner",
+}
+"""Accounts made for the tests besides the bootstrap instructor (password: pw-<name>-1234)."""
+
+
+def password(name: str) -> str:
+    return f"pw-{name}-1234"
+
+
+def _chromium() -> str:
+    path = shutil.which("chromium") or shutil.which("chromium-browser")
+    if path is None:
+        reason = "Debian's chromium is not installed (apt-get install chromium; bootstrap.sh test does)"
+        if os.environ.get("CI"):
+            pytest.fail(reason)
+        pytest.skip(reason)
+    return path
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Portal:
+    """A running portal: its URL, the passwords, a bearer-authenticated API client, session id."""
+
+    url: str
+    passwords: dict[str, str]
+    api: httpx.Client
+    session_id: int = 0
+
+    def bearer(self, name: str) -> dict[str, str]:
+        r = self.api.post(
+            "/api/auth/token", data={"username": name, "password": self.passwords[name]}
+        )
+        r.raise_for_status()
+        return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+
+@pytest.fixture(scope="session")
+def portal(tmp_path_factory) -> Iterator[Portal]:
+    """The real portal (create_app under uvicorn in a thread) with one running Kabul session."""
+    import uvicorn
+
+    data = tmp_path_factory.mktemp("portal")
+    settings = PortalSettings(
+        data_dir=data,
+        secret_key="web-tests-secret-key-0123456789",
+        throttle_base_delay_s=0.0,
+        throttle_max_delay_s=0.0,
+        argon2_time_cost=1,
+        argon2_memory_kib=1024,
+        argon2_parallelism=1,
+    )
+    passwords = {"instructor": bootstrap_instructor(Database(data / DB_FILENAME), FAST_HASHER)}
+    for name, role in USERS.items():
+        add_user(data, name, role, password(name), FAST_HASHER)
+        passwords[name] = password(name)
+    port = _free_port()
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
+    )
+    thread = threading.Thread(target=server.run, name="portal", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 15
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            pytest.fail("portal did not start within 15 s")
+        time.sleep(0.05)
+    url = f"http://127.0.0.1:{port}"
+    with httpx.Client(base_url=url, timeout=10) as api:
+        p = Portal(url, passwords, api)
+        inst = p.bearer("instructor")
+        r = api.post(
+            "/api/sessions",
+            headers=inst,
+            json={"scenario": "kabul", "name": "browser tests", "time_scale": 4},
+        )
+        r.raise_for_status()
+        p.session_id = r.json()["id"]
+        api.post(f"/api/sessions/{p.session_id}/start", headers=inst).raise_for_status()
+        try:
+            yield p
+        finally:
+            api.post(f"/api/sessions/{p.session_id}/stop", headers=inst)
+            server.should_exit = True
+            thread.join(15)
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """Headless Debian Chromium (never a downloaded browser)."""
+    executable = _chromium()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=executable, headless=True)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture(scope="session")
+def artifacts() -> Path:
+    """Where screenshots go: $UASTB_ARTIFACTS or test-artifacts/web/ at the repo root."""
+    root = Path(os.environ.get("UASTB_ARTIFACTS") or REPO / "test-artifacts" / "web")
+    root.mkdir(parents=True, exist_ok=True)
+    return root
+
+
+@dataclass
+class Tab:
+    """A page in its own browser context, with the console errors and foreign requests it made."""
+
+    page: object
+    base: str
+    errors: list[str] = field(default_factory=list)
+    foreign: list[str] = field(default_factory=list)
+
+    def login(self, name: str, pw: str) -> None:
+        page = self.page
+        page.goto(f"{self.base}/login")
+        page.fill("#name", name)
+        page.fill("#password", pw)
+        page.click("#login-form button[type=submit]")
+        page.wait_for_url("**/lobby", timeout=10_000)
+        page.wait_for_selector("body[data-ready=true]", timeout=10_000)
+
+    def clean(self) -> None:
+        """No console errors, no uncaught exceptions, no requests off the portal's origin."""
+        assert self.errors == [], self.errors
+        assert self.foreign == [], self.foreign
+
+
+@pytest.fixture
+def tabs(browser, portal) -> Iterator:
+    """A factory of Tabs (each its own context: own cookies); all closed after the test."""
+    contexts = []
+    local = (portal.url, portal.url.replace("http", "ws"), "data:", "blob:")
+
+    def make() -> Tab:
+        context = browser.new_context(viewport={"width": 1280, "height": 800})
+        context.set_default_timeout(10_000)
+        contexts.append(context)
+        page = context.new_page()
+        t = Tab(page, portal.url)
+        page.on("console", lambda m: t.errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: t.errors.append(f"pageerror: {e}"))
+        page.on("request", lambda r: None if r.url.startswith(local) else t.foreign.append(r.url))
+        return t
+
+    try:
+        yield make
+    finally:
+        for c in contexts:
+            c.close()
+
+
+@pytest.fixture
+def tab(tabs) -> Tab:
+    return tabs()

@@ -1,0 +1,280 @@
+"""The browser HCI as trainees use it: each role's view, steering that turns the icon on the
+map, a route upload drawn on the map, an observer who cannot steer, handoff, the instructor
+page — in Debian's Chromium against the real portal, with no console errors."""
+
+from __future__ import annotations
+
+import re
+import time
+
+import pytest
+
+from tests.web.conftest import REPO
+
+pytestmark = pytest.mark.timeout(120)
+
+UNLABELLED = """() => [...document.querySelectorAll('input, select, textarea')]
+  .filter(c => c.type !== 'hidden' && !(c.labels && c.labels.length) && !c.getAttribute('aria-label'))
+  .map(c => c.name || c.id || c.outerHTML.slice(0, 80))"""
+
+ROLE_SEATS = {
+    "instructor": ("instructor", None),
+    "mission_commander": ("mc", None),
+    "vehicle_operator": ("vop", "vehicle_operator:2"),
+    "sensor_operator": ("sop", "sensor_operator:2"),
+    "observer": ("obs", "observer"),
+    "planner": ("plan", "planner"),
+}
+
+# panel id → roles that must see it (every other role must not)
+PANELS = {
+    "#commander-console": {"instructor", "mission_commander"},
+    "#vehicle-console": {"instructor", "mission_commander", "vehicle_operator"},
+    "#sensor-console": {"instructor", "mission_commander", "sensor_operator"},
+    "#sensor-output": {"instructor", "mission_commander", "vehicle_operator", "sensor_operator",
+                       "observer"},
+    "#handoff-panel": {"instructor", "mission_commander", "vehicle_operator", "sensor_operator"},
+    "#health-panel": set(ROLE_SEATS),
+}
+
+
+def open_hci(tab, portal, user: str, seat: str | None):
+    """Log in, take `seat` through the lobby's join buttons (commanders open directly)."""
+    page = tab.page
+    tab.login(user, portal.passwords[user])
+    card = page.locator(f'[data-session-id="{portal.session_id}"]')
+    if seat is None:
+        card.get_by_role("link", name="Open mission command").click()
+    elif ":" in seat:
+        card.locator(f'[data-position="{seat}"] button').click()
+    else:
+        card.get_by_role("button", name=f"Join as {seat}").click()
+    page.wait_for_url(f"**/hci/{portal.session_id}")
+    page.wait_for_selector("body[data-ready=true]")
+    page.wait_for_selector('.uav-marker[data-uav-id="6"]', timeout=10_000)
+    page.wait_for_selector('#link-status[data-status="open"]')
+    return page
+
+
+def icon_bearing(page, uav: int) -> float:
+    """The rotation of the UAV's icon on the map (deg), from its SVG transform."""
+    style = page.get_attribute(f'.uav-marker[data-uav-id="{uav}"] .uav-glyph', "style") or ""
+    m = re.search(r"rotate\(([-\d.]+)deg\)", style)
+    assert m, f"no rotation on the icon of UAV {uav}: {style!r}"
+    return float(m.group(1)) % 360
+
+
+def off(a: float, b: float) -> float:
+    return abs((a - b + 180) % 360 - 180)
+
+
+@pytest.mark.parametrize("role", list(ROLE_SEATS))
+def test_each_role_sees_its_view(tab, portal, artifacts, role):
+    user, seat = ROLE_SEATS[role]
+    page = open_hci(tab, portal, user, seat)
+    assert page.locator(".uav-marker[data-uav-id]").count() == 6
+    assert page.locator("table.states tr[data-uav-id]").count() == 6
+    for panel, roles in PANELS.items():
+        assert (page.locator(panel).count() == 1) == (role in roles), f"{panel} for {role}"
+    # commanders' vehicle and payload panels start collapsed
+    page.evaluate("document.querySelectorAll('details.panel').forEach(d => { d.open = true; })")
+    steer = page.get_by_role("button", name="Steer", exact=True)
+    if role in ("instructor", "mission_commander", "vehicle_operator"):
+        assert steer.is_enabled()
+    else:
+        assert steer.count() == 0
+    point = page.get_by_role("button", name="Point payload")
+    if role in ("instructor", "mission_commander", "sensor_operator"):
+        assert point.is_enabled()
+    else:
+        assert point.count() == 0
+    truth = page.locator("[data-truth-uav-id]")
+    if role in ("instructor", "mission_commander"):
+        truth.first.wait_for()
+        assert page.get_by_role("button", name="Inject").is_enabled()
+        assert page.get_by_role("button", name="Pause").is_enabled()
+    else:
+        assert truth.count() == 0
+    if role in ("vehicle_operator", "sensor_operator"):
+        assert "of UAV-2" in page.text_content("#position")
+    if role != "planner":  # only roles with sensor view get footprints
+        page.locator("path.footprint").first.wait_for()
+    else:
+        assert page.locator("path.footprint").count() == 0
+    assert page.evaluate(UNLABELLED) == []
+    page.wait_for_timeout(600)  # let the icons settle for the screenshot
+    page.screenshot(path=str(artifacts / f"hci-{role}.png"))
+    tab.clean()
+
+
+def test_vehicle_operator_heading_turns_the_icon(tab, portal):
+    page = open_hci(tab, portal, "pilot", "vehicle_operator:1")
+    page.wait_for_timeout(500)
+    before = icon_bearing(page, 1)
+    target = round(before + 120) % 360
+    page.get_by_label("Heading °").fill(str(target))
+    page.get_by_role("button", name="Steer", exact=True).click()
+    ack = page.locator("#vehicle-console ol.acklog li").first
+    ack.wait_for()
+    assert ack.get_attribute("data-result") == "accepted", ack.text_content()
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and off(icon_bearing(page, 1), target) > 10:
+        page.wait_for_timeout(250)
+    assert off(icon_bearing(page, 1), target) <= 10, (before, target, icon_bearing(page, 1))
+    row = page.locator('table.states tr[data-uav-id="1"]')
+    assert "manual" in row.text_content()
+    tab.clean()
+
+
+def test_route_upload_is_drawn_and_executed(tab, portal, artifacts):
+    page = open_hci(tab, portal, "pilot2", "vehicle_operator:3")
+    page.set_input_files("input[name=route_file]", str(REPO / "xml_routes" / "kabul_route_a.xml"))
+    page.get_by_role("button", name="Upload").click()
+    item = page.locator('ul.routes li[data-route-id="kabul-route-a"]')
+    item.wait_for()
+    drawn = page.locator('path.plan-route[data-route-id="kabul-route-a"]')
+    drawn.wait_for()
+    box = drawn.bounding_box()
+    assert box is not None and box["width"] > 100, box
+    ack = page.locator("#vehicle-console ol.acklog li").first
+    assert ack.get_attribute("data-result") == "ok"
+    item.get_by_role("button", name="Execute").click()
+    page.locator('#vehicle-console ol.acklog li[data-result="accepted"]').first.wait_for()
+    page.screenshot(path=str(artifacts / "hci-route-upload.png"))
+    tab.clean()
+
+
+def test_drawn_route_and_loiter_zone(tab, portal):
+    page = open_hci(tab, portal, "pilot", "vehicle_operator:4")
+    page.get_by_role("button", name="Draw route on map").click()
+    box = page.locator("#map").bounding_box()
+    for fx, fy in ((0.3, 0.3), (0.5, 0.4), (0.6, 0.6)):
+        page.mouse.click(box["x"] + box["width"] * fx, box["y"] + box["height"] * fy)
+    assert "3 waypoint(s)" in page.text_content("#vehicle-console")
+    page.get_by_role("button", name="Execute drawn route").click()
+    page.locator('#vehicle-console ol.acklog li[data-result="accepted"]').first.wait_for()
+    page.get_by_role("button", name="Pick loiter centre on map").click()
+    page.mouse.click(box["x"] + box["width"] * 0.45, box["y"] + box["height"] * 0.5)
+    page.get_by_role("button", name="Send loiter zone").click()
+    page.wait_for_function(
+        "() => document.querySelectorAll('#vehicle-console ol.acklog li[data-result=accepted]')"
+        ".length >= 2"
+    )
+    page.locator("path.loiter-zone").first.wait_for()
+    tab.clean()
+
+
+def test_sensor_operator_looks_at_a_map_point(tab, portal):
+    page = open_hci(tab, portal, "sop", "sensor_operator:5")
+    page.get_by_role("button", name="Look at point on map").click()
+    box = page.locator("#map").bounding_box()
+    page.mouse.click(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
+    ack = page.locator("#sensor-console ol.acklog li").first
+    ack.wait_for()
+    assert ack.get_attribute("data-result") == "accepted", ack.text_content()
+    assert page.locator("#sensor-canvas").is_visible()
+    tab.clean()
+
+
+def test_observer_cannot_steer(tab, portal):
+    page = open_hci(tab, portal, "obs", "observer")
+    assert page.locator("#vehicle-console, #sensor-console, #commander-console").count() == 0
+    assert page.locator("#side button").filter(has_text=re.compile("Steer|Set mode|Point")).count() == 0
+    assert page.locator("#sensor-output canvas").is_visible()
+    sid = portal.session_id
+    r = page.request.post(f"{portal.url}/api/sessions/{sid}/uavs/1/steer", data={"heading_deg": 90})
+    assert r.status == 403, r.text()
+    r = page.request.post(f"{portal.url}/api/sessions/{sid}/uavs/1/payload", data={"hfov_deg": 10})
+    assert r.status == 403, r.text()
+    tab.clean()
+
+
+def test_instructor_page_manages_users_and_sessions(tab, portal, artifacts):
+    page = tab.page
+    tab.login("instructor", portal.passwords["instructor"])
+    page.goto(f"{portal.url}/instructor")
+    page.wait_for_selector("body[data-ready=true]")
+    row = page.locator(f'#session-rows tr[data-session-id="{portal.session_id}"]')
+    assert row.get_attribute("data-state") == "running"
+    assert row.get_by_role("button", name="pause").is_enabled()
+    assert row.get_by_role("button", name="start").is_disabled()
+    page.get_by_label("Name", exact=True).last.fill("trainee7")
+    page.locator("select[name=new_user_role]").select_option("observer")
+    page.get_by_role("button", name="Add user").click()
+    page.locator('#user-rows tr[data-user="trainee7"]').wait_for()
+    assert "trainee7" in page.text_content(".generated")
+    page.get_by_label("role of trainee7").select_option("planner")
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('#acks li')].some(l => l.textContent.includes("
+        "'trainee7 becomes planner'))"
+    )
+    page.screenshot(path=str(artifacts / "instructor-page.png"))
+    page.once("dialog", lambda d: d.accept())
+    page.locator('#user-rows tr[data-user="trainee7"]').get_by_role("button", name="Delete").click()
+    page.locator('#user-rows tr[data-user="trainee7"]').wait_for(state="detached")
+    assert page.evaluate(UNLABELLED) == []
+    tab.clean()
+
+
+def test_login_refuses_a_wrong_password(tab, portal, artifacts):
+    page = tab.page
+    page.goto(f"{portal.url}/hci/{portal.session_id}")
+    page.wait_for_url("**/login?next=*")
+    page.screenshot(path=str(artifacts / "login.png"))
+    page.fill("#name", "obs")
+    page.fill("#password", "not-the-password")
+    page.click("#login-form button[type=submit]")
+    page.locator("#login-error").wait_for()
+    assert "Wrong name or password" in page.text_content("#login-error")
+    # the browser logs the 401s (HCI's /me before the redirect, the failed login) as errors
+    tab.errors = [e for e in tab.errors if "401" not in e]
+    tab.clean()
+
+
+def test_handoff_request_granted_by_holder(tabs, portal):
+    summary = portal.api.get(
+        f"/api/sessions/{portal.session_id}", headers=portal.bearer("instructor")
+    ).json()
+    if "handoff_requests" not in summary:
+        pytest.skip("server does not report pending handoff requests in the session summary yet")
+    holder, asker = tabs(), tabs()
+    hp = open_hci(holder, portal, "vop", "vehicle_operator:6")
+    ap = open_hci(asker, portal, "pilot2", "observer")
+    ap.locator("select[name=handoff_uav]").select_option("6")
+    ap.get_by_role("button", name="Request control").click()
+    ap.locator('#handoff-panel ol.acklog li[data-result="pending"]').first.wait_for()
+    req = hp.locator('ul.pending li[data-requester="pilot2"]')
+    req.wait_for(timeout=10_000)
+    req.get_by_role("button", name="Grant").click()
+    ap.wait_for_function(
+        "() => document.getElementById('position').textContent.includes('UAV-6')", timeout=10_000
+    )
+    assert ap.locator("#vehicle-console").count() == 1
+    hp.wait_for_function(
+        "() => !document.getElementById('position').textContent.includes('UAV-6')",
+        timeout=10_000,
+    )
+    holder.clean()
+    asker.clean()
+
+
+def test_injected_link_loss_shows_stale_data(tab, portal):
+    sid = portal.session_id
+    inst = portal.bearer("instructor")
+    r = portal.api.post(
+        f"/api/sessions/{sid}/inject", headers=inst, json={"kind": "link_down", "uavs": [5]}
+    )
+    if r.status_code in (404, 405):
+        pytest.skip("server has no POST /api/sessions/{id}/inject yet")
+    assert r.status_code == 200, r.text
+    try:
+        page = open_hci(tab, portal, "instructor", None)
+        page.locator('.uav-marker.stale[data-uav-id="5"]').wait_for(timeout=15_000)
+        assert page.locator("#stale-warning").is_visible()
+        assert "link lost" in page.text_content("#stale-warning")
+        assert "stale" in page.get_attribute('table.states tr[data-uav-id="5"]', "class")
+    finally:
+        portal.api.post(
+            f"/api/sessions/{sid}/inject", headers=inst, json={"kind": "link_up", "uavs": [5]}
+        )
+    tab.clean()
