@@ -226,6 +226,19 @@ def test_payload_steering_scoped_to_the_sensor_operator_and_hidden_from_planners
     )
     assert look.json()[0]["result"] == "accepted"
     assert "payload" not in uav(client, sid, plan, 2)  # a planner gets no sensor data
+    ir = client.post(f"/api/sessions/{sid}/uavs/2/sensor", headers=eye, json={"sensor": "ir"})
+    assert ir.status_code == 200 and ir.json()[0]["message"] == 201
+    assert ir.json()[0]["result"] == "accepted"
+    assert (
+        client.post(
+            f"/api/sessions/{sid}/uavs/2/sensor", headers=op1, json={"sensor": "ir"}
+        ).status_code
+        == 403
+    )
+    deadline = time.monotonic() + 10
+    while uav(client, sid, eye, 2)["payload"].get("sensor") != "ir":
+        assert time.monotonic() < deadline, "the #302 status never reported the IR sensor"
+        time.sleep(0.2)
 
 
 def test_instructor_injects_reach_the_world_and_others_are_refused(client, running):

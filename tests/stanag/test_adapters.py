@@ -125,3 +125,31 @@ def test_ids_and_bad_input():
     truncated = ADAPTER.encode(GCS_ID, 2, SearchCommand(0.0, ((0.0, 0.0), (1.0, 1.0)), 150.0))
     with pytest.raises(StanagDecodeError):
         ADAPTER.decode(truncated[:-20])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    t,
+    st.sampled_from(["eo", "ir"]),
+    st.sampled_from(["white_hot", "black_hot"]),
+    st.floats(-math.pi, math.pi),
+    st.floats(-math.pi / 2, 0),
+    st.floats(0.01, 1.5),
+    st.one_of(st.none(), st.tuples(xy, xy)),
+)
+def test_payload_steering_sensor_selection_and_status(ts, sensor, polarity, az, el, fov, look):
+    from uastb.sim.messages import PayloadCommand, PayloadStatus, SensorCommand
+
+    sel = _roundtrip(GCS_ID, 1, SensorCommand(ts, sensor, polarity))  # #201
+    assert (sel.sensor, sel.ir_polarity) == (sensor, polarity)
+    assert sel.t_s == pytest.approx(ts, abs=1e-3)
+    steer = _roundtrip(GCS_ID, 1, PayloadCommand(ts, az, el, fov, look))  # #200
+    assert steer.azimuth_rad == pytest.approx(az, abs=1e-6)
+    assert steer.hfov_rad == pytest.approx(fov, rel=1e-6)
+    if look is None:
+        assert steer.look_at_m is None
+    else:
+        assert math.dist(steer.look_at_m, look) < POS_TOL_M
+    status = _roundtrip(1, GCS_ID, PayloadStatus(1, ts, az, el, fov, look, sensor, polarity))
+    assert (status.sensor, status.ir_polarity) == (sensor, polarity)  # #302 image output state
+    assert status.elevation_rad == pytest.approx(el, abs=1e-6)

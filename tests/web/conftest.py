@@ -41,7 +41,9 @@ def password(name: str) -> str:
 def _chromium() -> str:
     path = shutil.which("chromium") or shutil.which("chromium-browser")
     if path is None:
-        reason = "Debian's chromium is not installed (apt-get install chromium; bootstrap.sh test does)"
+        reason = (
+            "Debian's chromium is not installed (apt-get install chromium; bootstrap.sh test does)"
+        )
         if os.environ.get("CI"):
             pytest.fail(reason)
         pytest.skip(reason)

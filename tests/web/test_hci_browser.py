@@ -6,15 +6,17 @@ from __future__ import annotations
 
 import re
 import time
+from pathlib import Path
 
 import pytest
 
-from tests.web.conftest import REPO
+REPO = Path(__file__).resolve().parents[2]
 
 pytestmark = pytest.mark.timeout(120)
 
 UNLABELLED = """() => [...document.querySelectorAll('input, select, textarea')]
-  .filter(c => c.type !== 'hidden' && !(c.labels && c.labels.length) && !c.getAttribute('aria-label'))
+  .filter(c => c.type !== 'hidden' && !(c.labels && c.labels.length)
+    && !c.getAttribute('aria-label'))
   .map(c => c.name || c.id || c.outerHTML.slice(0, 80))"""
 
 ROLE_SEATS = {
@@ -31,8 +33,13 @@ PANELS = {
     "#commander-console": {"instructor", "mission_commander"},
     "#vehicle-console": {"instructor", "mission_commander", "vehicle_operator"},
     "#sensor-console": {"instructor", "mission_commander", "sensor_operator"},
-    "#sensor-output": {"instructor", "mission_commander", "vehicle_operator", "sensor_operator",
-                       "observer"},
+    "#sensor-output": {
+        "instructor",
+        "mission_commander",
+        "vehicle_operator",
+        "sensor_operator",
+        "observer",
+    },
     "#handoff-panel": {"instructor", "mission_commander", "vehicle_operator", "sensor_operator"},
     "#health-panel": set(ROLE_SEATS),
 }
@@ -179,7 +186,10 @@ def test_sensor_operator_looks_at_a_map_point(tab, portal):
 def test_observer_cannot_steer(tab, portal):
     page = open_hci(tab, portal, "obs", "observer")
     assert page.locator("#vehicle-console, #sensor-console, #commander-console").count() == 0
-    assert page.locator("#side button").filter(has_text=re.compile("Steer|Set mode|Point")).count() == 0
+    assert (
+        page.locator("#side button").filter(has_text=re.compile("Steer|Set mode|Point")).count()
+        == 0
+    )
     assert page.locator("#sensor-output canvas").is_visible()
     sid = portal.session_id
     r = page.request.post(f"{portal.url}/api/sessions/{sid}/uavs/1/steer", data={"heading_deg": 90})
@@ -262,7 +272,7 @@ def test_injected_link_loss_shows_stale_data(tab, portal):
     sid = portal.session_id
     inst = portal.bearer("instructor")
     r = portal.api.post(
-        f"/api/sessions/{sid}/inject", headers=inst, json={"kind": "link_down", "uavs": [5]}
+        f"/api/sessions/{sid}/inject", headers=inst, json={"kind": "link_down", "uavs": [5, 0]}
     )
     if r.status_code in (404, 405):
         pytest.skip("server has no POST /api/sessions/{id}/inject yet")
@@ -275,6 +285,6 @@ def test_injected_link_loss_shows_stale_data(tab, portal):
         assert "stale" in page.get_attribute('table.states tr[data-uav-id="5"]', "class")
     finally:
         portal.api.post(
-            f"/api/sessions/{sid}/inject", headers=inst, json={"kind": "link_up", "uavs": [5]}
+            f"/api/sessions/{sid}/inject", headers=inst, json={"kind": "link_up", "uavs": [5, 0]}
         )
     tab.clean()

@@ -70,6 +70,8 @@ def payload_of(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float) -> d
         "azimuth_deg": round(math.degrees(p.azimuth_rad), 2),
         "elevation_deg": round(math.degrees(p.elevation_rad), 2),
         "hfov_deg": round(math.degrees(p.hfov_rad), 2),
+        "sensor": p.sensor,
+        "ir_polarity": p.ir_polarity,
     }
     if p.centre_m is not None:
         rep = snap.reports.get(uid)

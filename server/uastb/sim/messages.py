@@ -192,6 +192,15 @@ class PayloadCommand:
 
 
 @dataclass(frozen=True, slots=True)
+class SensorCommand:
+    """Sensor operator → UAV: select the EO (day) or IR (thermal) sensor, IR polarity (#201)."""
+
+    t_s: float
+    sensor: str = "eo"  # "eo" or "ir"
+    ir_polarity: str = "white_hot"  # or "black_hot"
+
+
+@dataclass(frozen=True, slots=True)
 class PayloadStatus:
     """UAV → GCS: where the payload looks (STANAG #302); ``centre_m`` is the boresight's ground
     point (None above the horizon)."""
@@ -202,6 +211,8 @@ class PayloadStatus:
     elevation_rad: float
     hfov_rad: float
     centre_m: tuple[float, float] | None
+    sensor: str = "eo"  # the sensor producing the image: "eo" or "ir"
+    ir_polarity: str = "white_hot"
 
 
 @dataclass(frozen=True, slots=True)
@@ -292,5 +303,6 @@ Message = (
     | SteeringCommand
     | ModeCommand
     | PayloadCommand
+    | SensorCommand
     | PayloadStatus
 )

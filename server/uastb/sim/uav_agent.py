@@ -46,6 +46,7 @@ from uastb.sim.messages import (
     PayloadStatus,
     ReferenceBeacon,
     SearchCommand,
+    SensorCommand,
     StateReport,
     SteeringCommand,
     TargetDetection,
@@ -60,6 +61,7 @@ COMMAND_NUMBER = {
     SteeringCommand: 43,
     ModeCommand: 42,
     PayloadCommand: 200,
+    SensorCommand: 201,
 }
 """STANAG message that carries each command (its LOI need: sim.authority.REQUIRED_LOI)."""
 ACK_ACCEPTED, ACK_NOT_AUTHORISED = 0, 2
@@ -138,6 +140,7 @@ class UavAgent:
         self.gimbal = [0.0, -math.pi / 2, math.radians(60.0)]  # azimuth, elevation, hfov (rad)
         self._look_at: tuple[float, float] | None = None
         self._payload_t = -math.inf
+        self._sensor = ("eo", "white_hot")  # selected sensor and IR polarity (#201)
         self._reflex_t = -math.inf
         self._evading = False
         self._last_fallback = False
@@ -188,6 +191,8 @@ class UavAgent:
             self._set_flight_mode(msg)
         elif isinstance(msg, PayloadCommand):
             self._steer_payload(msg)
+        elif isinstance(msg, SensorCommand):
+            self._sensor = (msg.sensor, msg.ir_polarity)
 
     def _authorise(self, t_s: float, req: AuthorisationRequest, source: int) -> None:
         if req.vehicle_id != self.uav_id:
@@ -318,7 +323,8 @@ class UavAgent:
             ground = alt / math.tan(-el)
             b = nose + az
             centre = (x + ground * math.sin(b), y + ground * math.cos(b))
-        self.outbox.append((GCS_ID, PayloadStatus(self.uav_id, t_s, az, el, fov, centre)))
+        status = PayloadStatus(self.uav_id, t_s, az, el, fov, centre, *self._sensor)
+        self.outbox.append((GCS_ID, status))
 
     def _start_manual(self, cmd: SteeringCommand) -> None:
         if self.mode is not FlightMode.MANUAL:

@@ -20,6 +20,7 @@ CommandAck         #17000 Message Acknowledgement
 SteeringCommand    #43 Vehicle Steering Command (heading as bearing, speed, altitude)
 ModeCommand        #42 Vehicle Operating Mode Command (flight path control mode)
 PayloadCommand     #200 Payload Steering Command (station 1: azimuth, elevation, FOV, look-at)
+SensorCommand      #201 EO/IR/Laser Payload Command (addressed sensor, image output, IR polarity)
 PayloadStatus      #302 EO/IR/Laser Operating State (actual azimuth, elevation, FOV, ground point)
 AgentTick          #4000 (the agent's own vehicle state) + #50010 Agent Tick
 AgentTickDone      #43 Vehicle Steering Command (speed, turn rate) + #3002 (mode) + #50011
@@ -58,6 +59,7 @@ from uastb.sim.messages import (
     PayloadStatus,
     ReferenceBeacon,
     SearchCommand,
+    SensorCommand,
     StateReport,
     SteeringCommand,
     TargetDetection,
@@ -67,6 +69,10 @@ from uastb.sim.messages import (
 from uastb.stanag.codec import StanagDecodeError
 from uastb.stanag.wrapper import Envelope, compose_id, decode_datagram, encode_datagram
 
+SENSOR_CODES = {"eo": 1, "ir": 2}  # #201 Addressed Sensor / Image Output, #302 states
+SENSOR_NAMES = {v: k for k, v in SENSOR_CODES.items()}
+POLARITY_CODES = {"black_hot": 0, "white_hot": 1}
+POLARITY_NAMES = {v: k for k, v in POLARITY_CODES.items()}
 SIM_EPOCH_S2000 = 852_076_800.0
 """Simulation t = 0 is 2027-01-01T00:00:00Z on the wire (seconds since 2000-01-01)."""
 OWNING_ID = 1
@@ -407,10 +413,26 @@ class WireAdapter:
             v.update(self._latlon(*m.look_at_m))
         return [(200, v)]
 
+    def _enc_SensorCommand(self, m: SensorCommand) -> list[tuple[int, dict]]:
+        code = SENSOR_CODES[m.sensor]
+        v = {
+            "time_stamp_s": self._ts(m.t_s),
+            "station_number": 1,
+            "addressed_sensor": code,
+            "system_operating_mode": 5,  # active
+            "set_ir_polarity": POLARITY_CODES[m.ir_polarity],
+            "image_output": code,  # 1 EO, 2 IR
+        }
+        return [(201, v)]
+
     def _enc_PayloadStatus(self, m: PayloadStatus) -> list[tuple[int, dict]]:
         v: dict = {
             "time_stamp_s": self._ts(m.t_s),
             "station_number": 1,
+            "addressed_sensor": SENSOR_CODES[m.sensor],
+            "system_operating_mode_state": 5,
+            "ir_polarity_status": POLARITY_CODES[m.ir_polarity],
+            "image_output_state": SENSOR_CODES[m.sensor],
             "actual_centreline_azimuth_angle_rad": m.azimuth_rad,
             "actual_centreline_elevation_angle_rad": m.elevation_rad,
             "actual_horizontal_fov_rad": m.hfov_rad,
@@ -539,6 +561,14 @@ class WireAdapter:
                 v["actual_centreline_elevation_angle_rad"],
                 v["actual_horizontal_fov_rad"],
                 centre,
+                SENSOR_NAMES.get(v.get("image_output_state", 1), "eo"),
+                POLARITY_NAMES.get(v.get("ir_polarity_status", 1), "white_hot"),
+            )
+        if kind == 201:
+            return SensorCommand(
+                self._t(v["time_stamp_s"]),
+                SENSOR_NAMES.get(v.get("image_output", 1), "eo"),
+                POLARITY_NAMES.get(v.get("set_ir_polarity", 1), "white_hot"),
             )
         if kind == 42:
             return ModeCommand(self._t(v["time_stamp_s"]), v["select_flight_path_control_mode"])

@@ -1,8 +1,10 @@
 """Operator commands to a session's UAVs and handoff between operators.
 
-Every command becomes a STANAG message from the GCS (#43 steering, #42 flight mode, #800/#802/#803
-loiter zone and routes, #50001 formation) and the answer is the UAV's #17000 acknowledgement
-(accepted, or rejected with the reason), or "pending" while the session is paused. A vehicle
+Every command becomes a STANAG message (#43 steering, #42 flight mode, #800/#802/#803 loiter zone
+and routes, #200 payload steering, #201 EO/IR selection, #50001 formation) — from the operator's
+own control station when they hold the UAV's seat, else from the GCS — and the answer is the
+UAV's #17000 acknowledgement (accepted, or rejected with the reason), "refused" with the holder's
+name when another station holds the UAV, or "pending" while the session is paused. A vehicle
 operator commands only the UAV whose position they hold; instructors and mission commanders
 command any UAV and the swarm.
 """
@@ -29,6 +31,7 @@ from uastb.sim.messages import (
     ModeCommand,
     PayloadCommand,
     SearchCommand,
+    SensorCommand,
     SteeringCommand,
 )
 
@@ -246,6 +249,28 @@ async def steer_payload(
         lambda t: PayloadCommand(
             t, rad(body.azimuth_deg), rad(body.elevation_deg), rad(body.hfov_deg), look
         ),
+        user,
+    )
+
+
+class Sensor(BaseModel):
+    sensor: Literal["eo", "ir"] = Field(description="EO (day camera) or IR (thermal)")
+    ir_polarity: Literal["white_hot", "black_hot"] = "white_hot"
+
+
+@router.post("/uavs/{uav_id}/sensor", response_model=list[Answer])
+async def select_sensor(
+    session_id: int,
+    uav_id: int,
+    body: Sensor,
+    request: Request,
+    user: Annotated[AuthUser, Depends(payload_commander)],
+):
+    """EO/IR sensor selection and IR polarity (#201); the #302 status reports what is active."""
+    return await _send(
+        _session(request, session_id),
+        [uav_id],
+        lambda t: SensorCommand(t, body.sensor, body.ir_polarity),
         user,
     )
 
