@@ -185,13 +185,15 @@ async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
     import httpx
     import uvicorn
 
-    from uastb.portal.app import create_app
+    from uastb.portal.app import create_app, tune_interpreter
     from uastb.portal.deps import PortalSettings
     from uastb.portal.users_cli import add_user
 
     add_user(data_dir, "ina", "instructor", PASSWORD)
     add_user(data_dir, "obs", "observer", PASSWORD)
     app = create_app(PortalSettings(data_dir=data_dir, secret_key="bench-" + "k" * 32))
+    if not args.no_tuning:
+        tune_interpreter()  # as `uastb serve` does
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind(("127.0.0.1", 0))
@@ -343,6 +345,9 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=10.0, help="rate_hz per client (0.2…20)")
     ap.add_argument("--seconds", type=float, default=10.0, help="measurement window")
     ap.add_argument("--baseline", type=float, default=1.0, help="seconds with no client first")
+    ap.add_argument(
+        "--no-tuning", action="store_true", help="without serve's interpreter tuning (GIL, gc)"
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
         run = asyncio.run(_serve_and_measure(args, Path(tmp)))

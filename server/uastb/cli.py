@@ -163,7 +163,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from uastb.portal.app import create_app
+    from uastb.portal.app import create_app, tune_interpreter
     from uastb.portal.db import DB_FILENAME, Database
     from uastb.portal.deps import PortalSettings
     from uastb.portal.sessions import SessionError, SessionParams
@@ -182,11 +182,20 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if transport == "xmpp":
         transport = _xmpp_or_inproc("sessions use the in-process bus")
     app = create_app(settings)
+    tune_interpreter()
     manager = app.state.sessions
     url = f"http://{args.host}:{args.port}"
 
     async def main() -> None:
-        config = uvicorn.Config(app, host=args.host, port=args.port, log_level="warning")
+        allow = args.forwarded_allow_ips
+        config = uvicorn.Config(
+            app,
+            host=args.host,
+            port=args.port,
+            log_level="warning",
+            proxy_headers=bool(allow),  # client addresses (login throttle) from X-Forwarded-For
+            forwarded_allow_ips=allow or None,
+        )
         server = uvicorn.Server(config)
         if args.scenario:
             try:
@@ -312,6 +321,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     serve.add_argument("--transport", choices=("inproc", "xmpp"), default="xmpp")
     serve.add_argument("--time-scale", type=float, default=1.0)
+    serve.add_argument(
+        "--forwarded-allow-ips",
+        default="",
+        help="behind a reverse proxy: its address(es), comma-separated; client addresses are "
+        "then taken from X-Forwarded-For (the login throttle counts per client)",
+    )
     serve.set_defaults(func=_cmd_serve)
     users = sub.add_parser(
         "users",

@@ -332,3 +332,25 @@ def test_websocket_without_credentials_is_closed(ws_app):
         with c.websocket_connect("/ws/whoami?token=bogus") as ws:
             ws.receive_json()
     assert exc.value.code == 4401
+
+
+def test_cookie_requests_from_another_site_are_refused(client, make_user):
+    """CSRF guard: a state-changing cookie request whose Origin names another site is a 403;
+    the same origin, no Origin (non-browser clients) and bearer tokens pass."""
+    make_user("carol", "instructor")
+    cross = {"Origin": "http://evil.example"}
+    r = client.post("/api/auth/login", json={"name": "carol", "password": PASSWORD}, headers=cross)
+    assert r.status_code == 403 and "cross-site" in r.json()["detail"]["reason"]
+    assert "uastb_session" not in r.cookies  # no session was opened
+    same = {"Origin": "http://testserver"}
+    r = client.post("/api/auth/login", json={"name": "carol", "password": PASSWORD}, headers=same)
+    assert r.status_code == 200
+    body = {"name": "mallory", "role": "instructor", "password": "mallory-password-1"}
+    r = client.post("/api/users", json=body, headers=cross)
+    assert r.status_code == 403  # the forged account creation did not happen …
+    assert "mallory" not in [u["name"] for u in client.get("/api/users").json()]
+    r = client.post("/api/users", json=body | {"role": "observer"}, headers={"Origin": "null"})
+    assert r.status_code == 403
+    assert client.get("/api/users", headers=cross).status_code == 200  # reads are harmless
+    r = client.post("/api/users", json=body | {"role": "observer"}, headers=same)
+    assert r.status_code == 201  # … while the portal's own pages may

@@ -317,3 +317,22 @@ def test_worlds_tick_on_the_simulation_thread_and_the_scene_is_served(client):
     assert scene.json()["name"] == "crossing" and len(scene.json()["area"]) >= 3
     assert client.get(f"/api/sessions/{sid}/scene").status_code == 401
     client.post(f"/api/sessions/{sid}/stop", headers=h)
+
+
+def test_cross_site_websocket_with_the_cookie_is_refused(client):
+    h = auth(client, "instructor")
+    sid = client.post("/api/sessions", headers=h, json={"scenario": "crossing"}).json()["id"]
+    r = client.post(
+        "/api/auth/login", json={"name": "observer", "password": client.passwords["observer"]}
+    )
+    assert r.status_code == 200  # the client now holds the session cookie
+    with pytest.raises(WebSocketDisconnect) as refused:
+        with client.websocket_connect(
+            f"/api/sessions/{sid}/live", headers={"Origin": "http://evil.example"}
+        ) as ws:
+            ws.receive_json()
+    assert refused.value.code == 4401  # cross-site websocket hijacking refused
+    with client.websocket_connect(
+        f"/api/sessions/{sid}/live", headers={"Origin": "http://testserver"}
+    ) as ws:
+        assert ws.receive_json()["type"] == "picture"

@@ -171,7 +171,7 @@ def test_drawn_route_and_loiter_zone(tab, portal):
     tab.clean()
 
 
-def test_sensor_operator_looks_at_a_map_point(tab, portal):
+def test_sensor_operator_looks_at_a_point_and_selects_ir(tab, portal):
     page = open_hci(tab, portal, "sop", "sensor_operator:5")
     page.get_by_role("button", name="Look at point on map").click()
     box = page.locator("#map").bounding_box()
@@ -180,6 +180,13 @@ def test_sensor_operator_looks_at_a_map_point(tab, portal):
     ack.wait_for()
     assert ack.get_attribute("data-result") == "accepted", ack.text_content()
     assert page.locator("#sensor-canvas").is_visible()
+    imager = page.locator("select[name=sensor]")
+    if not imager.is_visible():
+        pytest.skip("server has no EO/IR sensor selection (POST …/uavs/{id}/sensor)")
+    imager.select_option("ir")
+    page.get_by_role("button", name="Set sensor").click()
+    page.locator('#sensor-console ol.acklog li[data-result="accepted"]').nth(1).wait_for()
+    page.wait_for_selector('#sensor-canvas[data-sensor="ir"]', timeout=10_000)
     tab.clean()
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import gc
+import sys
 from pathlib import Path
 
 from fastapi import FastAPI
@@ -16,6 +18,20 @@ from uastb.portal.sessions import SessionManager
 from uastb.portal.web import router as web_router
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+def tune_interpreter() -> None:
+    """Settings for a long-running server whose simulation thread shares the GIL with the portal.
+
+    - GIL switch interval 1 ms (default 5 ms): the portal's loop, woken by a socket, waits for
+      the GIL at most that long while a world ticks on the simulation thread;
+    - the start-up heap is frozen out of the cyclic collector and collections are rarer, so a
+      full collection (tens of ms on this heap, both threads stopped) stays rare.
+    Measured with benchmarks/bench_live.py (100 clients at 10 Hz)."""
+    sys.setswitchinterval(0.001)
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(10_000, 50, 100)
 
 
 def create_app(

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from typing import Annotated, Literal
+from urllib.parse import urlsplit
 
 from argon2 import PasswordHasher
 from fastapi import Depends, FastAPI, HTTPException, status
@@ -127,11 +128,41 @@ def _credential(
     raise unauthorized("not authenticated")
 
 
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+def check_same_origin(conn: HTTPConnection) -> None:
+    """Cross-site request forgery guard for cookie-authenticated requests.
+
+    A browser sends ``Origin`` with every websocket handshake and every cross-origin (and most
+    same-origin) state-changing request; when it names another site than the one addressed
+    (``Host``), the request is refused, whatever SameSite did. Safe methods (GET, HEAD) and
+    requests without an Origin (non-browser clients) pass; bearer tokens are never sent by a
+    browser on its own, so they need no such check."""
+    is_ws = conn.scope.get("type") == "websocket"
+    if not is_ws and conn.scope.get("method", "GET") in SAFE_METHODS:
+        return
+    origin = conn.headers.get("origin")
+    if origin is None:
+        return
+    host = conn.headers.get("host", "")
+    if origin == "null" or urlsplit(origin).netloc.lower() != host.lower():
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            detail={
+                "error": "forbidden",
+                "reason": f"cross-site request from {origin} refused (cookie authentication)",
+            },
+        )
+
+
 def authenticate(
     conn: HTTPConnection, settings: PortalSettings, db: Database, query_token: bool = False
 ) -> AuthUser:
     """The user behind the presented credential; raises the 401 HTTPException otherwise."""
     kind, raw = _credential(conn, settings, query_token)
+    if kind == "cookie":
+        check_same_origin(conn)
     with db.session() as s:
         found = security.lookup_token(s, raw, kind)
         if found is None:

@@ -16,6 +16,7 @@ from uastb.portal.db import Database, User, find_user
 from uastb.portal.deps import (
     CurrentUser,
     PortalSettings,
+    check_same_origin,
     get_db,
     get_hasher,
     get_settings,
@@ -136,7 +137,9 @@ async def login(
     hasher: Hasher,
     throttle: Throttle,
 ) -> UserOut:
-    """Browser login: sets the signed HttpOnly SameSite=Lax session cookie."""
+    """Browser login: sets the signed HttpOnly SameSite=Lax session cookie (same origin only:
+    a login from another site's page is refused, so nobody is logged in behind their back)."""
+    check_same_origin(request)
     raw, user = await _login(
         request, body.name, body.password, "cookie", settings, db, hasher, throttle
     )
