@@ -49,6 +49,13 @@ cmd=${1:-run}; shift || true
 case "$cmd" in
     setup) echo "[bootstrap] ready: $VENV/bin/uastb" ;;
     run)   exec "$VENV/bin/uastb" serve --data-dir data --scenario kabul "$@" ;;
-    test)  exec "$VENV/bin/python" -m pytest "$@" ;;
+    test)
+        # browser tests drive Debian's Chromium through Playwright (never a downloaded browser)
+        if ! command -v chromium >/dev/null && command -v apt-get >/dev/null; then
+            echo "[bootstrap] installing chromium for the browser tests"
+            as_root apt-get update -qq
+            DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq chromium
+        fi
+        exec "$VENV/bin/python" -m pytest "$@" ;;
     *)     echo "usage: server/bootstrap.sh {run|test|setup} [args...]" >&2; exit 2 ;;
 esac

@@ -1,0 +1,115 @@
+// The portal's JSON API and live websocket, with the cookie session (POST /api/auth/login sets it).
+
+export class ApiError extends Error {
+  constructor(status, reason, detail) {
+    super(reason);
+    this.status = status;
+    this.reason = reason;
+    this.detail = detail;
+  }
+}
+
+/** A readable reason from a FastAPI error body ({detail: {reason}} | {detail: "..."} | 422 list). */
+export function reasonOf(body, status) {
+  const d = body && body.detail !== undefined ? body.detail : body;
+  if (!d) return `HTTP ${status}`;
+  if (typeof d === "string") return d;
+  if (Array.isArray(d)) return d.map((e) => `${(e.loc || []).slice(1).join(".")}: ${e.msg}`).join("; ");
+  if (d.reason) return d.line ? `${d.reason} (line ${d.line})` : d.reason;
+  return JSON.stringify(d);
+}
+
+function toLogin() {
+  const next = encodeURIComponent(location.pathname + location.search);
+  location.assign(`/login?next=${next}`);
+}
+
+/** Call the API; JSON in and out. Throws ApiError (4xx/5xx); 401 sends the browser to /login. */
+export async function api(method, path, body, { redirect = true, raw = null, contentType } = {}) {
+  const init = { method, credentials: "same-origin", headers: { Accept: "application/json" } };
+  if (raw !== null) {
+    init.body = raw;
+    if (contentType) init.headers["Content-Type"] = contentType;
+  } else if (body !== undefined) {
+    init.body = JSON.stringify(body);
+    init.headers["Content-Type"] = "application/json";
+  }
+  const res = await fetch(path, init);
+  const text = await res.text();
+  let data = null;
+  if (text) {
+    try {
+      data = JSON.parse(text);
+    } catch {
+      data = text;
+    }
+  }
+  if (!res.ok) {
+    if (res.status === 401 && redirect) toLogin();
+    throw new ApiError(res.status, reasonOf(data, res.status), data);
+  }
+  return data;
+}
+
+export const get = (path, opts) => api("GET", path, undefined, opts);
+export const post = (path, body, opts) => api("POST", path, body, opts);
+
+/** The signed-in user {name, role, permissions}, or a redirect to /login. */
+export const me = () => get("/api/auth/me");
+
+export async function logout() {
+  try {
+    await post("/api/auth/logout", undefined, { redirect: false });
+  } finally {
+    location.assign("/login");
+  }
+}
+
+/**
+ * Follow the session's live picture over the websocket; reconnects with back-off.
+ * onPicture(picture) for every message, onStatus("open" | "closed" | "refused", reason).
+ */
+export function openLive(sessionId, rateHz, onPicture, onStatus) {
+  let ws = null;
+  let stopped = false;
+  let delay = 500;
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  const url = `${proto}//${location.host}/api/sessions/${sessionId}/live?rate_hz=${rateHz}`;
+  const connect = () => {
+    ws = new WebSocket(url);
+    ws.onopen = () => {
+      delay = 500;
+      onStatus("open");
+    };
+    ws.onmessage = (ev) => {
+      try {
+        onPicture(JSON.parse(ev.data));
+      } catch (err) {
+        console.warn("bad picture", err);
+      }
+    };
+    ws.onclose = (ev) => {
+      if (stopped) return;
+      if (ev.code === 4401) return toLogin();
+      if (ev.code === 4403 || ev.code === 4404) return onStatus("refused", ev.reason);
+      onStatus("closed", ev.reason || "connection closed");
+      setTimeout(connect, delay);
+      delay = Math.min(delay * 2, 5000);
+    };
+  };
+  connect();
+  return {
+    close() {
+      stopped = true;
+      if (ws) ws.close();
+    },
+  };
+}
+
+let spec = null;
+/** True when the server's OpenAPI document has `path` (features that land server-side later). */
+export async function hasRoute(path) {
+  if (spec === null) spec = get("/openapi.json", { redirect: false }).catch(() => ({ paths: {} }));
+  const s = await spec;
+  return Boolean(s.paths && s.paths[path]);
+}

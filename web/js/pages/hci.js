@@ -1,0 +1,193 @@
+// The HCI page of one session: the moving map and displays for everyone who may see them, and
+// the consoles of the caller's position (vehicle, sensor, commander), rebuilt when it changes.
+
+import { get, logout, me, openLive } from "../api.js";
+import { commanderConsole } from "../commander.js";
+import { handoffPanel } from "../handoff.js";
+import { MissionMap, setTileUrl, tileUrl } from "../map.js";
+import { has, isCommand, label } from "../roles.js";
+import { sensorConsole } from "../sensor.js";
+import { SensorView } from "../sensorview.js";
+import { StatesTable, renderHealth } from "../tables.js";
+import { $, clock, el, field, userBadge } from "../ui.js";
+import { vehicleConsole } from "../vehicle.js";
+
+const sid = Number(location.pathname.split("/").filter(Boolean)[1]);
+
+/** The caller's position in the session: {kind, uav} from "vehicle_operator:3" → name. */
+function positionOf(positions, name) {
+  for (const [key, holder] of Object.entries(positions || {})) {
+    if (holder !== name) continue;
+    const [kind, rest] = key.split(":");
+    return { kind, uav: ["vehicle_operator", "sensor_operator"].includes(kind) ? Number(rest) : null };
+  }
+  return null;
+}
+
+function panel(title, id, body, open = true) {
+  return el("details.panel", { id, open }, el("summary", {}, title), body);
+}
+
+async function main() {
+  const user = await me();
+  const [scene, summary] = await Promise.all([get(`/api/sessions/${sid}/scene`), get(`/api/sessions/${sid}`)]);
+  const names = (id) => scene.uavs.find((u) => u.id === id)?.name || `UAV-${id}`;
+  document.title = `${summary.name} — UAS test bed`;
+  let latest = { session: summary };
+  let selected = null;
+
+  const map = new MissionMap($("#map"), { onSelect: (id) => select(id) });
+  map.setScene(scene);
+  const table = new StatesTable($("#states"), { onSelect: (id) => select(id), names });
+
+  // map toolbar: follow toggle, tile URL setting
+  const follow = el("input", { type: "checkbox", id: "follow-selected" });
+  follow.addEventListener("change", () => map.setFollow(follow.checked));
+  map.onFollowChange = (on) => { follow.checked = on; };
+  const tiles = el("input", { type: "url", id: "tile-url", placeholder: "https://tiles.example/{z}/{x}/{y}.png", value: tileUrl() });
+  const saveTiles = el("button", { type: "button", onclick: () => { setTileUrl(tiles.value.trim()); map.applyTiles(); } }, "Apply");
+  $("#map-tools").append(
+    el("label.inline", { for: "follow-selected" }, follow, " Follow selected"),
+    el("details.tiles", {}, el("summary", {}, "Map settings"), field("Tile URL (optional)", tiles), saveTiles),
+  );
+
+  // tools on map clicks: one at a time, every console shows which is armed
+  const toolListeners = [];
+  const ctx = {
+    sid, user, scene, map, names,
+    position: null,
+    target: () => null,
+    name: names,
+    tool(name, fn) {
+      map.setClickTool(fn || null);
+      $("#tool-hint").textContent = fn ? `Click on the map: ${name}` : "";
+      for (const l of toolListeners) l(fn ? name : null);
+    },
+    onTool(l) { toolListeners.push(l); },
+    refresh: () => get(`/api/sessions/${sid}`).then((s) => onSession(s)).catch(() => {}),
+  };
+
+  const side = $("#side");
+  let consoles = [];
+  let handoff = null;
+  let sensorView = null;
+  let built = "";
+  const health = el("div#health");
+
+  function build(session) {
+    const pos = positionOf(session.positions, user.name);
+    const key = JSON.stringify([pos, user.role]);
+    if (key === built) return;
+    built = key;
+    ctx.tool(null);
+    toolListeners.length = 0;
+    ctx.position = pos;
+    consoles = [];
+    side.replaceChildren();
+    const command = isCommand(user.role);
+    ctx.target = command ? () => selected : () => (pos && pos.uav !== null ? pos.uav : null);
+    $("#position").textContent = command ? `${label(user.role)} (all UAVs)` : pos ? `${label(pos.kind)}${pos.uav !== null ? ` of ${names(pos.uav)}` : ""}` : "no position";
+    document.body.dataset.position = pos ? pos.kind : command ? "commander" : "none";
+    if (!command && !pos) {
+      side.append(el("p.notice", {}, "You hold no position in this session. ", el("a", { href: "/lobby" }, "Join one in the lobby"), "."));
+    }
+    if (command) {
+      const c = el("div");
+      side.append(panel("Mission command", "commander-console", c));
+      consoles.push(commanderConsole(c, ctx));
+    }
+    if (has(user.role, "steer_vehicle") && (command || pos?.kind === "vehicle_operator")) {
+      const c = el("div");
+      side.append(panel(command ? "Vehicle (selected UAV)" : "Vehicle console", "vehicle-console", c, !command));
+      consoles.push(vehicleConsole(c, ctx));
+    }
+    if (has(user.role, "view_sensor")) {
+      const canvas = el("canvas#sensor-canvas", { width: 340, height: 240, role: "img", "aria-label": "sensor output" });
+      sensorView = new SensorView(canvas, scene.area[0] || null);
+      side.append(panel("Sensor output", "sensor-output", el("div", {}, canvas)));
+    } else sensorView = null;
+    if (has(user.role, "steer_payload") && (command || pos?.kind === "sensor_operator")) {
+      const c = el("div");
+      side.append(panel(command ? "Payload (selected UAV)" : "Sensor console", "sensor-console", c, !command));
+      consoles.push(sensorConsole(c, ctx, sensorView || new SensorView(document.createElement("canvas"))));
+    }
+    side.append(panel("Health", "health-panel", health));
+    if (has(user.role, "request_handoff") || has(user.role, "grant_handoff")) {
+      const c = el("div");
+      side.append(panel("Handoff", "handoff-panel", c, !command));
+      handoff = handoffPanel(c, ctx);
+    } else handoff = null;
+    const held = ctx.target();
+    if (held !== null) select(held);
+  }
+
+  // operators look at any UAV (the selection drives the displays) but command only theirs
+  function select(id) {
+    selected = id;
+    map.select(id);
+    redraw();
+  }
+
+  function holders(session, id) {
+    return { vehicle: session.positions[`vehicle_operator:${id}`], sensor: session.positions[`sensor_operator:${id}`] };
+  }
+
+  function onSession(session) {
+    latest.session = session;
+    build(session);
+    $("#session-name").textContent = session.name;
+    const state = $("#session-state");
+    state.textContent = session.state;
+    state.dataset.state = session.state;
+    $("#sim-time").textContent = clock(session.sim_time_s);
+    $("#time-scale").textContent = `${session.time_scale}×`;
+    if (handoff) handoff.update(session);
+  }
+
+  function redraw() {
+    const pic = latest;
+    const uavs = pic.uavs || [];
+    table.update(uavs, selected);
+    renderHealth(health, uavs.find((u) => u.id === selected), scene.uavs.find((u) => u.id === selected), holders(pic.session, selected));
+    for (const c of consoles) c.update(pic);
+    if (sensorView) sensorView.draw(pic, selected, names);
+  }
+
+  function onPicture(pic) {
+    latest = pic;
+    onSession(pic.session);
+    if (pic.t_s !== undefined) $("#sim-time").textContent = clock(pic.t_s);
+    $("#phase").textContent = pic.phase || "–";
+    $("#coverage").textContent = pic.search ? `${Math.round(pic.search.progress * 100)} %` : "–";
+    const lost = (pic.uavs || []).filter((u) => u.link_age_s > 3 || (u.health?.warnings || []).includes("link lost"));
+    const warn = $("#stale-warning");
+    warn.hidden = !lost.length;
+    warn.textContent = lost.length ? `⚠ link lost: ${lost.map((u) => names(u.id)).join(", ")} (stale positions)` : "";
+    map.update(pic);
+    if (selected === null && (pic.uavs || []).length && !ctx.position?.uav) select(pic.uavs[0].id);
+    else redraw();
+  }
+
+  $("#user").replaceChildren(userBadge(user));
+  $("#logout").addEventListener("click", logout);
+  if (has(user.role, "control_session")) $("#instructor-link").hidden = false;
+  build(summary);
+  onSession(summary);
+  map.fitArea();
+  const rate = Number(new URLSearchParams(location.search).get("rate_hz")) || 4;
+  map.animDuration = 1000 / rate;
+  openLive(sid, rate, onPicture, (status, reason) => {
+    const link = $("#link-status");
+    link.dataset.status = status;
+    link.textContent = status === "open" ? "live" : status === "refused" ? `refused: ${reason}` : "reconnecting…";
+  });
+  window.addEventListener("resize", () => map.invalidate());
+  document.body.dataset.ready = "true";
+}
+
+main().catch((err) => {
+  console.warn(err);
+  const box = document.getElementById("fatal");
+  box.hidden = false;
+  box.textContent = `Cannot open session ${sid}: ${err.reason || err.message}`;
+});

@@ -1,0 +1,132 @@
+// The instructor page: create sessions with their initial parameters, run them (start, pause,
+// resume, stop, time scale), and manage users (list, add, change role, delete).
+
+import { api, get, logout, me, post } from "../api.js";
+import { ROLES, has, label } from "../roles.js";
+import { $, AckLog, clock, el, field, userBadge } from "../ui.js";
+
+let acks = null;
+const optNum = (input) => (input.value === "" ? null : Number(input.value));
+
+function createForm() {
+  const scenario = el("select", { name: "scenario" });
+  get("/api/sessions/scenarios").then((names) => scenario.replaceChildren(...names.map((n) => el("option", { value: n }, n))));
+  const name = el("input", { name: "name", maxlength: 80, placeholder: "e.g. Morning search drill" });
+  const n = el("input", { type: "number", name: "n_uavs", min: 1, max: 64, placeholder: "all" });
+  const cruise = el("input", { type: "number", name: "cruise_mps", min: 6, max: 99, step: 1, placeholder: "scenario" });
+  const sensor = el("input", { type: "number", name: "sensor_radius_m", min: 11, max: 19999, step: 10, placeholder: "scenario" });
+  const scale = el("input", { type: "number", name: "time_scale", min: 0.1, max: 1000, step: 0.5, value: "1" });
+  const transport = el("select", { name: "transport" }, el("option", { value: "inproc" }, "in-process bus"), el("option", { value: "xmpp" }, "XMPP (Prosody)"));
+  const rate = el("input", { type: "number", name: "telemetry_rate_hz", min: 0.2, max: 20, step: 0.5, placeholder: "scenario" });
+  const latency = el("input", { type: "number", name: "link_latency_s", min: 0, max: 5, step: 0.05, placeholder: "scenario" });
+  const loss = el("input", { type: "number", name: "link_loss", min: 0, max: 0.99, step: 0.01, placeholder: "scenario" });
+  const practice = el("input", { type: "checkbox", name: "practice" });
+  const startNow = el("input", { type: "checkbox", name: "start_now", checked: true });
+  const submit = async (ev) => {
+    ev.preventDefault();
+    const body = {
+      scenario: scenario.value, name: name.value, n_uavs: optNum(n), cruise_mps: optNum(cruise),
+      sensor_radius_m: optNum(sensor), time_scale: Number(scale.value) || 1, transport: transport.value,
+      practice: practice.checked, telemetry_rate_hz: optNum(rate), link_latency_s: optNum(latency), link_loss: optNum(loss),
+    };
+    const s = await acks.run(`create session ${body.name || body.scenario}`, post("/api/sessions", body));
+    if (s && startNow.checked) await acks.run(`start session ${s.id}`, post(`/api/sessions/${s.id}/start`));
+    refreshSessions();
+  };
+  return el("form#create-session", { onsubmit: submit },
+    el("div.grid", {}, field("Scenario", scenario), field("Name", name), field("Number of UAVs", n),
+      field("Cruise speed m/s", cruise), field("Sensor radius m", sensor), field("Time scale ×", scale),
+      field("Data link", transport), field("Telemetry rate Hz", rate), field("Link latency s", latency),
+      field("Telemetry loss (0–1)", loss), field("Practice session", practice), field("Start at once", startNow)),
+    el("button.primary", { type: "submit" }, "Create session"));
+}
+
+function sessionRow(s) {
+  const scale = el("input", { type: "number", min: 0.1, max: 1000, step: 0.5, value: String(s.time_scale), "aria-label": `time scale of session ${s.id}` });
+  const act = (a, allowed) => el("button", { type: "button", disabled: !allowed.includes(s.state), onclick: async () => {
+    await acks.run(`${a} session ${s.id}`, post(`/api/sessions/${s.id}/${a}`));
+    refreshSessions();
+  } }, a);
+  return el("tr", { dataset: { sessionId: s.id, state: s.state } },
+    el("td", {}, s.id), el("td", {}, el("a", { href: `/hci/${s.id}` }, s.name)), el("td", {}, s.scenario),
+    el("td", {}, el("span.state", { dataset: { state: s.state } }, s.state)), el("td", {}, clock(s.sim_time_s)),
+    el("td", {}, Object.keys(s.positions).length),
+    el("td.actions", {}, act("start", ["created"]), act("pause", ["running"]), act("resume", ["paused"]),
+      act("stop", ["created", "running", "paused"])),
+    el("td", {}, scale, el("button", { type: "button", onclick: async () => {
+      await acks.run(`time scale ${scale.value}× for session ${s.id}`, api("PUT", `/api/sessions/${s.id}/time_scale`, { time_scale: Number(scale.value) }));
+      refreshSessions();
+    } }, "Set")));
+}
+
+async function refreshSessions() {
+  const sessions = await get("/api/sessions");
+  $("#session-rows").replaceChildren(...sessions.map(sessionRow));
+}
+
+function roleSelect(value, attrs = {}) {
+  const s = el("select", attrs, ROLES.map((r) => el("option", { value: r }, label(r))));
+  s.value = value;
+  return s;
+}
+
+function userRow(u, meName) {
+  const role = roleSelect(u.role, { "aria-label": `role of ${u.name}` });
+  role.addEventListener("change", async () => {
+    await acks.run(`${u.name} becomes ${label(role.value)}`, api("PATCH", `/api/users/${encodeURIComponent(u.name)}`, { role: role.value }));
+    refreshUsers();
+  });
+  const del = el("button.danger", { type: "button", disabled: u.name === meName, onclick: async () => {
+    if (!confirm(`Delete user ${u.name}?`)) return;
+    await acks.run(`delete user ${u.name}`, api("DELETE", `/api/users/${encodeURIComponent(u.name)}`));
+    refreshUsers();
+  } }, "Delete");
+  return el("tr", { dataset: { user: u.name } }, el("td", {}, u.name), el("td", {}, role),
+    el("td", {}, u.disabled ? "disabled" : "active"), el("td", {}, del));
+}
+
+let meName = "";
+async function refreshUsers() {
+  const users = await get("/api/users");
+  $("#user-rows").replaceChildren(...users.map((u) => userRow(u, meName)));
+}
+
+function addUserForm() {
+  const name = el("input", { name: "new_user_name", required: true, pattern: "[A-Za-z0-9_.\\-]+", autocomplete: "off" });
+  const role = roleSelect("vehicle_operator", { name: "new_user_role" });
+  const pw = el("input", { type: "password", name: "new_user_password", minlength: 8, autocomplete: "new-password", placeholder: "blank: generate" });
+  const out = el("p.generated", { hidden: true, "aria-live": "polite" });
+  return el("form#add-user", { onsubmit: async (ev) => {
+    ev.preventDefault();
+    const body = { name: name.value.trim(), role: role.value };
+    if (pw.value) body.password = pw.value;
+    const r = await acks.run(`add user ${body.name}`, post("/api/users", body));
+    if (r && r.generated_password) {
+      out.textContent = `Password for ${r.name} (shown once): ${r.generated_password}`;
+      out.hidden = false;
+    }
+    if (r) { name.value = ""; pw.value = ""; }
+    refreshUsers();
+  } }, el("div.row", {}, field("Name", name), field("Role", role), field("Password", pw),
+    el("button.primary", { type: "submit" }, "Add user")), out);
+}
+
+async function main() {
+  const user = await me();
+  meName = user.name;
+  $("#user").replaceChildren(userBadge(user));
+  $("#logout").addEventListener("click", logout);
+  acks = new AckLog($("#acks"));
+  if (has(user.role, "create_session")) $("#create").append(createForm());
+  if (has(user.role, "control_session")) {
+    await refreshSessions();
+    setInterval(() => refreshSessions().catch(() => {}), 3000);
+  } else $("#sessions-panel").hidden = true;
+  if (has(user.role, "manage_users")) {
+    $("#users").append(addUserForm());
+    await refreshUsers();
+  } else $("#users-panel").hidden = true;
+  document.body.dataset.ready = "true";
+}
+
+main();

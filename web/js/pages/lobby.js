@@ -1,0 +1,107 @@
+// The lobby: sessions with scenario and state, positions free/taken per UAV, join buttons for
+// the positions the caller's role may take; commanders open any session directly.
+
+import { ApiError, get, logout, me, post } from "../api.js";
+import { PER_UAV, canTake, has, isCommand, label } from "../roles.js";
+import { $, clock, el, field, userBadge } from "../ui.js";
+
+let user = null;
+let shown = "";
+
+async function join(sessionId, position, uavId) {
+  const msg = $("#lobby-message");
+  try {
+    await post(`/api/sessions/${sessionId}/join`, { position, uav_id: uavId ?? null });
+    location.assign(`/hci/${sessionId}`);
+  } catch (err) {
+    msg.textContent = `Cannot join: ${err.reason}`;
+    msg.hidden = false;
+  }
+}
+
+function seat(s, position, uavId) {
+  const key = `${position}:${uavId}`;
+  const holder = s.positions[key];
+  const open = s.state !== "stopped" && s.state !== "finished";
+  if (holder && holder !== user.name) return el("td.taken", { dataset: { position: key } }, holder);
+  if (holder === user.name) return el("td.mine", { dataset: { position: key } }, el("a", { href: `/hci/${s.id}` }, "you — open"));
+  if (!canTake(user.role, position) || !open) return el("td.free", { dataset: { position: key } }, "free");
+  return el("td.free", { dataset: { position: key } },
+    el("button", { type: "button", "aria-label": `join ${label(position)} of UAV ${uavId} in session ${s.id}`, onclick: () => join(s.id, position, uavId) }, "Join"));
+}
+
+function card(s) {
+  const open = s.state !== "stopped" && s.state !== "finished";
+  const others = Object.entries(s.positions).filter(([k]) => !PER_UAV.includes(k.split(":")[0]))
+    .map(([k, v]) => `${v} (${label(k.split(":")[0])})`);
+  const joinOther = ["observer", "planner"].filter((p) => canTake(user.role, p) && open).map((p) =>
+    el("button", { type: "button", onclick: () => join(s.id, p) }, `Join as ${p}`));
+  return el("article.session", { dataset: { sessionId: s.id, state: s.state } },
+    el("header", {}, el("h2", {}, s.name), el("span.state", { dataset: { state: s.state } }, s.state)),
+    el("p.meta", {}, `scenario ${s.scenario} · ${s.uavs.length} UAVs · t = `, el("span.simtime", {}, clock(s.sim_time_s)), ` · ${s.time_scale}× · ${s.transport}${s.practice ? " · practice" : ""} · owner ${s.owner}`),
+    s.error ? el("p.error", {}, s.error) : null,
+    el("table.positions", { "aria-label": `positions of session ${s.id}` },
+      el("thead", {}, el("tr", {}, el("th", {}, "UAV"), el("th", {}, "Vehicle operator"), el("th", {}, "Sensor operator"))),
+      el("tbody", {}, s.uavs.map((id) => el("tr", { dataset: { uavId: id } }, el("th", { scope: "row" }, `UAV ${id}`),
+        seat(s, "vehicle_operator", id), seat(s, "sensor_operator", id))))),
+    el("p.meta", {}, others.length ? `Also here: ${others.join(", ")}` : ""),
+    el("div.row", {}, joinOther,
+      isCommand(user.role) && open ? el("a.button.primary", { href: `/hci/${s.id}` }, "Open mission command") : null));
+}
+
+async function refresh() {
+  let sessions = [];
+  try {
+    sessions = await get("/api/sessions");
+  } catch (err) {
+    if (err instanceof ApiError && err.status === 403) {
+      $("#sessions").replaceChildren(el("p.notice", {}, err.reason));
+      return;
+    }
+    throw err;
+  }
+  const list = $("#sessions");
+  const sig = JSON.stringify(sessions.map((s) => ({ ...s, sim_time_s: 0 })));
+  if (sig === shown) {
+    for (const s of sessions) {
+      const t = list.querySelector(`[data-session-id="${s.id}"] .simtime`);
+      if (t) t.textContent = clock(s.sim_time_s);
+    }
+    return;
+  }
+  shown = sig;
+  list.replaceChildren(...(sessions.length ? sessions.map(card) : [el("p.muted", {}, "No sessions yet.")]));
+}
+
+function practiceForm() {
+  const scenario = el("select", { id: "practice-scenario" });
+  get("/api/sessions/scenarios").then((names) => scenario.replaceChildren(...names.map((n) => el("option", { value: n }, n))));
+  const form = el("form.inline", { onsubmit: async (ev) => {
+    ev.preventDefault();
+    try {
+      const s = await post("/api/sessions", { scenario: scenario.value, practice: true, name: `practice of ${user.name}` });
+      await post(`/api/sessions/${s.id}/start`);
+      refresh();
+    } catch (err) {
+      $("#lobby-message").textContent = err.reason;
+      $("#lobby-message").hidden = false;
+    }
+  } }, field("Scenario", scenario), el("button", { type: "submit" }, "New practice session"));
+  return form;
+}
+
+async function main() {
+  user = await me();
+  $("#user").replaceChildren(userBadge(user));
+  $("#logout").addEventListener("click", logout);
+  if (has(user.role, "control_session") || has(user.role, "manage_users")) $("#instructor-link").hidden = false;
+  if (has(user.role, "create_session") && !has(user.role, "control_session")) {
+    $("#practice").append(el("h2", {}, "Practice on your own"), practiceForm());
+    $("#practice").classList.add("card");
+  }
+  await refresh();
+  setInterval(() => refresh().catch(() => {}), 2000);
+  document.body.dataset.ready = "true";
+}
+
+main();

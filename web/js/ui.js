@@ -1,0 +1,83 @@
+// Small DOM helpers shared by the pages: element builder, formatting, the acknowledgement log.
+
+/** el("tag#id.class", {onclick, …}, "text", child …) — tag, id, classes, attributes, children. */
+export function el(spec, attrs = {}, ...children) {
+  const [head, ...classes] = spec.split(".");
+  const [tag, id] = head.split("#");
+  const node = document.createElement(tag || "div");
+  if (id) node.id = id;
+  if (classes.length) node.className = classes.join(" ");
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (v === undefined || v === null || v === false) continue;
+    if (k.startsWith("on")) node.addEventListener(k.slice(2), v);
+    else if (k === "dataset") Object.assign(node.dataset, v);
+    else if (k in node && typeof v !== "string") node[k] = v;
+    else node.setAttribute(k, v === true ? "" : v);
+  }
+  for (const c of children.flat()) {
+    if (c === null || c === undefined || c === false) continue;
+    node.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+  return node;
+}
+
+export const $ = (sel, root = document) => root.querySelector(sel);
+
+let uid = 0;
+/** A labelled control: <label for=id>text</label> + the control (given an id). */
+export function field(text, control, hint) {
+  if (!control.id) control.id = `f${++uid}`;
+  return el("div.field", {}, el("label", { for: control.id }, text), control,
+    hint ? el("span.hint", {}, hint) : null);
+}
+
+export function num(value, digits = 1) {
+  return value === null || value === undefined || Number.isNaN(value) ? "–" : Number(value).toFixed(digits);
+}
+
+export function clock(t_s) {
+  if (t_s === undefined || t_s === null) return "–";
+  const s = Math.max(0, Math.floor(t_s));
+  const h = Math.floor(s / 3600);
+  const m = Math.floor((s % 3600) / 60);
+  const pad = (x) => String(x).padStart(2, "0");
+  return `${h ? `${h}:` : ""}${pad(m)}:${pad(s % 60)}`;
+}
+
+/** The list of command outcomes (acknowledgements or refusals) shown under a console. */
+export class AckLog {
+  constructor(root) {
+    this.list = el("ol.acklog", { "aria-live": "polite", "aria-label": "command acknowledgements" });
+    root.append(this.list);
+  }
+
+  add(what, result, detail = "") {
+    const ok = result === "accepted" || result === "ok" || result === "granted";
+    const cls = ok ? "ok" : result === "pending" ? "pending" : "bad";
+    const time = new Date().toLocaleTimeString([], { hour12: false });
+    const item = el(`li.${cls}`, { dataset: { result } },
+      el("span.time", {}, time), el("span.what", {}, what), el("span.result", {}, result),
+      detail ? el("span.detail", {}, detail) : null);
+    this.list.prepend(item);
+    while (this.list.children.length > 30) this.list.lastChild.remove();
+  }
+
+  /** Log the acks of one command (a list of {uav, message, result}) or its refusal (ApiError). */
+  async run(what, promise, { quiet = false } = {}) {
+    try {
+      const answer = await promise;
+      if (Array.isArray(answer)) {
+        for (const a of answer) this.add(`${what} → UAV ${a.uav} (#${a.message})`, a.result);
+      } else if (!quiet) this.add(what, "ok");
+      return answer;
+    } catch (err) {
+      this.add(what, err.status ? `refused ${err.status}` : "error", err.reason || String(err));
+      return null;
+    }
+  }
+}
+
+export function userBadge(user, extra = "") {
+  return el("span.user", {}, el("strong", {}, user.name), " · ", user.role.replaceAll("_", " "),
+    extra ? ` · ${extra}` : "");
+}

@@ -1,0 +1,123 @@
+// Vehicle operator console: flight mode, heading/altitude/speed steering, routes (drawn on the
+// map or uploaded as XML) and loiter zones, for the UAV the operator holds.
+
+import { api, post } from "./api.js";
+import { AckLog, el, field } from "./ui.js";
+
+const numberInput = (attrs) => el("input", { type: "number", inputmode: "decimal", ...attrs });
+
+export function vehicleConsole(root, ctx) {
+  const base = () => `/api/sessions/${ctx.sid}/uavs/${ctx.target()}`;
+  const target = el("p.target");
+  const mode = el("select", { name: "mode" },
+    ["waypoint", "loiter", "autopilot"].map((m) => el("option", { value: m }, m)));
+  const heading = numberInput({ name: "heading_deg", min: 0, max: 359, step: 1, placeholder: "0–359" });
+  const altitude = numberInput({ name: "altitude_m", min: 0, max: 20000, step: 50, placeholder: "m" });
+  const speed = numberInput({ name: "speed_mps", min: 5, max: 99, step: 1, placeholder: "m/s" });
+  const accept = numberInput({ name: "accept_radius_m", min: 10, max: 2000, step: 10, value: "100" });
+  const radius = numberInput({ name: "loiter_radius_m", min: 100, max: 5000, step: 50, value: String(ctx.scene.loiter_radius_m || 450) });
+  const direction = el("select", { name: "loiter_direction" },
+    el("option", { value: "ccw" }, "counter-clockwise"), el("option", { value: "cw" }, "clockwise"));
+  const file = el("input", { type: "file", name: "route_file", accept: ".xml,application/xml,text/xml" });
+  const routesList = el("ul.routes", { "aria-label": "uploaded routes" });
+  const draft = { points: [], loiter: null };
+  const logRoot = el("div");
+  const acks = new AckLog(logRoot);
+  const send = (what, path, body) => acks.run(what, post(`${base()}${path}`, body));
+
+  const drawBtn = el("button.tool", { type: "button", "aria-pressed": "false", onclick: () => {
+    const on = drawBtn.getAttribute("aria-pressed") !== "true";
+    ctx.tool(on ? "route" : null, on ? (lon, lat) => { draft.points.push([lon, lat]); redraw(); } : null);
+  } }, "Draw route on map");
+  const loiterBtn = el("button.tool", { type: "button", "aria-pressed": "false", onclick: () => {
+    const on = loiterBtn.getAttribute("aria-pressed") !== "true";
+    ctx.tool(on ? "loiter" : null, on ? (lon, lat) => {
+      draft.loiter = { centre: [lon, lat], radius_m: Number(radius.value) || 450 };
+      redraw();
+    } : null);
+  } }, "Pick loiter centre on map");
+  ctx.onTool((name) => {
+    drawBtn.setAttribute("aria-pressed", String(name === "route"));
+    loiterBtn.setAttribute("aria-pressed", String(name === "loiter"));
+  });
+  const draftInfo = el("span.hint");
+  const redraw = () => {
+    ctx.map.drawDraft(draft.points, draft.loiter ? { loiter: draft.loiter } : {});
+    draftInfo.textContent = draft.loiter
+      ? `loiter centre ${draft.loiter.centre[1].toFixed(4)}, ${draft.loiter.centre[0].toFixed(4)}`
+      : `${draft.points.length} waypoint(s) drawn`;
+  };
+  radius.addEventListener("input", () => { if (draft.loiter) { draft.loiter.radius_m = Number(radius.value); redraw(); } });
+
+  const executeDrawn = () => {
+    if (!draft.points.length) return acks.add("execute route", "refused", "draw at least one waypoint first");
+    send("execute drawn route", "/route", { waypoints: draft.points, accept_radius_m: Number(accept.value) || 100 })
+      .then((a) => { if (a) { draft.points = []; ctx.tool(null); redraw(); } });
+  };
+  const sendLoiter = () => {
+    if (!draft.loiter) return acks.add("loiter zone", "refused", "pick the loiter centre on the map first");
+    const [lon, lat] = draft.loiter.centre;
+    send("loiter zone", "/loiter", { lon_deg: lon, lat_deg: lat, radius_m: Number(radius.value) || 450, direction: direction.value })
+      .then((a) => { if (a) { draft.loiter = null; ctx.tool(null); redraw(); } });
+  };
+  const steer = () => {
+    const body = {};
+    if (heading.value !== "") body.heading_deg = Number(heading.value) % 360;
+    if (altitude.value !== "") body.altitude_m = Number(altitude.value);
+    if (speed.value !== "") body.speed_mps = Number(speed.value);
+    if (!Object.keys(body).length) return acks.add("steer", "refused", "give a heading, altitude or speed");
+    send(`steer ${JSON.stringify(body).replaceAll('"', "")}`, "/steer", body);
+  };
+  const upload = async () => {
+    const f = file.files[0];
+    if (!f) return acks.add("upload route", "refused", "choose a route XML file");
+    try {
+      const out = await api("POST", `/api/sessions/${ctx.sid}/routes`, undefined, { raw: await f.text(), contentType: "application/xml" });
+      acks.add(`upload ${out.name}`, "ok", `${out.waypoint_count} waypoints`);
+      file.value = "";
+      await listRoutes();
+    } catch (err) {
+      acks.add(`upload ${f.name}`, `refused ${err.status || ""}`.trim(), err.reason);
+    }
+  };
+  const listRoutes = async () => {
+    let routes = [];
+    try { routes = await api("GET", `/api/sessions/${ctx.sid}/routes`); } catch { return; }
+    ctx.map.clearPlans();
+    routesList.replaceChildren(...routes.map((r) => {
+      ctx.map.showPlan(r.id, r.waypoints, r.closed);
+      return el("li", { dataset: { routeId: r.id } }, el("span", {}, `${r.name} (${r.waypoint_count} wp)`),
+        el("button", { type: "button", onclick: () => send(`execute route ${r.name}`, "/route", { waypoints: r.waypoints, accept_radius_m: Number(accept.value) || 100 }) }, "Execute"));
+    }));
+  };
+
+  root.append(
+    target,
+    el("fieldset", {}, el("legend", {}, "Flight mode"),
+      el("div.row", {}, field("Mode", mode), el("button", { type: "button", onclick: () => send(`mode ${mode.value}`, "/mode", { mode: mode.value }) }, "Set mode"))),
+    el("fieldset", {}, el("legend", {}, "Steering"),
+      el("div.row", {}, field("Heading °", heading), field("Altitude m", altitude), field("Speed m/s", speed)),
+      el("button.primary", { type: "button", onclick: steer }, "Steer")),
+    el("fieldset", {}, el("legend", {}, "Route"),
+      el("div.row", {}, drawBtn, el("button", { type: "button", onclick: () => { draft.points.pop(); redraw(); } }, "Undo point"),
+        el("button", { type: "button", onclick: () => { draft.points = []; draft.loiter = null; redraw(); } }, "Clear")),
+      el("div.row", {}, field("Accept radius m", accept), el("button.primary", { type: "button", onclick: executeDrawn }, "Execute drawn route")),
+      draftInfo,
+      el("div.row", {}, field("Route XML file", file), el("button", { type: "button", onclick: upload }, "Upload")),
+      routesList),
+    el("fieldset", {}, el("legend", {}, "Loiter zone"),
+      el("div.row", {}, loiterBtn),
+      el("div.row", {}, field("Radius m", radius), field("Direction", direction)),
+      el("button.primary", { type: "button", onclick: sendLoiter }, "Send loiter zone")),
+    logRoot,
+  );
+  listRoutes();
+  return {
+    update(pic) {
+      const id = ctx.target();
+      const u = (pic.uavs || []).find((x) => x.id === id);
+      target.textContent = id === null ? "Select a UAV to command." : `Commanding ${ctx.name(id)}${u ? ` — ${u.mode}, ${Math.round(u.bearing_deg)}°, ${u.speed_mps.toFixed(1)} m/s` : ""}`;
+      root.querySelectorAll("button, input, select").forEach((c) => { c.disabled = id === null; });
+    },
+  };
+}
