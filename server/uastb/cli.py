@@ -231,7 +231,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 def _cmd_users(args: argparse.Namespace) -> int:
     from uastb.portal.users_cli import users_main
 
-    return users_main(["--data-dir", args.data_dir, *args.rest])
+    extra = ["--data-dir", args.data_dir] if args.data_dir else []
+    return users_main([*extra, *args.rest])
 
 
 def _cmd_stanag_decode(args: argparse.Namespace) -> int:
@@ -333,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="manage portal accounts: add NAME --role ROLE | list | "
         "passwd NAME (passwords on stdin)",
     )
-    users.add_argument("--data-dir", default="data")
+    users.add_argument("--data-dir", default=None, help="default: $UASTB_DATA_DIR, else ./data")
     users.add_argument("rest", nargs=argparse.REMAINDER)
     users.set_defaults(func=_cmd_users)
     stanag = sub.add_parser("stanag", help="STANAG 4586 tools")

@@ -322,3 +322,33 @@ def test_handoff_moves_stanag_control_between_operator_stations(client, running)
     assert left["control"][0]["result"] == "granted"
     back = client.post(f"{url}/steer", headers=inst, json={"speed_mps": 28}).json()[0]
     assert back["result"] == "accepted" and back["station"] == "gcs"
+
+
+def test_instructors_assign_seats_and_control_follows(client, running):
+    sid, inst = running
+    url = f"/api/sessions/{sid}/assign"
+    a = client.post(
+        url, headers=inst, json={"user": "op1", "position": "vehicle_operator", "uav_id": 1}
+    )
+    assert a.status_code == 200, a.text
+    assert a.json()["control"] == [{"uav": 1, "station": 0, "holder": "op1", "result": "granted"}]
+    b = client.post(
+        url, headers=inst, json={"user": "op2", "position": "vehicle_operator", "uav_id": 1}
+    )
+    assert b.json()["previous"] == "op1" and b.json()["control"][0]["holder"] == "op2"
+    assert uav(client, sid, inst, 1)["vehicle_holder"] == "op2"
+    refused = client.post(
+        url, headers=inst, json={"user": "watcher", "position": "vehicle_operator", "uav_id": 1}
+    )
+    assert refused.status_code == 403  # an observer may not sit there; op2 keeps the seat
+    assert client.get(f"/api/sessions/{sid}", headers=inst).json()["positions"] == {
+        "vehicle_operator:1": "op2"
+    }
+    by_op = client.post(
+        url,
+        headers=h(client, "op1"),
+        json={"user": "op1", "position": "vehicle_operator", "uav_id": 1},
+    )
+    assert by_op.status_code == 403  # trainees do not assign
+    nobody = client.post(url, headers=inst, json={"user": "ghost", "position": "observer"})
+    assert nobody.status_code == 404

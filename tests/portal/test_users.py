@@ -300,3 +300,17 @@ def test_bootstrap_passwords_differ(tmp_path):
     a.dispose()
     b.dispose()
     assert pa and pb and pa != pb
+
+
+def test_uastb_users_honours_the_data_dir_environment(tmp_path, monkeypatch):
+    import io
+
+    from uastb.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("UASTB_DATA_DIR", str(tmp_path / "site"))
+    monkeypatch.setattr("sys.stdin", io.StringIO("bob-password-123\n"))
+    assert main(["users", "add", "bob", "--role", "observer"]) == 0
+    assert (tmp_path / "site").is_dir() and not (tmp_path / "data").exists()
+    assert main(["users", "--data-dir", str(tmp_path / "other"), "list"]) == 0
+    assert (tmp_path / "other").is_dir()  # an explicit --data-dir wins over the environment

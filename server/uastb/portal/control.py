@@ -93,10 +93,17 @@ class ControlDesk:
 
     async def _move(self, sim, key: tuple[int, int], want: int, timeout_s: float) -> str:
         self._busy.add(key)
+        result = "not tried"
         try:
-            result = await self._release_then_request(sim, key, want, timeout_s)
-        except ControlError as exc:
-            result = str(exc)
+            # a denial can come from a holder not known here yet (the GCS's first request, in
+            # flight when a session starts): its grant arrives with the denial, so try again
+            for _attempt in range(3):
+                try:
+                    result = await self._release_then_request(sim, key, want, timeout_s)
+                    break
+                except ControlError as exc:
+                    result = str(exc)
+                    await asyncio.sleep(0.05)
         finally:
             self._busy.discard(key)
         self.results[key] = result

@@ -362,6 +362,21 @@ class TrainingSession:
         self.positions[key] = user
         return key
 
+    def assign(self, user: str, role: Role, position: str, uav_id: int | None = None) -> dict:
+        """An instructor puts ``user`` in a seat; whoever sat there loses it (and the UAV)."""
+        previous = None
+        if position in {p.value for p in PER_UAV}:
+            previous = self.positions.get(f"{position}:{uav_id}")
+            if previous not in (None, user):
+                self.positions.pop(f"{position}:{uav_id}")
+        try:
+            key = self.join(user, role, position, uav_id)
+        except (SessionError, PermissionError):
+            if previous not in (None, user):
+                self.positions[f"{position}:{uav_id}"] = previous  # refused: nothing changes
+            raise
+        return {"position": key, "previous": previous if previous != user else None}
+
     def leave(self, user: str) -> None:
         for k in [k for k, v in self.positions.items() if v == user]:
             del self.positions[k]

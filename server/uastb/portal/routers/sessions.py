@@ -304,7 +304,45 @@ async def join_session(
     except SessionError as exc:
         _refuse(exc)
     control = await sess.sync_control()  # the seat's UAV station moves to the user's station
-    return {"position": key, "session": sess.summary(), "control": control}
+    mine = [c for c in control if c["uav"] == body.uav_id and c["holder"] == user.name]
+    return {"position": key, "session": sess.summary(), "control": mine}
+
+
+class Assign(BaseModel):
+    user: str
+    position: str
+    uav_id: int | None = None
+
+
+class AssignOut(JoinOut):
+    previous: str | None = Field(None, description="who sat in the seat before (lost it)")
+
+
+@router.post("/{session_id}/assign", response_model=AssignOut)
+async def assign_position(
+    session_id: int,
+    body: Assign,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.ASSIGN_POSITIONS))],
+):
+    """Put a trainee in a seat (instructors); its previous holder loses it, control follows."""
+    from uastb.portal.db import find_user
+
+    sess = _session(request, session_id)
+    with request.app.state.db.session() as s:
+        target = find_user(s, body.user)
+        role = Role(target.role) if target is not None else None
+    if role is None:
+        raise HTTPException(404, detail={"error": "not_found", "reason": f"no user {body.user}"})
+    try:
+        out = sess.assign(body.user, role, body.position, body.uav_id)
+    except PermissionError as exc:
+        raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
+    except SessionError as exc:
+        _refuse(exc)
+    control = await sess.sync_control()
+    mine = [c for c in control if c["uav"] == body.uav_id and c["holder"] == body.user]
+    return out | {"session": sess.summary(), "control": mine}
 
 
 @router.post("/{session_id}/leave", response_model=SessionOut)
