@@ -9,6 +9,7 @@ websocket). The expected table is written out here from seed §5, not derived fr
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,6 +62,17 @@ MATRIX: dict[str, tuple[int, ...]] = {
     "create_user":                (1,   1,  0,  0,  0,  0),
     "patch_user":                 (1,   1,  0,  0,  0,  0),
     "delete_user":                (1,   1,  0,  0,  0,  0),
+    # commands to a running session's UAVs (seat-scoped for operators)
+    "get_scene":                  (1,   1,  1,  1,  1,  1),
+    "steer_held_uav":             (1,   1,  1,  0,  0,  0),
+    "steer_unheld_uav":           (1,   1,  0,  0,  0,  0),
+    "payload_held_uav":           (1,   1,  0,  1,  0,  0),
+    "sensor_select_held_uav":     (1,   1,  0,  1,  0,  0),
+    "formation_to_swarm":         (1,   1,  0,  0,  0,  0),
+    "inject_event":               (1,   1,  0,  0,  0,  0),
+    "request_handoff":            (1,   1,  1,  1,  0,  0),
+    "upload_session_route":       (1,   1,  1,  0,  0,  0),
+    "assign_seat":                (1,   1,  0,  0,  0,  0),
 }
 # fmt: on
 
@@ -321,10 +333,129 @@ def act_delete_user(p: Portal, who: str) -> Outcome:
     return _outcome(r, lambda: victim not in p.users())
 
 
+# -- commands on one shared running Kabul session -------------------------------------------------
+_LIVE: dict[int, int] = {}
+ROUTE_XML = (Path(__file__).resolve().parents[2] / "xml_routes" / "kabul_route_a.xml").read_text()
+
+
+def _live(p: Portal) -> int:
+    """The running session command actions act on (created once per portal)."""
+    key = id(p)
+    if key not in _LIVE or p.session(_LIVE[key])["state"] != "running":  # others stop sessions
+        body = {"scenario": "kabul", "time_scale": 2.0, "transport": "inproc"}
+        r = p.client.post("/api/sessions", headers=p.owner, json=body)
+        sid = r.json()["id"]
+        assert p.client.post(f"/api/sessions/{sid}/start", headers=p.owner).is_success
+        sim = _sim(p, sid)
+        deadline = time.monotonic() + 20
+        while len(sim.gcs.commanded) < len(sim.uav_ids):  # search tours sent; then it waits
+            assert time.monotonic() < deadline, "the mission did not start"
+            time.sleep(0.05)
+        _LIVE[key] = sid
+    return _LIVE[key]
+
+
+def _sim(p: Portal, sid: int):
+    return p.client.app.state.sessions.get(sid).mission.sim
+
+
+def _seated_command(p: Portal, who: str, seat: str | None, uid: int, verb: str, body) -> Outcome:
+    """Take ``seat`` of UAV ``uid`` when the role may (ignored otherwise), send the command, and
+    judge it now: applied = the UAV accepted it; refused = the GCS noted no new command."""
+    sid = _live(p)
+    h = p.headers[who]
+    if seat is not None:
+        p.client.post(
+            f"/api/sessions/{sid}/join", headers=h, json={"position": seat, "uav_id": uid}
+        )
+    sim = _sim(p, sid)
+    before = sim.gcs.commanded.get(uid)
+    r = p.client.post(f"/api/sessions/{sid}/uavs/{uid}/{verb}", headers=h, json=body)
+    accepted = r.status_code == 200 and r.json()[0]["result"] == "accepted"
+    untouched = sim.gcs.commanded.get(uid) is before
+    p.client.post(f"/api/sessions/{sid}/leave", headers=h)
+    return _outcome(r, lambda: accepted or not untouched)
+
+
+def act_get_scene(p: Portal, who: str) -> Outcome:
+    r = p.client.get(f"/api/sessions/{_live(p)}/scene", headers=p.headers[who])
+    return _outcome(r, lambda: r.is_success and r.json()["name"] == "kabul")
+
+
+def act_steer_held_uav(p: Portal, who: str) -> Outcome:
+    return _seated_command(p, who, "vehicle_operator", 1, "steer", {"speed_mps": 31})
+
+
+def act_steer_unheld_uav(p: Portal, who: str) -> Outcome:
+    return _seated_command(p, who, None, 2, "steer", {"speed_mps": 32})
+
+
+def act_payload_held_uav(p: Portal, who: str) -> Outcome:
+    body = {"azimuth_deg": 30, "elevation_deg": -60}
+    return _seated_command(p, who, "sensor_operator", 3, "payload", body)
+
+
+def act_sensor_select_held_uav(p: Portal, who: str) -> Outcome:
+    return _seated_command(p, who, "sensor_operator", 4, "sensor", {"sensor": "ir"})
+
+
+def act_formation_to_swarm(p: Portal, who: str) -> Outcome:
+    sid = _live(p)
+    sim = _sim(p, sid)
+    before = sim.gcs.commanded.get(5)
+    body = {"waypoints": [[69.14, 34.55], [69.23, 34.54]], "lead_in_m": 1500}
+    r = p.client.post(f"/api/sessions/{sid}/formation", headers=p.headers[who], json=body)
+    ok = r.status_code == 200 and all(a["result"] == "accepted" for a in r.json())
+    untouched = sim.gcs.commanded.get(5) is before
+    return _outcome(r, lambda: ok or not untouched)
+
+
+def act_inject_event(p: Portal, who: str) -> Outcome:
+    sid = _live(p)
+    injects = p.client.app.state.sessions.get(sid).injects
+    n = len(injects)
+    body = {"kind": "link_down", "uavs": [5, 6]}
+    r = p.client.post(f"/api/sessions/{sid}/inject", headers=p.headers[who], json=body)
+    return _outcome(r, lambda: len(injects) == n + 1)
+
+
+def act_request_handoff(p: Portal, who: str) -> Outcome:
+    sid = _live(p)
+    seat = "sensor_operator" if who == "sensor_operator" else "vehicle_operator"
+    body = {"action": "request", "position": seat}
+    r = p.client.post(f"/api/sessions/{sid}/uavs/6/handoff", headers=p.headers[who], json=body)
+    seated = p.session(sid)["positions"].get(f"{seat}:6") == who
+    p.client.post(f"/api/sessions/{sid}/leave", headers=p.headers[who])
+    return _outcome(r, lambda: seated)
+
+
+def act_upload_session_route(p: Portal, who: str) -> Outcome:
+    sid = _live(p)
+    xml = ROUTE_XML.replace('name="Kabul route A"', f'name="route by {who}"')
+    h = p.headers[who] | {"Content-Type": "application/xml"}
+    r = p.client.post(f"/api/sessions/{sid}/routes", headers=h, content=xml.encode())
+
+    def listed() -> bool:
+        got = p.client.get(f"/api/sessions/{sid}/routes", headers=p.owner).json()
+        return f"route by {who}" in [x["name"] for x in got]
+
+    return _outcome(r, listed)
+
+
+def act_assign_seat(p: Portal, who: str) -> Outcome:
+    sid = _live(p)
+    body = {"user": VO_OWNER, "position": "vehicle_operator", "uav_id": 5}
+    r = p.client.post(f"/api/sessions/{sid}/assign", headers=p.headers[who], json=body)
+    seated = p.session(sid)["positions"].get("vehicle_operator:5") == VO_OWNER
+    p.client.post(f"/api/sessions/{sid}/leave", headers=p.headers[VO_OWNER])
+    return _outcome(r, lambda: seated)
+
+
 ACTIONS: dict[str, Callable[[Portal, str], Outcome]] = {
     name: globals()[f"act_{name}"] for name in MATRIX
 }
 SUCCESS = {"create_session": 201, "create_practice_session": 201, "create_user": 201}
+SUCCESS["upload_session_route"] = 201
 SUCCESS["delete_user"] = 204
 
 

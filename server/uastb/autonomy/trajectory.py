@@ -372,7 +372,7 @@ def plan_trajectory(
         return PlanResult(None, PlanStatus.INFEASIBLE, False, "start coincides with goal")
     beta = math.atan2(goal[1] - y0, goal[0] - x0)
     th0_l = float(wrap_angle(th0 - beta))
-    if abs(th0_l) > config.heading_limit_rad:
+    if abs(th0_l) > config.heading_limit_rad + 1e-9:  # at the limit (to rounding) is inside
         sign = -1 if th0_l > 0 else 1
         return PlanResult(None, PlanStatus.TURN_FIRST, False, "start heading outside limit", sign)
     thf_l = float(wrap_angle(goal[2] - beta))

@@ -39,6 +39,7 @@ from uastb.sim.messages import (
     ReferenceBeacon,
     SearchCommand,
     StateReport,
+    SteeringCommand,
     TargetReport,
     TourComplete,
 )
@@ -150,10 +151,8 @@ class MissionController:
 
     def note_command(self, uav_id: int, msg: Message) -> None:
         """Remember what a UAV was last told to fly (for the picture)."""
-        if isinstance(msg, SearchCommand | LoiterCommand | FormationCommand) or hasattr(
-            msg, "heading_rad"
-        ):
-            self.commanded[uav_id] = msg
+        if isinstance(msg, SearchCommand | LoiterCommand | FormationCommand | SteeringCommand):
+            self.commanded[uav_id] = msg  # (not beacons, relays or authorisation requests)
 
     def link_quality(self, uav_id: int, t_s: float, rate_hz: float, window_s: float = 5.0) -> float:
         """Fraction of the state reports expected in the last ``window_s`` that arrived."""
@@ -218,7 +217,7 @@ class MissionController:
         if kind == "search":
             alive = [u for u in self.uav_ids if u not in self.lost]
             searched = all(u in self.tours_done for u in alive)
-            all_found = len(self.found) >= len(self.scenario.targets)
+            all_found = all(t.id in self.found for t in self.scenario.targets)  # the briefed ones
             until = ph.spec.until
             if until == "area_searched":
                 return searched
