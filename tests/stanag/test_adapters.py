@@ -153,3 +153,12 @@ def test_payload_steering_sensor_selection_and_status(ts, sensor, polarity, az, 
     status = _roundtrip(1, GCS_ID, PayloadStatus(1, ts, az, el, fov, look, sensor, polarity))
     assert (status.sensor, status.ir_polarity) == (sensor, polarity)  # #302 image output state
     assert status.elevation_rad == pytest.approx(el, abs=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(t, st.floats(0, 100), st.floats(0, 0.05))
+def test_state_report_carries_energy_level_and_use(ts, level, rate):
+    rep = StateReport(3, ts, 10.0, 20.0, 0.3, 30.0, 0.01, FlightMode.SEARCH, level, rate)
+    got = _roundtrip(3, GCS_ID, rep)  # #3002 propulsion energy level / usage rate
+    assert got.energy_pct == pytest.approx(level, abs=0.0016)
+    assert got.energy_rate_pctps == pytest.approx(rate, abs=0.0002)

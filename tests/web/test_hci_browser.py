@@ -109,6 +109,12 @@ def test_each_role_sees_its_view(tab, portal, artifacts, role):
     else:
         assert page.locator("path.footprint").count() == 0
     assert page.evaluate(UNLABELLED) == []
+    page.locator('table.states tr[data-uav-id="2"]').click()  # the health of UAV 2
+    fuel = page.locator("#health-panel #energy-meter")
+    fuel.wait_for()
+    assert 90 < float(fuel.get_attribute("value")) <= 100  # a nearly full tank, as reported
+    text = page.text_content("#health-panel")
+    assert "running" in text and "object HTMLElement" not in text
     page.wait_for_timeout(600)  # let the icons settle for the screenshot
     page.screenshot(path=str(artifacts / f"hci-{role}.png"))
     tab.clean()

@@ -50,7 +50,8 @@ export class StatesTable {
   }
 }
 
-/** The health panel of the selected UAV: only what the picture carries (nothing invented). */
+/** The health panel of the selected UAV: only what the picture carries (energy and engine from
+ * the #3002 the UAV reports, link figures from arrivals, warnings from the GCS). */
 export function renderHealth(root, u, sceneUav, holders) {
   root.replaceChildren();
   if (!u) {
@@ -61,13 +62,20 @@ export function renderHealth(root, u, sceneUav, holders) {
   const q = h.link_quality ?? 0;
   const warnings = h.warnings || [];
   const meter = el("meter", { min: 0, max: 1, low: 0.5, high: 0.8, optimum: 1, value: q, id: "link-quality-meter" });
+  const energy = h.energy_pct ?? null;
+  const fuel = el("meter", { min: 0, max: 100, low: 20, high: 50, optimum: 100, value: energy ?? 0, id: "energy-meter" });
+  const left = h.endurance_left_min;
   const rows = [
+    ["Fuel / battery", energy === null ? "–" : el("span", {}, fuel, ` ${num(energy, 1)} %`)],
+    ["Endurance left", left === null || left === undefined ? "–" : `${Math.floor(left / 60)} h ${String(Math.round(left % 60)).padStart(2, "0")} min`],
+    ["Energy use", h.energy_use_pct_per_min === undefined ? "–" : `${num(h.energy_use_pct_per_min, 2)} %/min`],
+    ["Engine", h.engine || "–"],
     ["Link quality", el("span", {}, meter, ` ${Math.round(q * 100)} %`)],
     ["Link age", `${num(u.link_age_s, 1)} s`],
     ["Autopilot mode", h.autopilot_mode || u.mode],
     ["GCS in control", u.controlled_by_gcs ? "yes" : "no"],
-    ["Vehicle station", u.vehicle_station ?? "–"],
-    ["Payload station", u.payload_station ?? "–"],
+    ["Vehicle control", u.vehicle_holder ? `${u.vehicle_holder} (station ${u.vehicle_station})` : "–"],
+    ["Payload control", u.payload_holder ? `${u.payload_holder} (station ${u.payload_station})` : "–"],
     ["Vehicle operator", holders.vehicle || "–"],
     ["Sensor operator", holders.sensor || "–"],
   ];
@@ -80,6 +88,5 @@ export function renderHealth(root, u, sceneUav, holders) {
     el("dl.kv", {}, rows.map(([k, v]) => [el("dt", {}, k), el("dd", {}, v)])),
     el("div.warnings", { dataset: { count: warnings.length } },
       warnings.length ? warnings.map((w) => el("span.warn", {}, `⚠ ${w}`)) : el("span.muted", {}, "no warnings")),
-    el("p.hint", {}, "Fuel, battery and engine are not reported by the data link yet."),
   );
 }

@@ -85,7 +85,13 @@ def payload_of(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float) -> d
 
 
 def _uav(
-    snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float, view: View, names: dict[int, str]
+    snap: Snapshot,
+    frame: FastLocalMap,
+    uid: int,
+    alt_m: float,
+    view: View,
+    names: dict[int, str],
+    bingo_pct: dict[int, float],
 ) -> dict | None:
     rep = snap.reports.get(uid)
     if rep is None:
@@ -100,6 +106,13 @@ def _uav(
         warnings.append("degraded link")
     if rep.mode.value == "manual":
         warnings.append("under manual steering")
+    bingo = bingo_pct.get(uid, 20.0)
+    if rep.energy_pct <= 0.0:
+        warnings.append("engine out: no energy left")
+    elif rep.energy_pct < bingo:
+        warnings.append(f"bingo energy: {rep.energy_pct:.0f} % left")
+    rate_per_min = rep.energy_rate_pctps * 60.0
+    left_min = rep.energy_pct / rate_per_min if rate_per_min > 0 else None
     return {
         "id": uid,
         "lon_deg": round(float(lon), 7),
@@ -117,6 +130,10 @@ def _uav(
         "health": {
             "link_quality": round(quality, 2),
             "autopilot_mode": rep.mode.value,
+            "energy_pct": round(rep.energy_pct, 1),
+            "energy_use_pct_per_min": round(rate_per_min, 3),
+            "endurance_left_min": None if left_min is None else round(left_min, 1),
+            "engine": "running" if rep.energy_pct > 0.0 else "out",
             "warnings": warnings,
         },
         **task_of(snap, frame, uid),
@@ -145,7 +162,8 @@ def build(
         return out
     alt = {u.id: u.alt_m for u in scenario.uavs}
     names = names or {}
-    uavs = [_uav(snap, frame, uid, alt.get(uid, 0.0), view, names) for uid in snap.uav_ids]
+    bingo = {u.id: u.bingo_pct for u in scenario.uavs}
+    uavs = [_uav(snap, frame, uid, alt.get(uid, 0.0), view, names, bingo) for uid in snap.uav_ids]
     out["t_s"] = round(snap.t_s, 2)
     out["uavs"] = [u for u in uavs if u is not None]
     out["obstacles"] = [

@@ -80,6 +80,8 @@ class UavSpec(BaseModel):
     limits: UavLimitsSpec = UavLimitsSpec()
     sensor_radius_m: float = Field(default=750.0, gt=0.0)
     body_radius_m: float = Field(default=1.5, gt=0.0)
+    endurance_s: float = Field(default=14400.0, gt=0.0)  # flight time at cruise, full tank
+    bingo_pct: float = Field(default=20.0, ge=0.0, lt=100.0)  # energy left to return on
 
     @model_validator(mode="after")
     def _check(self) -> UavSpec:

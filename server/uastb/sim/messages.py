@@ -51,6 +51,8 @@ class StateReport:
     speed_mps: float
     turn_rate_rps: float
     mode: FlightMode
+    energy_pct: float = 100.0  # fuel or battery left (#3002 propulsion energy level)
+    energy_rate_pctps: float = 0.0  # its use now (#3002 propulsion energy usage rate)
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,6 +11,7 @@ Order of a tick at time t (fixed, so runs are deterministic for a seed):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -263,6 +264,11 @@ class Simulation:
                 float(u.theta_rad[k]),
                 float(self._v1[k]),
                 float(self._v2[k]),
+            )
+            rep = dataclasses.replace(  # the vehicle's own gauges
+                rep,
+                energy_pct=float(self.world.energy_pct[k]),
+                energy_rate_pctps=float(self.world.energy_rate_pctps[k]),
             )
             self.links.broadcast_state(t, rep, positions)
 

@@ -54,6 +54,11 @@ class World:
         )
         self.sensor_radius_m = np.array([u.sensor_radius_m for u in scenario.uavs], dtype=float)
         self.body_radius_m = np.array([u.body_radius_m for u in scenario.uavs], dtype=float)
+        self.endurance_s = np.array([u.endurance_s for u in scenario.uavs], dtype=float)
+        self.cruise_mps = np.array([u.limits.cruise_mps for u in scenario.uavs], dtype=float)
+        self.energy_pct = np.full(len(scenario.uavs), 100.0)  # fuel or battery left
+        self.energy_rate_pctps = np.zeros(len(scenario.uavs))
+        self.engine_out_s: dict[int, float] = {}  # UAV row → when its tank ran dry
         self.obstacle_ids = tuple(o.id for o in scenario.obstacles)
         obs = [
             (
@@ -106,6 +111,7 @@ class World:
         u.x_m, u.y_m, u.theta_rad = integrate_unicycle(u.x_m, u.y_m, u.theta_rad, v1, v2, dt_s)
         u.speed_mps = np.asarray(v1, dtype=float)
         u.turn_rate_rps = np.asarray(v2, dtype=float)
+        self._burn(dt_s, u.speed_mps)
         if len(self.obstacles):
             self.obstacles[:, 0:2] += self.obstacles[:, 2:4] * dt_s
         if len(self.targets):
@@ -114,6 +120,19 @@ class World:
         self._steps += 1
         if self._steps % COVERAGE_EVERY == 0:
             self.mark_coverage()
+
+    def _burn(self, dt_s: float, speed_mps: np.ndarray) -> None:
+        """Energy use: power relative to cruise P/Pc = ½(v/vc)³ + ½(vc/v) (parasitic + induced
+        drag of a fixed wing), so a full tank lasts ``endurance_s`` at cruise and less when
+        flown fast or slow. A UAV whose tank runs dry is lost (engine out)."""
+        alive = self.uav.alive
+        ratio = np.maximum(speed_mps, 1.0) / self.cruise_mps
+        power = 0.5 * ratio**3 + 0.5 / ratio
+        self.energy_rate_pctps = np.where(alive, 100.0 / self.endurance_s * power, 0.0)
+        self.energy_pct = np.maximum(self.energy_pct - self.energy_rate_pctps * dt_s, 0.0)
+        for k in np.nonzero(alive & (self.energy_pct <= 0.0))[0]:
+            alive[k] = False
+            self.engine_out_s[int(k)] = self.t_s + dt_s
 
     def mark_coverage(self) -> None:
         alive = self.uav.alive

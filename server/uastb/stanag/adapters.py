@@ -185,7 +185,12 @@ class WireAdapter:
             "heading_rad": math.pi / 2 - m.theta_rad,  # bearing; BAM wraps it
             "turn_rate_radps": -m.turn_rate_rps,  # clockwise positive on the wire
         }
-        operating = {"time_stamp_s": ts, "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode)}
+        operating = {
+            "time_stamp_s": ts,
+            "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode),
+            "current_propulsion_energy_level_pct": min(max(m.energy_pct, 0.0), 100.0),
+            "current_propulsion_energy_usage_rate_pctps": min(max(m.energy_rate_pctps, 0.0), 13.0),
+        }
         return [(4000, inertial), (3002, operating)]
 
     def _enc_ObstacleTracks(self, m: ObstacleTracks) -> list[tuple[int, dict]]:
@@ -486,6 +491,8 @@ class WireAdapter:
                 speed,
                 -v["turn_rate_radps"],
                 mode,
+                op.get("current_propulsion_energy_level_pct", 100.0),
+                op.get("current_propulsion_energy_usage_rate_pctps", 0.0),
             )
         if kind == 50009:
             tracks = [self._track(e.values) for e in envs[1:] if e.number == 50004]

@@ -1,0 +1,76 @@
+"""Fuel/battery: a full tank lasts the endurance at cruise (closed form), flying off cruise
+costs more (P/Pc = ½(v/vc)³ + ½(vc/v)), a dry tank loses the UAV; the level and its use reach
+the GCS in the state reports (#3002) and the picture warns at bingo."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uastb.geo import FastLocalMap
+from uastb.portal import picture
+from uastb.portal.roles import Role
+from uastb.scenario.loader import load_scenario
+from uastb.sim.simulation import Simulation
+from uastb.sim.snapshot import take
+from uastb.sim.world import World
+
+ROOT = Path(__file__).resolve().parents[2]
+CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")
+
+
+def _fly(world: World, seconds: float, speed: np.ndarray, dt: float = 0.5) -> None:
+    for _ in range(round(seconds / dt)):
+        world.advance(dt, speed, np.zeros_like(speed))
+
+
+def test_burn_at_cruise_and_off_cruise_matches_the_power_curve():
+    world = World(CROSSING)
+    vc = world.cruise_mps.copy()
+    speed = vc.copy()
+    speed[1] = 1.2 * vc[1]  # one UAV flies 20 % fast
+    _fly(world, 600.0, speed)
+    used = 100.0 - world.energy_pct
+    at_cruise = 100.0 * 600.0 / world.endurance_s[0]
+    assert used[0] == pytest.approx(at_cruise, rel=1e-9)
+    factor = 0.5 * 1.2**3 + 0.5 / 1.2
+    assert used[1] == pytest.approx(100.0 * 600.0 / world.endurance_s[1] * factor, rel=1e-9)
+    assert world.energy_rate_pctps[0] == pytest.approx(100.0 / world.endurance_s[0])
+
+
+def test_a_dry_tank_loses_the_uav():
+    scen = CROSSING.model_copy(
+        update={"uavs": tuple(u.model_copy(update={"endurance_s": 60.0}) for u in CROSSING.uavs)}
+    )
+    world = World(scen)
+    speed = world.cruise_mps.copy()
+    _fly(world, 59.0, speed)
+    assert world.uav.alive.all() and (world.energy_pct > 0).all()
+    _fly(world, 2.0, speed)
+    assert not world.uav.alive.any() and (world.energy_pct == 0).all()
+    assert all(math.isclose(t, 60.0, abs_tol=0.5) for t in world.engine_out_s.values())
+
+
+def test_energy_reaches_the_gcs_and_the_picture_warns_at_bingo():
+    sim = Simulation(CROSSING)
+    for _ in range(40):
+        sim.step()
+    sim.world.energy_pct[0] = 15.0  # below the 20 % bingo
+    for _ in range(8):
+        sim.step()
+    uid = sim.uav_ids[0]
+    rep = sim.gcs.states[uid]
+    assert rep.energy_pct == pytest.approx(15.0, abs=0.05)  # the report carries the gauge
+    assert rep.energy_rate_pctps > 0
+    snap = take(sim, 1, {})
+    pic = picture.build(snap, CROSSING, FastLocalMap(sim.frame), {}, picture.View.of(Role.PLANNER))
+    health = next(u for u in pic["uavs"] if u["id"] == uid)["health"]
+    assert health["engine"] == "running" and health["energy_pct"] == pytest.approx(15.0, abs=0.1)
+    assert any("bingo" in w for w in health["warnings"])
+    expected_min = health["energy_pct"] / health["energy_use_pct_per_min"]
+    assert health["endurance_left_min"] == pytest.approx(expected_min, rel=0.01)
+    other = next(u for u in pic["uavs"] if u["id"] == sim.uav_ids[1])["health"]
+    assert not any("bingo" in w for w in other["warnings"])
