@@ -65,6 +65,42 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from uastb import batch
+    from uastb.scenario.loader import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+        vary = batch.parse_vary(args.vary or [])
+        if args.workers is not None and args.workers < 1:
+            raise batch.BatchError("--workers must be at least 1")
+        result = batch.run(
+            scenario,
+            vary,
+            args.runs,
+            Path(args.out),
+            until_s=args.until,
+            workers=args.workers,
+            cluster=args.cluster,
+            progress=sys.stdout.isatty() and not args.quiet,
+            source=str(args.scenario),
+        )
+    except (ScenarioError, OSError, batch.BatchError) as exc:
+        print(f"uastb: {exc}", file=sys.stderr)
+        return 2
+    failed = sum(r["error"] is not None for r in result.rows)
+    if not args.quiet:
+        print(
+            f"{len(result.rows)} runs ({failed} failed) in {result.wall_s:.1f} s"
+            + (" — interrupted" if result.interrupted else "")
+        )
+        if not result.parquet:
+            print("(results.parquet skipped: pyarrow is not installed)")
+        for p in result.paths:
+            print(f"wrote {p}")
+    return 130 if result.interrupted else 0
+
+
 def _xmpp_or_inproc(consequence: str) -> str:
     """'xmpp' when Prosody is installed; otherwise say so plainly and fall back to 'inproc'."""
     from uastb.comms.prosody import prosody_available
@@ -299,6 +335,30 @@ def build_parser() -> argparse.ArgumentParser:
         "--transport xmpp --xmpp-host)",
     )
     sim.set_defaults(func=_cmd_simulate)
+    bat = sub.add_parser(
+        "batch",
+        help="what-if batch: fly a grid of scenario variants x N seeds headless, in parallel, "
+        "and write a results table, a per-variant summary and comparison plots",
+    )
+    bat.add_argument("scenario", help="scenario XML file")
+    bat.add_argument(
+        "--vary",
+        action="append",
+        metavar="KEY=V1,V2,...",
+        help="vary KEY over these values (repeatable; the grid is every combination). Keys: "
+        "n_uavs, cruise_mps, sensor_radius_m, telemetry_rate_hz, link_latency_s, link_loss, "
+        "link_range_m, schedule (cyclic/random), switch_period_s, obstacle_radius_m, "
+        "obstacle_shift_m, seed, or SECTION.FIELD (sim, planner, control, links, sensing)",
+    )
+    bat.add_argument("--runs", type=int, default=1, help="runs per variant (seeds base + 0…N-1)")
+    bat.add_argument("--out", required=True, help="output directory")
+    bat.add_argument("--until", type=float, default=None, help="stop each run at this sim time")
+    bat.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
+    bat.add_argument(
+        "--cluster", default=None, help="run on a cluster: dask://HOST:PORT or ray://HOST:PORT"
+    )
+    bat.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    bat.set_defaults(func=_cmd_batch)
     agent = sub.add_parser("agent", help="run one UAV's onboard agent in this process over XMPP")
     agent.add_argument("--scenario", required=True)
     agent.add_argument("--uav", type=int, required=True)

@@ -44,7 +44,11 @@ def create_app(
     if manager is None:
         from uastb.portal.records import SessionRecords
 
-        manager = SessionManager(scenarios_dir or REPO_ROOT / "scenarios", SessionRecords(db))
+        manager = SessionManager(
+            scenarios_dir or REPO_ROOT / "scenarios",
+            SessionRecords(db),
+            recordings_dir=Path(settings.data_dir) / "recordings",
+        )
 
     @contextlib.asynccontextmanager
     async def lifespan(_app: FastAPI):

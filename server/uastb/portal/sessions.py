@@ -22,6 +22,7 @@ import json
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +31,8 @@ from uastb.portal import picture
 from uastb.portal.control import SENSOR_SEAT, VEHICLE_SEAT, ControlDesk, slot_of_message
 from uastb.portal.roles import Role, can_take
 from uastb.portal.simthread import SimulationThread
+from uastb.record.frames import truth_frame
+from uastb.record.store import DatagramTap, Recorder
 from uastb.runtime import WireMission
 from uastb.scenario.schema import Scenario
 from uastb.sim import injects
@@ -38,6 +41,7 @@ from uastb.sim.messages import GCS_ID, CommandAck
 from uastb.sim.snapshot import Snapshot
 from uastb.sim.snapshot import take as take_snapshot
 from uastb.sim.uav_agent import COMMAND_NUMBER
+from uastb.stanag.adapters import entity_id
 
 log = logging.getLogger(__name__)
 
@@ -172,6 +176,12 @@ class TrainingSession:
     desk: ControlDesk | None = None  # operators' control stations (set in __post_init__)
     injects: list = field(default_factory=list)  # sim.injects.Inject records, in order
     publish_interval_s: float = 0.01  # wall time between snapshots (at most 100 per second)
+    recording_path: Path | None = None  # where the session records (None: not recorded)
+    frame_period_s: float = 0.5  # sim time between recorded frames
+    _recorder: Recorder | None = None
+    _notes: deque = field(default_factory=deque)  # events waiting for the recorder
+    _sim_events_seen: int = 0
+    _next_frame_t: float = 0.0
     _seq: int = 0
     _picture_cache: dict = field(default_factory=dict)
     _map: object = None  # FastLocalMap of the scenario frame (the picture converts many points)
@@ -188,8 +198,60 @@ class TrainingSession:
         if new not in TRANSITIONS[self.state]:
             raise SessionError(f"session {self.id} is {self.state}; cannot become {new}")
         self.state = new
+        self.note("state", None, state=new.value)
         if callable(self.on_change):
             self.on_change(self)
+
+    # -- the recording (uastb.record): frames, datagrams, events on the sim-time axis ------------
+    def note(self, kind: str, actor: str | None = None, **data) -> None:
+        """Record an event at the current sim time (from any thread; written by the sim loop)."""
+        t = self.snapshot.t_s if self.snapshot is not None else 0.0
+        self._notes.append((t, time.time(), kind, actor, data))
+
+    def _open_recording(self) -> None:
+        if self.recording_path is None:
+            return
+        meta = {
+            "session": self.id,
+            "name": self.params.name or f"{self.scenario.name} #{self.id}",
+            "owner": self.owner,
+            "scenario": self.scenario.model_dump(mode="json"),
+            "params": dataclasses.asdict(self.params),
+            "frame_period_s": self.frame_period_s,
+        }
+        self._recorder = Recorder(self.recording_path, meta)
+        links = self.mission.links
+        links.capture = DatagramTap(self._recorder, entity_id, links.capture)
+
+    def _record(self, final: bool = False) -> None:
+        """Frames at ``frame_period_s`` of sim time, new sim events and notes (sim loop)."""
+        rec = self._recorder
+        if rec is None or rec.closed:
+            return
+        sim = self.mission.sim
+        if final or sim.t_s + 1e-9 >= self._next_frame_t:
+            if self.snapshot is None or self.snapshot.t_s < sim.t_s:
+                self._publish()
+            rec.frame(sim.t_s, self.picture_json(Role.INSTRUCTOR), truth_frame(sim))
+            self._next_frame_t = sim.t_s + self.frame_period_s
+        new = sim.events[self._sim_events_seen :]
+        self._sim_events_seen += len(new)
+        wall = time.time()
+        for t, text in new:
+            rec.event(t, "sim", None, {"text": text}, wall)
+        while self._notes:
+            t, wall, kind, actor, data = self._notes.popleft()
+            rec.event(t, kind, actor, data, wall)
+        if final:
+            rec.commit()
+        else:
+            rec.maybe_commit()
+
+    def _close_recording(self) -> None:
+        if self._recorder is not None and not self._recorder.closed:
+            with contextlib.suppress(Exception):
+                self._record(final=True)
+            self._recorder.close()
 
     async def _on_sim(self, coro):
         """Run ``coro`` where the world lives: the simulation thread's loop, if there is one."""
@@ -214,6 +276,8 @@ class TrainingSession:
         await self.mission.__aenter__()
         self._map = FastLocalMap(self.mission.sim.frame)
         self._publish()
+        self._open_recording()
+        self._record()
         self._running = asyncio.Event()
         self._running.set()
         self._task = asyncio.create_task(self._run(), name=f"session-{self.id}")
@@ -242,6 +306,7 @@ class TrainingSession:
         if self.state in (SessionState.STOPPED, SessionState.FINISHED):
             raise SessionError(f"session {self.id} is {self.state}")
         self.time_scale = float(scale)
+        self.note("time_scale", None, time_scale=self.time_scale)
 
     async def stop(self) -> None:
         if self.state not in (SessionState.STOPPED, SessionState.FINISHED):
@@ -257,6 +322,7 @@ class TrainingSession:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._task
+        self._close_recording()
         if self.mission is not None:
             with contextlib.suppress(Exception):
                 await self.mission.__aexit__(None, None, None)
@@ -287,6 +353,7 @@ class TrainingSession:
                 if now - published >= self.publish_interval_s:
                     self._publish()
                     published = now
+                self._record()
                 ahead = (sim.t_s - anchor_sim) / scale - (now - anchor_wall)
                 if ahead > 0:
                     await asyncio.sleep(ahead)
@@ -294,12 +361,15 @@ class TrainingSession:
                     await asyncio.sleep(0)
             self._publish()
             self._move(SessionState.FINISHED)
+            self._close_recording()
         except asyncio.CancelledError:
             raise
         except Exception as exc:  # a crashed world must not take the server down
             log.exception("session %s failed", self.id)
             self.error = f"{type(exc).__name__}: {exc}"
             self.state = SessionState.STOPPED
+            self.note("state", None, state="stopped", error=self.error)
+            self._close_recording()
             if callable(self.on_change):
                 self.on_change(self)
 
@@ -331,6 +401,15 @@ class TrainingSession:
         want = self.desk.desired(self.positions)
         results = await self.desk.reconcile(sim, dict(self.positions), timeout_s)
         self._publish()
+        if results:
+            self.note(
+                "control",
+                None,
+                moves=[
+                    {"uav": u, "station": st, "holder": self._name(want[(u, st)]), "result": r}
+                    for (u, st), r in results.items()
+                ],
+            )
         return [
             {"uav": u, "station": st, "holder": self._name(want[(u, st)]), "result": r}
             for (u, st), r in results.items()
@@ -360,9 +439,12 @@ class TrainingSession:
         for k in [k for k, v in self.positions.items() if v == user]:
             del self.positions[k]  # one position per trainee
         self.positions[key] = user
+        self.note("join", user, position=key)
         return key
 
-    def assign(self, user: str, role: Role, position: str, uav_id: int | None = None) -> dict:
+    def assign(
+        self, user: str, role: Role, position: str, uav_id: int | None = None, by: str | None = None
+    ) -> dict:
         """An instructor puts ``user`` in a seat; whoever sat there loses it (and the UAV)."""
         previous = None
         if position in {p.value for p in PER_UAV}:
@@ -375,11 +457,16 @@ class TrainingSession:
             if previous not in (None, user):
                 self.positions[f"{position}:{uav_id}"] = previous  # refused: nothing changes
             raise
-        return {"position": key, "previous": previous if previous != user else None}
+        previous = previous if previous != user else None
+        self.note("assign", by, user=user, position=key, previous=previous)
+        return {"position": key, "previous": previous}
 
     def leave(self, user: str) -> None:
-        for k in [k for k, v in self.positions.items() if v == user]:
+        left = [k for k, v in self.positions.items() if v == user]
+        for k in left:
             del self.positions[k]
+        if left:
+            self.note("leave", user, positions=left)
 
     def holds(self, user: str, position: Position, uav_id: int) -> bool:
         return self.positions.get(f"{position}:{uav_id}") == user
@@ -395,11 +482,14 @@ class TrainingSession:
         if not can_take(role, position.value):
             raise PermissionError(f"a {role} may not take the {position} position")
         holder = self.holder(position, uav_id)
+        seat = f"{position}:{uav_id}"
         if holder in (None, user):
+            self.note("handoff_request", user, seat=seat, granted=True)
             return {"granted": True, "position": self.join(user, role, position, uav_id)}
-        queue = self.handoff_requests.setdefault(f"{position}:{uav_id}", [])
+        queue = self.handoff_requests.setdefault(seat, [])
         if user not in queue:
             queue.append(user)
+        self.note("handoff_request", user, seat=seat, granted=False, holder=holder)
         return {"granted": False, "pending": list(queue), "holder": holder}
 
     def grant_handoff(
@@ -424,6 +514,7 @@ class TrainingSession:
         if holder is not None:
             self.positions.pop(f"{position}:{uav_id}", None)
         key = self.join(to, role_of_to, position, uav_id)
+        self.note("handoff_grant", granter, seat=key, to=to, previous=holder)
         return {"granted": True, "position": key, "previous": holder, "pending": list(queue)}
 
     def revoke(
@@ -442,6 +533,7 @@ class TrainingSession:
             raise PermissionError(f"only the holder ({holder}) or an instructor may release it")
         self.positions.pop(f"{position}:{uav_id}", None)
         queue = self.handoff_requests.get(f"{position}:{uav_id}", [])
+        self.note("handoff_release", by, seat=f"{position}:{uav_id}", previous=holder)
         return {"granted": False, "previous": holder, "pending": list(queue)}
 
     def deny_handoff(
@@ -458,6 +550,7 @@ class TrainingSession:
         queue = self.handoff_requests.get(f"{position}:{uav_id}", [])
         if to in queue:
             queue.remove(to)
+        self.note("handoff_deny", granter, seat=f"{position}:{uav_id}", to=to)
         return {"granted": False, "denied": to, "pending": list(queue)}
 
     # -- commands to the UAVs (through the GCS, as STANAG messages) ------------------------------
@@ -508,6 +601,8 @@ class TrainingSession:
             sent[uid] = source
         gcs_start = len(sim.gcs.acks_from)
         inbox_start = {s: len(sim.inboxes.get(s, ())) for s in set(sent.values()) - {GCS_ID}}
+        sent_wall = time.monotonic()
+        answered_wall: dict[int, float] = {}
         deadline = time.monotonic() + timeout_s
         while any(u not in answers for u in sent) and time.monotonic() < deadline:
             await asyncio.sleep(0.02)
@@ -517,7 +612,24 @@ class TrainingSession:
                 ack = self._ack_for(sim, source, uid, number, t, gcs_start, inbox_start)
                 if ack is not None:
                     answers[uid] = {"result": ACK_NAMES.get(ack.result, str(ack.result))}
+                    answered_wall[uid] = time.monotonic()
         self._publish()
+        self.note(
+            "command",
+            user,
+            message=number,
+            type=type(msg).__name__,
+            fields=_fields(msg),
+            answers={
+                uid: answers.get(uid, {"result": "pending"})
+                | (
+                    {"latency_s": round(answered_wall[uid] - sent_wall, 4)}
+                    if uid in answered_wall
+                    else {}
+                )
+                for uid in uav_ids
+            },
+        )
         return [
             {"uav": uid, "message": number, "t_s": t, "result": "pending"}
             | answers.get(uid, {})
@@ -543,11 +655,13 @@ class TrainingSession:
         return None
 
     # -- instructor injects (ground truth changes; the GCS learns of them as in flight) -----------
-    async def inject(self, kind: str, **args) -> Inject:
+    async def inject(self, kind: str, actor: str | None = None, **args) -> Inject:
         """Apply one inject (sim.injects) to the running world; the record is kept."""
         if self.mission is None or self.state not in (SessionState.RUNNING, SessionState.PAUSED):
             raise SessionError(f"session {self.id} is {self.state}; start it first")
-        return await self._on_sim(self._inject_here(kind, args))
+        rec = await self._on_sim(self._inject_here(kind, args))
+        self.note("inject", actor, inject=kind, args=args, id=rec.id, detail=rec.detail)
+        return rec
 
     async def _inject_here(self, kind: str, args: dict) -> Inject:
         sim = self.mission.sim
@@ -630,13 +744,26 @@ class TrainingSession:
         return cached
 
 
+def _fields(msg) -> dict:
+    """A command message's fields for the record (tuples as lists, no time stamp)."""
+    return {k: v for k, v in dataclasses.asdict(msg).items() if k != "t_s"}
+
+
 class SessionManager:
     """All sessions of one server; each is isolated (own world, own data link)."""
 
-    def __init__(self, scenarios_dir: Path, records=None, threaded: bool = True) -> None:
+    def __init__(
+        self,
+        scenarios_dir: Path,
+        records=None,
+        threaded: bool = True,
+        recordings_dir: Path | None = None,
+    ) -> None:
         """``records`` (portal.records.SessionRecords) keeps sessions' records across restarts;
-        ``threaded``: worlds run on the simulation thread's loop, not the caller's."""
+        ``threaded``: worlds run on the simulation thread's loop, not the caller's;
+        ``recordings_dir``: every session records there (``session-ID.sqlite3``)."""
         self.scenarios_dir = Path(scenarios_dir)
+        self.recordings_dir = Path(recordings_dir) if recordings_dir is not None else None
         self.sim_thread = SimulationThread() if threaded else None
         self.sessions: dict[int, TrainingSession] = {}
         self.records = records
@@ -649,6 +776,12 @@ class SessionManager:
     def record(self, sess: TrainingSession) -> None:
         if self.records is not None:
             self.records.save(sess.summary(), dataclasses.asdict(sess.params))
+
+    def recording_path(self, session_id: int) -> Path | None:
+        """Where session ``session_id`` records (also for sessions of before a restart)."""
+        if self.recordings_dir is None:
+            return None
+        return self.recordings_dir / f"session-{session_id}.sqlite3"
 
     def history(self) -> list[dict]:
         """Records of every session this portal ran, including before a restart."""
@@ -672,6 +805,8 @@ class SessionManager:
         sess.set_time_scale(params.time_scale)
         sess.on_change = self.record
         sess.sim_thread = self.sim_thread
+        if self.recordings_dir is not None:
+            sess.recording_path = self.recording_path(sess.id)
         self.sessions[sess.id] = sess
         self.record(sess)
         return sess

@@ -408,7 +408,7 @@ async def inject(
     sess = _session(request, session_id)
     args = body.model_dump(exclude={"kind"})
     try:
-        rec = await sess.inject(body.kind, **args)
+        rec = await sess.inject(body.kind, user.name, **args)
     except SessionError as exc:
         raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
     return {"kind": rec.kind, "t_s": rec.t_s, "id": rec.id, "detail": rec.detail}

@@ -335,7 +335,7 @@ async def assign_position(
     if role is None:
         raise HTTPException(404, detail={"error": "not_found", "reason": f"no user {body.user}"})
     try:
-        out = sess.assign(body.user, role, body.position, body.uav_id)
+        out = sess.assign(body.user, role, body.position, body.uav_id, by=user.name)
     except PermissionError as exc:
         raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
     except SessionError as exc:

@@ -1,0 +1,1 @@
+"""Recording, replay and after-action review of training sessions."""

@@ -1,0 +1,243 @@
+"""A session's recording: one append-only SQLite file on the sim-time axis.
+
+Tables: ``meta`` (what was recorded: session, scenario, parameters, format), ``frames`` (at a
+fixed sim-time rate: the full GCS picture — as instructors saw it, ground truth included — and
+the truth in local metres for review), ``stanag`` (every datagram that crossed the data link),
+``events`` (life cycle, seats and handoffs, operator commands with their acknowledgements,
+injects, detections and phases, chat, bookmarks). Rows are only ever inserted.
+
+Durability: WAL journal, ``synchronous=NORMAL``; the writer commits at least every
+``commit_every_s`` of wall time, so a server killed mid-session (kill -9) loses at most that
+much and the file stays readable (SQLite's WAL recovery). Readers may open the file while it is
+being written.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+FORMAT = "uastb-recording-1"
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS frames (
+    seq INTEGER PRIMARY KEY, t_s REAL NOT NULL, picture BLOB NOT NULL, truth TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS frames_t ON frames (t_s);
+CREATE TABLE IF NOT EXISTS stanag (
+    seq INTEGER PRIMARY KEY, t_s REAL NOT NULL, src INTEGER NOT NULL, dst INTEGER NOT NULL,
+    datagram BLOB NOT NULL);
+CREATE INDEX IF NOT EXISTS stanag_t ON stanag (t_s);
+CREATE TABLE IF NOT EXISTS events (
+    seq INTEGER PRIMARY KEY, t_s REAL NOT NULL, wall REAL NOT NULL, kind TEXT NOT NULL,
+    actor TEXT, data TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS events_t ON events (t_s);
+"""
+
+
+class RecordingError(ValueError):
+    """Not a recording, or one of another format."""
+
+
+def _connect(path: Path, readonly: bool) -> sqlite3.Connection:
+    """Readers open read-write but never write: that lets SQLite recover the WAL of a writer
+    that was killed (a ``mode=ro`` connection could not)."""
+    conn = sqlite3.connect(path, check_same_thread=False, timeout=5.0)
+    if not readonly:
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=NORMAL")
+    conn.row_factory = sqlite3.Row
+    return conn
+
+
+class Recorder:
+    """Appends to a recording; used from one thread (the simulation loop's)."""
+
+    def __init__(self, path: Path, meta: dict, commit_every_s: float = 0.5) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = _connect(self.path, readonly=False)
+        self._db.executescript(SCHEMA)
+        rows = {"format": FORMAT, "created_wall": repr(time.time()), **meta}
+        self._db.executemany(
+            "INSERT OR IGNORE INTO meta (key, value) VALUES (?, ?)",
+            [(k, v if isinstance(v, str) else json.dumps(v)) for k, v in rows.items()],
+        )
+        self._db.commit()
+        self.commit_every_s = commit_every_s
+        self._last_commit = time.monotonic()
+        self._pending = 0
+        self.closed = False
+
+    # -- appending -------------------------------------------------------------------------------
+    def frame(self, t_s: float, picture_json: str, truth: dict) -> None:
+        blob = zlib.compress(picture_json.encode(), 6)
+        self._db.execute(
+            "INSERT INTO frames (t_s, picture, truth) VALUES (?, ?, ?)",
+            (t_s, blob, json.dumps(truth, separators=(",", ":"))),
+        )
+        self._pending += 1
+
+    def datagram(self, t_s: float, src: int, dst: int, data: bytes) -> None:
+        self._db.execute(
+            "INSERT INTO stanag (t_s, src, dst, datagram) VALUES (?, ?, ?, ?)",
+            (t_s, src, dst, data),
+        )
+        self._pending += 1
+
+    def event(self, t_s: float, kind: str, actor: str | None, data: dict, wall: float) -> None:
+        self._db.execute(
+            "INSERT INTO events (t_s, wall, kind, actor, data) VALUES (?, ?, ?, ?, ?)",
+            (t_s, wall, kind, actor, json.dumps(data, separators=(",", ":"), default=str)),
+        )
+        self._pending += 1
+
+    def set_meta(self, key: str, value) -> None:
+        self._db.execute(
+            "INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)",
+            (key, value if isinstance(value, str) else json.dumps(value)),
+        )
+        self._pending += 1
+
+    def maybe_commit(self) -> None:
+        """Commit when ``commit_every_s`` of wall time has passed since the last commit."""
+        if self._pending and time.monotonic() - self._last_commit >= self.commit_every_s:
+            self.commit()
+
+    def commit(self) -> None:
+        self._db.commit()
+        self._pending = 0
+        self._last_commit = time.monotonic()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.commit()
+            self._db.close()
+            self.closed = True
+
+
+class DatagramTap:
+    """Stands where WireLinks expects its pcap writer: every datagram also goes to the recorder
+    (and on to a pcap writer that was there before)."""
+
+    def __init__(self, recorder: Recorder, stanag_id_to_entity, previous=None) -> None:
+        self.recorder = recorder
+        self.previous = previous
+        self._entity = stanag_id_to_entity
+
+    def write(self, t_s: float, src: int, dst: int, datagram: bytes) -> None:
+        self.recorder.datagram(t_s, self._entity(src), self._entity(dst), datagram)
+        if self.previous is not None:
+            self.previous.write(t_s, src, dst, datagram)
+
+
+@dataclass(frozen=True)
+class Event:
+    seq: int
+    t_s: float
+    wall: float
+    kind: str
+    actor: str | None
+    data: dict
+
+    def as_dict(self) -> dict:
+        return {
+            "seq": self.seq,
+            "t_s": self.t_s,
+            "wall": self.wall,
+            "kind": self.kind,
+            "actor": self.actor,
+            "data": self.data,
+        }
+
+
+class Recording:
+    """Reads a recording (also one still being written); seeks by sim time."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise RecordingError(f"no recording at {self.path}")
+        try:
+            self._db = _connect(self.path, readonly=True)
+            meta = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
+        except sqlite3.DatabaseError as exc:
+            raise RecordingError(f"{self.path}: not a recording ({exc})") from None
+        if meta.get("format") != FORMAT:
+            raise RecordingError(f"{self.path}: format {meta.get('format')!r}, not {FORMAT}")
+        self.meta = {k: _maybe_json(v) for k, v in meta.items()}
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- time axis -------------------------------------------------------------------------------
+    def span(self) -> tuple[float, float]:
+        """(first, last) sim time of the frames; (0, 0) when none yet."""
+        row = self._db.execute("SELECT MIN(t_s), MAX(t_s) FROM frames").fetchone()
+        return (row[0] or 0.0, row[1] or 0.0)
+
+    def frame_count(self) -> int:
+        return self._db.execute("SELECT COUNT(*) FROM frames").fetchone()[0]
+
+    def frame_at(self, t_s: float) -> tuple[float, dict, dict] | None:
+        """The last frame at or before ``t_s`` (the first frame before the recording starts):
+        (its sim time, the picture, the truth)."""
+        row = self._db.execute(
+            "SELECT t_s, picture, truth FROM frames WHERE t_s <= ? ORDER BY t_s DESC LIMIT 1",
+            (t_s,),
+        ).fetchone()
+        if row is None:
+            row = self._db.execute(
+                "SELECT t_s, picture, truth FROM frames ORDER BY t_s LIMIT 1"
+            ).fetchone()
+        if row is None:
+            return None
+        return row["t_s"], json.loads(zlib.decompress(row["picture"])), json.loads(row["truth"])
+
+    def truth(self, t0_s: float = -1e18, t1_s: float = 1e18) -> Iterator[tuple[float, dict]]:
+        for row in self._db.execute(
+            "SELECT t_s, truth FROM frames WHERE t_s BETWEEN ? AND ? ORDER BY t_s", (t0_s, t1_s)
+        ):
+            yield row["t_s"], json.loads(row["truth"])
+
+    def events(self, kinds: tuple[str, ...] | None = None) -> list[Event]:
+        sql = "SELECT seq, t_s, wall, kind, actor, data FROM events"
+        args: tuple = ()
+        if kinds:
+            sql += f" WHERE kind IN ({','.join('?' * len(kinds))})"
+            args = tuple(kinds)
+        sql += " ORDER BY t_s, seq"
+        return [
+            Event(r["seq"], r["t_s"], r["wall"], r["kind"], r["actor"], json.loads(r["data"]))
+            for r in self._db.execute(sql, args)
+        ]
+
+    def datagrams(self, t0_s: float, t1_s: float) -> list[tuple[float, int, int, bytes]]:
+        return [
+            (r["t_s"], r["src"], r["dst"], bytes(r["datagram"]))
+            for r in self._db.execute(
+                "SELECT t_s, src, dst, datagram FROM stanag WHERE t_s BETWEEN ? AND ? ORDER BY seq",
+                (t0_s, t1_s),
+            )
+        ]
+
+    def datagram_count(self) -> int:
+        return self._db.execute("SELECT COUNT(*) FROM stanag").fetchone()[0]
+
+
+def _maybe_json(value: str):
+    try:
+        return json.loads(value)
+    except (ValueError, TypeError):
+        return value
