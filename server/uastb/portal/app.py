@@ -12,6 +12,7 @@ from fastapi import FastAPI
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.deps import PortalSettings, install
 from uastb.portal.routers import commands as commands_router
+from uastb.portal.routers import replay as replay_router
 from uastb.portal.routers import routes as routes_router
 from uastb.portal.routers import sessions as sessions_router
 from uastb.portal.sessions import SessionManager
@@ -65,6 +66,7 @@ def create_app(
     app.include_router(sessions_router.router)
     app.include_router(commands_router.router)
     app.include_router(routes_router.router)
+    app.include_router(replay_router.router)
     app.include_router(web_router)
 
     @app.get("/api/health", tags=["meta"])

@@ -1,4 +1,4 @@
-"""Portal account store: SQLAlchemy models (users, hashed tokens) on one SQLite file in WAL mode."""
+"""Portal store: SQLAlchemy models (users, tokens, chat messages) on one SQLite file (WAL)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,10 @@ from sqlalchemy import (
     DateTime,
     Enum,
     ForeignKey,
+    Index,
     Integer,
     String,
+    Text,
     TypeDecorator,
     create_engine,
     event,
@@ -103,6 +105,23 @@ class Token(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     expires_at: Mapped[datetime] = mapped_column(UTCDateTime)
     user: Mapped[User] = relationship(back_populates="tokens")
+
+
+class ChatMessage(Base):
+    """A text message on a session's comms channel (portal.channels), kept with the session.
+
+    Added to schema 1 without a version bump: ``create_all`` adds this missing table to files
+    made before it existed, and nothing else changed."""
+
+    __tablename__ = "chat_messages"
+    __table_args__ = (Index("ix_chat_session_channel_id", "session_id", "channel", "id"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(Integer)
+    channel: Mapped[str] = mapped_column(String(32))
+    sender: Mapped[str] = mapped_column(String(64))
+    body: Mapped[str] = mapped_column(Text)
+    via: Mapped[str] = mapped_column(String(8))  # "portal" (HCI) | "xmpp" (an XMPP client)
+    sent_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
 def valid_name(name: str) -> bool:

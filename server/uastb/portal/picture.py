@@ -287,3 +287,16 @@ def scene(scenario: Scenario) -> dict:
         "loiter_radius_m": scenario.control.loiter_radius_m,
         "duration_s": scenario.sim.duration_s,
     }
+
+
+def tailor(full: dict, view: View) -> dict:
+    """A picture built for the full view (instructors: truth and sensor data), cut down to
+    ``view`` — for recorded pictures, which are kept in the full view only."""
+    if not view.map:
+        return {"type": full.get("type", "picture"), "session": full.get("session", {})}
+    out = dict(full)
+    if not view.truth:
+        out.pop("truth", None)
+    if not view.sensor:
+        out["uavs"] = [{k: v for k, v in u.items() if k != "payload"} for u in full.get("uavs", [])]
+    return out

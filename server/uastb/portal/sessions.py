@@ -215,7 +215,7 @@ class TrainingSession:
             "session": self.id,
             "name": self.params.name or f"{self.scenario.name} #{self.id}",
             "owner": self.owner,
-            "scenario": self.scenario.model_dump(mode="json"),
+            "scenario": self.scenario.model_dump(mode="json", exclude_unset=True),
             "params": dataclasses.asdict(self.params),
             "frame_period_s": self.frame_period_s,
         }

@@ -30,6 +30,8 @@ def truth_frame(sim) -> dict:
         if m
     ]
     phase = sim.gcs.phase
+    trace = getattr(sim, "_formation_trace", None)
+    rms = trace.rms_m[-1] if trace is not None and trace.rms_m else None
     return {
         "ids": list(sim.uav_ids),
         "uav": rows,
@@ -41,4 +43,5 @@ def truth_frame(sim) -> dict:
         "found": {tid: round(v[2], 2) for tid, v in sim.gcs.found.items()},
         "coverage": round(float(w.coverage.fraction), 5),
         "phase": phase.spec.kind if phase is not None else "done",
+        "formation_rms_m": None if rms is None else round(float(rms), 2),
     }

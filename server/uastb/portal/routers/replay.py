@@ -1,0 +1,292 @@
+"""Replay and review of recorded sessions: timeline, frames by sim time, a replay clock over a
+websocket (play, pause, seek, 0.25–32× forwards or backwards), bookmarks, the after-action
+review (JSON and an HTML hand-out) and track exports (CSV, KML).
+
+Recordings outlive the server process: a session of before a restart is replayed from its file.
+What a replay shows is tailored like the live picture (planners get no sensor data, only roles
+with VIEW_TRUTH get ground truth and the truth exports).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
+from fastapi.responses import HTMLResponse, PlainTextResponse
+from pydantic import BaseModel, Field
+from starlette.websockets import WebSocketDisconnect
+
+from uastb.portal import picture
+from uastb.portal.deps import AuthUser, require, user_from_websocket
+from uastb.portal.roles import Perm, Role, has_perm
+from uastb.record import aar
+from uastb.record.store import Recorder, Recording, RecordingError
+
+router = APIRouter(prefix="/api/sessions", tags=["replay"])
+SPEEDS = (0.25, 32.0)  # |speed| bounds of the replay clock
+TICK_S = 0.1  # the replay websocket sends a frame every 100 ms of wall time
+
+
+class EventOut(BaseModel):
+    seq: int
+    t_s: float
+    wall: float
+    kind: str = Field(
+        description="state, join, leave, assign, handoff_*, control, command, "
+        "inject, sim (detections, phases), chat, bookmark …"
+    )
+    actor: str | None = None
+    data: dict[str, Any]
+
+
+class RecordingOut(BaseModel):
+    session: int
+    name: str
+    scenario: str
+    span_s: tuple[float, float]
+    frames: int
+    datagrams: int
+    live: bool = Field(description="the session is still running (the recording grows)")
+    events: list[EventOut]
+
+
+class BookmarkIn(BaseModel):
+    t_s: float = Field(ge=0)
+    label: str = Field(min_length=1, max_length=200)
+
+
+def _path(request_or_ws, session_id: int) -> Path:
+    manager = request_or_ws.app.state.sessions
+    path = manager.recording_path(session_id)
+    if path is None or not path.is_file():
+        raise HTTPException(
+            404, detail={"error": "not_found", "reason": f"no recording of session {session_id}"}
+        )
+    return path
+
+
+def _open(request, session_id: int) -> Recording:
+    try:
+        return Recording(_path(request, session_id))
+    except RecordingError as exc:
+        raise HTTPException(422, detail={"error": "invalid", "reason": str(exc)}) from None
+
+
+def _live(request, session_id: int) -> bool:
+    sess = request.app.state.sessions.sessions.get(session_id)
+    return sess is not None and sess.state.value in ("running", "paused")
+
+
+def _frame(rec: Recording, t_s: float, view: picture.View, span: tuple[float, float]) -> dict:
+    got = rec.frame_at(t_s)
+    if got is None:
+        return {"type": "picture", "replay": {"t_s": t_s, "span_s": list(span)}}
+    t, pic, _truth = got
+    out = picture.tailor(pic, view)
+    out["replay"] = {"t_s": round(t_s, 3), "frame_t_s": t, "span_s": list(span)}
+    return out
+
+
+@router.get("/{session_id}/recording", response_model=RecordingOut)
+def recording(
+    session_id: int,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))],
+):
+    """What was recorded: span, counts, and the timeline of events."""
+    with _open(request, session_id) as rec:
+        span = rec.span()
+        return {
+            "session": session_id,
+            "name": str(rec.meta.get("name", "")),
+            "scenario": (rec.meta.get("scenario") or {}).get("name", ""),
+            "span_s": span,
+            "frames": rec.frame_count(),
+            "datagrams": rec.datagram_count(),
+            "live": _live(request, session_id),
+            "events": [e.as_dict() for e in rec.events()],
+        }
+
+
+@router.get("/{session_id}/recording/frame")
+def recording_frame(
+    session_id: int,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))],
+    t_s: float = Query(0.0, description="sim time; the last frame at or before it"),
+) -> dict[str, Any]:
+    """The recorded picture at a sim time, tailored to the caller's role."""
+    with _open(request, session_id) as rec:
+        return _frame(rec, t_s, picture.View.of(Role(user.role)), rec.span())
+
+
+@router.post("/{session_id}/bookmarks", response_model=EventOut, status_code=201)
+def add_bookmark(
+    session_id: int,
+    body: BookmarkIn,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.CONTROL_SESSION))],
+):
+    """An instructor's bookmark on the recording's timeline (replay can jump to it)."""
+    path = _path(request, session_id)
+    import time as _time
+
+    wall = _time.time()
+    writer = Recorder(path, {})
+    try:
+        writer.event(body.t_s, "bookmark", user.name, {"label": body.label}, wall)
+        writer.commit()
+    finally:
+        writer.close()
+    with Recording(path) as rec:
+        mine = [e for e in rec.events(("bookmark",)) if e.wall == wall and e.actor == user.name]
+    return mine[-1].as_dict()
+
+
+@router.get("/{session_id}/recording/aar")
+def after_action_review(
+    session_id: int,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
+) -> dict[str, Any]:
+    """The after-action review (per session and per trainee) as data."""
+    with _open(request, session_id) as rec:
+        return aar.review(rec)
+
+
+@router.get("/{session_id}/recording/aar.html", response_class=HTMLResponse)
+def after_action_report(
+    session_id: int,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
+):
+    """The review as a self-contained HTML hand-out (print it to PDF from the browser)."""
+    with _open(request, session_id) as rec:
+        body = aar.report_html(aar.review(rec))
+    name = f"aar-session-{session_id}.html"
+    return HTMLResponse(body, headers={"Content-Disposition": f'inline; filename="{name}"'})
+
+
+@router.get("/{session_id}/recording/tracks.csv", response_class=PlainTextResponse)
+def tracks_csv(
+    session_id: int,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
+):
+    with _open(request, session_id) as rec:
+        body = aar.tracks_csv(rec)
+    return PlainTextResponse(
+        body,
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="tracks-{session_id}.csv"'},
+    )
+
+
+@router.get("/{session_id}/recording/tracks.kml", response_class=PlainTextResponse)
+def tracks_kml(
+    session_id: int,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
+):
+    with _open(request, session_id) as rec:
+        body = aar.tracks_kml(rec)
+    return PlainTextResponse(
+        body,
+        media_type="application/vnd.google-earth.kml+xml",
+        headers={"Content-Disposition": f'attachment; filename="tracks-{session_id}.kml"'},
+    )
+
+
+# -- the replay clock -------------------------------------------------------------------------
+class ReplayClock:
+    """Sim time of a replay: advances at ``speed`` × wall time while playing (negative =
+    backwards), stops at either end of the span."""
+
+    def __init__(self, span: tuple[float, float], t_s: float, speed: float = 1.0) -> None:
+        self.span = span
+        self.t_s = min(max(t_s, span[0]), span[1])
+        self.speed = speed
+        self.playing = False
+
+    def command(self, msg: dict) -> None:
+        cmd = msg.get("cmd")
+        if cmd == "play":
+            self.playing = True
+        elif cmd == "pause":
+            self.playing = False
+        elif cmd == "seek":
+            self.t_s = min(max(float(msg["t_s"]), self.span[0]), self.span[1])
+        elif cmd == "speed":
+            speed = float(msg["speed"])
+            if not (SPEEDS[0] <= abs(speed) <= SPEEDS[1]) or not math.isfinite(speed):
+                raise ValueError(f"speed must be ±{SPEEDS[0]:g}…{SPEEDS[1]:g}")
+            self.speed = speed
+        else:
+            raise ValueError(f"unknown command {cmd!r}")
+
+    def advance(self, wall_s: float) -> None:
+        if not self.playing:
+            return
+        t = self.t_s + self.speed * wall_s
+        if t <= self.span[0] or t >= self.span[1]:
+            t = min(max(t, self.span[0]), self.span[1])
+            self.playing = False
+        self.t_s = t
+
+
+@router.websocket("/{session_id}/replay")
+async def replay(
+    websocket: WebSocket,
+    session_id: int,
+    t_s: float = Query(0.0),
+    speed: float = Query(1.0),
+):
+    """Stream the recording on a replay clock; send {"cmd": "play"|"pause"|"seek"|"speed"}."""
+    user = await user_from_websocket(websocket)
+    if user is None:
+        await websocket.close(code=4401, reason="not authenticated")
+        return
+    role = Role(user.role)
+    if not has_perm(role, Perm.VIEW_MAP):
+        await websocket.close(code=4403, reason=f"a {role} may not view the map")
+        return
+    try:
+        rec = Recording(_path(websocket, session_id))
+    except (HTTPException, RecordingError) as exc:
+        await websocket.close(code=4404, reason=str(getattr(exc, "detail", exc))[:120])
+        return
+    await websocket.accept()
+    view = picture.View.of(role)
+    clock = ReplayClock(rec.span(), t_s, speed if SPEEDS[0] <= abs(speed) <= SPEEDS[1] else 1.0)
+    loop = asyncio.get_running_loop()
+    receiver = asyncio.ensure_future(websocket.receive_text())
+    last = loop.time()
+    try:
+        while True:
+            clock.span = await asyncio.to_thread(rec.span)  # a live recording grows
+            frame = await asyncio.to_thread(_frame, rec, clock.t_s, view, clock.span)
+            frame["replay"] |= {"speed": clock.speed, "playing": clock.playing}
+            await websocket.send_text(json.dumps(frame, separators=(",", ":")))
+            done, _ = await asyncio.wait({receiver}, timeout=TICK_S)
+            if receiver in done:
+                text = receiver.result()
+                receiver = asyncio.ensure_future(websocket.receive_text())
+                try:
+                    clock.command(json.loads(text))
+                except (ValueError, KeyError, TypeError) as exc:
+                    await websocket.send_text(json.dumps({"type": "error", "reason": str(exc)}))
+            now = loop.time()
+            clock.advance(now - last)
+            last = now
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        receiver.cancel()
+        rec.close()
+        with contextlib.suppress(Exception):
+            await websocket.close()
