@@ -267,9 +267,11 @@ def test_instructor_injects_reach_the_world_and_others_are_refused(client, runni
     assert (
         client.post(url, headers=inst, json={"kind": "link_up", "uavs": [1, 99]}).status_code == 409
     )
-    assert client.post(url, headers=inst, json={"kind": "wind"}).status_code == 422
+    wind = client.post(url, headers=inst, json={"kind": "wind", "east_mps": 5, "north_mps": 5})
+    assert wind.status_code == 200 and "from 225" in wind.json()["detail"]
+    assert client.post(url, headers=inst, json={"kind": "rain"}).status_code == 422
     sess = client.app.state.sessions.get(sid)
-    assert [i.kind for i in sess.injects] == ["obstacle", "uav_lost", "link_down"]
+    assert [i.kind for i in sess.injects] == ["obstacle", "uav_lost", "link_down", "wind"]
 
 
 def test_handoff_moves_stanag_control_between_operator_stations(client, running):

@@ -99,3 +99,20 @@ def test_bad_injects_are_refused_and_change_nothing():
     assert sim.links.cut_links == cut and sim.world.uav.alive.all()
     assert len(sim.world.obstacles) == len(CROSSING.obstacles)
     np.testing.assert_array_equal(sim.world.obstacle_appears_s.shape, (len(CROSSING.obstacles),))
+
+
+def test_wind_drifts_a_uav_and_its_guidance_still_reaches_the_waypoints():
+    sim = Simulation(CROSSING)
+    still = Simulation(CROSSING)
+    rec = injects.set_wind(sim, 8.0, 0.0)  # 8 m/s towards the east (from 270°)
+    assert "from 270" in rec.detail
+    sim.step()
+    still.step()
+    dx = sim.world.uav.x_m - still.world.uav.x_m
+    np.testing.assert_allclose(dx, 8.0 * sim.dt, atol=1e-9)  # one step: exactly the drift
+    run(sim, 400)
+    assert sim.world.uav.alive.all()
+    assert sim.metrics.min_clearance_m >= 0  # no incursion in the wind
+    with pytest.raises(injects.InjectError):
+        injects.set_wind(sim, 70.0, 0.0)
+    assert injects.set_wind(sim, 0.0, 0.0).detail == "calm"

@@ -684,6 +684,8 @@ class TrainingSession:
                 rec = injects.set_link(sim, a, b, up=kind == "link_up")
             elif kind == "uav_lost":
                 rec = injects.lose_uav(sim, args["uav"])
+            elif kind == "wind":
+                rec = injects.set_wind(sim, args["east_mps"], args["north_mps"])
             else:
                 raise SessionError(f"unknown inject {kind!r}")
         except injects.InjectError as exc:

@@ -1,6 +1,7 @@
-"""Instructor injects into a running simulation: a pop-up obstacle, a new target, a link down or up,
-a UAV lost. Each changes the ground truth (world, link model) only — the GCS and the agents learn
-of it the way they would in flight: through sensing and through what stops arriving.
+"""Instructor injects into a running simulation: a pop-up obstacle, a new target, a link down or
+up, a UAV lost, wind. Each changes the ground truth (world, link model) only — the GCS and the
+agents learn of it the way they would in flight: through sensing and through what stops
+arriving.
 
 Every inject is logged in ``sim.events`` and returned as an ``Inject`` record (sim time, kind,
 what it created or changed), which sessions keep for review.
@@ -79,6 +80,20 @@ def set_link(sim, a: int, b: int, up: bool) -> Inject:
     name = " - ".join("GCS" if e == GCS_ID else f"UAV {e}" for e in (a, b))
     kind = "link_up" if up else "link_down"
     return _record(sim, kind, None, f"{name} {'restored' if up else 'cut'}")
+
+
+def set_wind(sim, east_mps: float, north_mps: float) -> Inject:
+    """A constant wind from now on: every flying UAV drifts with it (its guidance, which knows
+    only where it is, has to correct); 0, 0 is calm."""
+    speed = float(np.hypot(east_mps, north_mps))
+    if not speed <= 60.0:
+        raise InjectError("wind above 60 m/s is not a training condition")
+    sim.world.wind_mps = np.array([east_mps, north_mps], dtype=float)
+    if speed == 0.0:
+        return _record(sim, "wind", None, "calm")
+    towards = float(np.degrees(np.arctan2(east_mps, north_mps))) % 360.0
+    blowing_from = (towards + 180.0) % 360.0
+    return _record(sim, "wind", None, f"wind {speed:.1f} m/s from {blowing_from:03.0f}°")
 
 
 def lose_uav(sim, uav_id: int) -> Inject:

@@ -59,6 +59,7 @@ class World:
         self.energy_pct = np.full(len(scenario.uavs), 100.0)  # fuel or battery left
         self.energy_rate_pctps = np.zeros(len(scenario.uavs))
         self.engine_out_s: dict[int, float] = {}  # UAV row → when its tank ran dry
+        self.wind_mps = np.zeros(2)  # constant wind (east, north), set by an inject
         self.obstacle_ids = tuple(o.id for o in scenario.obstacles)
         obs = [
             (
@@ -109,6 +110,9 @@ class World:
         v1 = np.where(u.alive, v1_mps, 0.0)
         v2 = np.where(u.alive, v2_rps, 0.0)
         u.x_m, u.y_m, u.theta_rad = integrate_unicycle(u.x_m, u.y_m, u.theta_rad, v1, v2, dt_s)
+        if self.wind_mps.any():  # eq. (1) is air-relative: the air mass drifts the live UAVs
+            u.x_m = u.x_m + np.where(u.alive, self.wind_mps[0] * dt_s, 0.0)
+            u.y_m = u.y_m + np.where(u.alive, self.wind_mps[1] * dt_s, 0.0)
         u.speed_mps = np.asarray(v1, dtype=float)
         u.turn_rate_rps = np.asarray(v2, dtype=float)
         self._burn(dt_s, u.speed_mps)

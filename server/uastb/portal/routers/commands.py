@@ -384,8 +384,15 @@ class InjectUavLost(BaseModel):
     uav: int
 
 
+class InjectWind(BaseModel):
+    kind: Literal["wind"]
+    east_mps: float = Field(0.0, ge=-60, le=60, description="air moving towards the east")
+    north_mps: float = Field(0.0, ge=-60, le=60, description="air moving towards the north")
+
+
 InjectIn = Annotated[
-    InjectObstacle | InjectTarget | InjectLink | InjectUavLost, Field(discriminator="kind")
+    InjectObstacle | InjectTarget | InjectLink | InjectUavLost | InjectWind,
+    Field(discriminator="kind"),
 ]
 
 
@@ -404,7 +411,7 @@ async def inject(
     user: Annotated[AuthUser, Depends(require(Perm.INJECT_EVENTS))],
 ):
     """An instructor inject: a pop-up (moving) obstacle, a new target, a link cut or restored
-    (between two UAVs — an S(t) override — or a UAV and the GCS), a UAV lost."""
+    (between two UAVs — an S(t) override — or a UAV and the GCS), a UAV lost, wind."""
     sess = _session(request, session_id)
     args = body.model_dump(exclude={"kind"})
     try:
