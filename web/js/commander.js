@@ -120,7 +120,7 @@ function formationPanel(ctx, acks) {
 function injectPanel(ctx, acks) {
   const kind = el("select", { name: "inject_kind" },
     [["obstacle", "moving / pop-up obstacle"], ["target", "new target"], ["link_down", "comm link down"],
-      ["link_up", "comm link up"], ["uav_lost", "UAV lost"]].map(([v, t]) => el("option", { value: v }, t)));
+      ["link_up", "comm link up"], ["uav_lost", "UAV lost"], ["wind", "wind"]].map(([v, t]) => el("option", { value: v }, t)));
   const lon = numberInput({ name: "inject_lon", step: 0.0001, placeholder: "lon °" });
   const lat = numberInput({ name: "inject_lat", step: 0.0001, placeholder: "lat °" });
   const radius = numberInput({ name: "inject_radius", min: 10, max: 5000, value: "600" });
@@ -139,12 +139,16 @@ function injectPanel(ctx, acks) {
   const obstacle = el("div.row", {}, field("Radius m", radius), field("East m/s", ve), field("North m/s", vn));
   const link = el("div.row", {}, field("Link from", linkA), field("to", linkB));
   const lost = el("div.row", {}, field("UAV", lostUav));
+  const windSpeed = numberInput({ name: "inject_wind_speed", min: 0, max: 60, step: 1, value: "10" });
+  const windFrom = numberInput({ name: "inject_wind_from", min: 0, max: 359, step: 1, value: "270" });
+  const wind = el("div.row", {}, field("Wind m/s", windSpeed), field("From °", windFrom, "0 m/s: calm"));
   const show = () => {
     const k = kind.value;
     point.hidden = !["obstacle", "target"].includes(k);
     obstacle.hidden = k !== "obstacle";
     link.hidden = !["link_down", "link_up"].includes(k);
     lost.hidden = k !== "uav_lost";
+    wind.hidden = k !== "wind";
   };
   kind.addEventListener("change", show);
   show();
@@ -157,6 +161,11 @@ function injectPanel(ctx, acks) {
       if (k === "obstacle") Object.assign(body, { radius_m: Number(radius.value) || 600, velocity_east_mps: Number(ve.value) || 0, velocity_north_mps: Number(vn.value) || 0 });
     } else if (k === "uav_lost") {
       body.uav = Number(lostUav.value);
+    } else if (k === "wind") {
+      // the air moves towards (from + 180°): east and north components of that motion
+      const v = Number(windSpeed.value) || 0;
+      const to = ((Number(windFrom.value) || 0) + 180) * Math.PI / 180;
+      body = { ...body, east_mps: v * Math.sin(to), north_mps: v * Math.cos(to) };
     } else {
       if (linkA.value === linkB.value) return acks.add(`inject ${k}`, "refused", "a link joins two different ends");
       body.uavs = [Number(linkA.value), Number(linkB.value)];
@@ -166,7 +175,7 @@ function injectPanel(ctx, acks) {
     });
   };
   return {
-    node: el("fieldset", {}, el("legend", {}, "Inject events"), field("Event", kind), point, obstacle, link, lost,
+    node: el("fieldset", {}, el("legend", {}, "Inject events"), field("Event", kind), point, obstacle, link, lost, wind,
       el("button.primary", { type: "button", onclick: inject }, "Inject")),
   };
 }
