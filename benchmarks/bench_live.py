@@ -339,6 +339,18 @@ def report(run: Run) -> str:
     return "\n".join(lines)
 
 
+def machine_stalls_ms(seconds: float = 10.0, period_s: float = 0.01) -> np.ndarray:
+    """How late an idle process wakes from a 10 ms sleep on this machine (scheduling stalls:
+    the floor under any frame-age figure measured here)."""
+    late = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        t = time.monotonic()
+        time.sleep(period_s)
+        late.append((time.monotonic() - t - period_s) * 1e3)
+    return np.array(late)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--clients", type=int, default=100)
@@ -348,10 +360,21 @@ def main() -> None:
     ap.add_argument(
         "--no-tuning", action="store_true", help="without serve's interpreter tuning (GIL, gc)"
     )
+    ap.add_argument(
+        "--machine-probe", type=float, default=10.0, help="seconds of idle-stall probe first"
+    )
     args = ap.parse_args()
+    stalls = machine_stalls_ms(args.machine_probe) if args.machine_probe > 0 else None
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
         run = asyncio.run(_serve_and_measure(args, Path(tmp)))
     print(report(run), flush=True)
+    if stalls is not None and len(stalls):
+        p50, p99 = _pct(stalls)
+        print(
+            f"machine, idle process 10 ms sleep: late p50 {p50:.1f}  p99 {p99:.1f}  "
+            f"max {stalls.max():.1f} ms ({len(stalls)} wake-ups before the run)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -319,10 +319,15 @@ def _iter_local(tasks: Sequence[RunTask], workers: int) -> Iterator[dict]:
 
     ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    finished = False
     try:
         futures = {pool.submit(run_task, t): t for t in tasks}
         yield from _results(as_completed(futures), futures)
+        finished = True
     finally:
+        if not finished:  # interrupted: stop the runs in flight rather than wait for them
+            for proc in list((pool._processes or {}).values()):
+                proc.terminate()
         pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -509,13 +514,17 @@ def write_parquet(rows: Sequence[dict], cols: Sequence[str], path: Path) -> Path
         import pyarrow.parquet as pq
     except ImportError:
         return None
-    table = pa.table({c: [_arrow_value(r.get(c)) for r in rows] for c in cols})
+    table = pa.table({c: _arrow_column([r.get(c) for r in rows]) for c in cols})
     pq.write_table(table, path)
     return path
 
 
-def _arrow_value(value):
-    return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
+def _arrow_column(values: list) -> list:
+    """A column of ints and floats mixed (600 and 900.5) becomes all floats for Arrow."""
+    kinds = {type(v) for v in values if v is not None}
+    if kinds == {int, float}:
+        return [None if v is None else float(v) for v in values]
+    return values
 
 
 # -- plots -------------------------------------------------------------------------------------
