@@ -287,8 +287,6 @@ def test_injected_link_loss_shows_stale_data(tab, portal):
     r = portal.api.post(
         f"/api/sessions/{sid}/inject", headers=inst, json={"kind": "link_down", "uavs": [5, 0]}
     )
-    if r.status_code in (404, 405):
-        pytest.skip("server has no POST /api/sessions/{id}/inject yet")
     assert r.status_code == 200, r.text
     try:
         page = open_hci(tab, portal, "instructor", None)
@@ -300,4 +298,44 @@ def test_injected_link_loss_shows_stale_data(tab, portal):
         portal.api.post(
             f"/api/sessions/{sid}/inject", headers=inst, json={"kind": "link_up", "uavs": [5, 0]}
         )
+    tab.clean()
+
+
+def test_instructor_assigns_a_seat_and_injects_wind_from_the_console(tab, portal):
+    sid = portal.session_id
+    page = open_hci(tab, portal, "instructor", None)
+    page.evaluate("document.querySelectorAll('details.panel').forEach(d => { d.open = true; })")
+    page.locator("select[name=assign_user]").select_option("pilot2")
+    page.locator("select[name=assign_position]").select_option("vehicle_operator")
+    page.locator("select[name=assign_uav]").select_option("4")
+    page.get_by_role("button", name="Assign position").click()
+    deadline = time.monotonic() + 10
+    seats = {}
+    while time.monotonic() < deadline:
+        seats = portal.api.get(f"/api/sessions/{sid}", headers=portal.bearer("instructor")).json()
+        if seats["positions"].get("vehicle_operator:4") == "pilot2":
+            break
+        page.wait_for_timeout(200)
+    assert seats["positions"].get("vehicle_operator:4") == "pilot2"
+    page.locator("select[name=inject_kind]").select_option("wind")
+    page.get_by_label("Wind m/s").fill("12")
+    page.get_by_label("From °").fill("90")
+    page.get_by_role("button", name="Inject").click()
+    log = page.locator("#commander-console ol.acklog li").first
+    log.wait_for()
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('#commander-console ol.acklog li')]"
+        ".some(li => li.textContent.includes('from 090'))",
+        timeout=10_000,
+    )
+    portal.api.post(
+        f"/api/sessions/{sid}/inject",
+        headers=portal.bearer("instructor"),
+        json={"kind": "wind", "east_mps": 0, "north_mps": 0},
+    )
+    portal.api.post(
+        f"/api/sessions/{sid}/uavs/4/handoff",
+        headers=portal.bearer("instructor"),
+        json={"action": "release"},
+    )
     tab.clean()
