@@ -42,6 +42,12 @@ async def hci_page(session_id: int) -> FileResponse:
     return _page("hci")
 
 
+@router.get("/replay/{session_id}")
+async def replay_page(session_id: int) -> FileResponse:
+    """The replay of a session's recording (finished, stopped or still running)."""
+    return _page("replay")
+
+
 @router.get("/instructor")
 async def instructor_page() -> FileResponse:
     return _page("instructor")

@@ -52,16 +52,49 @@ function sessionRow(s) {
     el("td", {}, el("span.state", { dataset: { state: s.state } }, s.state)), el("td", {}, clock(s.sim_time_s)),
     el("td", {}, Object.keys(s.positions).length),
     el("td.actions", {}, act("start", ["created"]), act("pause", ["running"]), act("resume", ["paused"]),
-      act("stop", ["created", "running", "paused"])),
+      act("stop", ["created", "running", "paused"]), replayLinks(s)),
     el("td", {}, scale, el("button", { type: "button", onclick: async () => {
       await acks.run(`time scale ${scale.value}× for session ${s.id}`, api("PUT", `/api/sessions/${s.id}/time_scale`, { time_scale: Number(scale.value) }));
       refreshSessions();
     } }, "Set")));
 }
 
+/** Replay and review of a session that was started (every started session records). */
+function replayLinks(s) {
+  if (s.state === "created") return null;
+  return el("span.replay-links", {},
+    el("a", { href: `/replay/${s.id}`, dataset: { replay: s.id }, "aria-label": `Replay session ${s.id}` }, "Replay"), " ",
+    el("a", { href: `/api/sessions/${s.id}/recording/aar.html`, target: "_blank", rel: "noopener", dataset: { review: s.id },
+      "aria-label": `After-action review of session ${s.id}` }, "Review"));
+}
+
 async function refreshSessions() {
   const sessions = await get("/api/sessions");
   $("#session-rows").replaceChildren(...sessions.map(sessionRow));
+  refreshPast(sessions).catch(() => {});
+}
+
+let shownPast = "";
+/** Sessions of before a restart of the server (only their recordings remain). */
+async function refreshPast(current) {
+  const ids = new Set(current.map((s) => s.id));
+  const past = (await get("/api/sessions/history")).filter((r) => !ids.has(r.id) && r.state !== "created")
+    .sort((a, b) => b.id - a.id);
+  const sig = JSON.stringify(past.map((r) => [r.id, r.state]));
+  if (sig === shownPast) return;
+  shownPast = sig;
+  let box = $("#past-sessions");
+  if (!box) {
+    box = el("div#past-sessions");
+    $("#sessions-panel").append(box);
+  }
+  box.replaceChildren(...(past.length ? [el("h3", {}, "Past sessions (recordings)"),
+    el("table.list", { "aria-label": "past sessions" },
+      el("thead", {}, el("tr", {}, el("th", {}, "#"), el("th", {}, "Name"), el("th", {}, "Scenario"), el("th", {}, "State"), el("th", {}, "Sim time"), el("th", {}, ""))),
+      el("tbody", {}, past.map((r) => el("tr", { dataset: { sessionId: r.id, state: r.state } },
+        el("td", {}, r.id), el("td", {}, r.name), el("td", {}, r.scenario),
+        el("td", {}, el("span.state", { dataset: { state: r.state } }, r.state)), el("td", {}, clock(r.sim_time_s)),
+        el("td", {}, replayLinks(r))))))] : []));
 }
 
 function roleSelect(value, attrs = {}) {

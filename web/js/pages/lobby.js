@@ -46,7 +46,48 @@ function card(s) {
         seat(s, "vehicle_operator", id), seat(s, "sensor_operator", id))))),
     el("p.meta", {}, others.length ? `Also here: ${others.join(", ")}` : ""),
     el("div.row", {}, joinOther,
-      isCommand(user.role) && open ? el("a.button.primary", { href: `/hci/${s.id}` }, "Open mission command") : null));
+      isCommand(user.role) && open ? el("a.button.primary", { href: `/hci/${s.id}` }, "Open mission command") : null,
+      replayLink(s)));
+}
+
+/** Every session that was started has a recording (also after a restart of the server). */
+const recorded = (s) => s.state !== "created";
+
+function replayLink(s) {
+  if (!recorded(s)) return null;
+  const running = s.state === "running" || s.state === "paused";
+  return el("a.button.replay-link", { href: `/replay/${s.id}`, dataset: { replay: s.id },
+    "aria-label": `${running ? "Replay so far" : "Replay"} of session ${s.id} (${s.name})` }, running ? "Replay so far" : "Replay");
+}
+
+let shownPast = "";
+/** Sessions of before a restart of the server: only their recordings remain. */
+async function refreshPast(current) {
+  let history = [];
+  try {
+    history = await get("/api/sessions/history");
+  } catch {
+    return;
+  }
+  const ids = new Set(current.map((s) => s.id));
+  const past = history.filter((r) => !ids.has(r.id) && recorded(r)).sort((a, b) => b.id - a.id);
+  const sig = JSON.stringify(past.map((r) => [r.id, r.state]));
+  if (sig === shownPast) return;
+  shownPast = sig;
+  let box = $("#past-sessions");
+  if (!box) {
+    box = el("section#past-sessions.card", { "aria-label": "past sessions" });
+    $("#sessions").after(box);
+  }
+  box.hidden = !past.length;
+  box.replaceChildren(el("h2", {}, "Past sessions"),
+    el("p.meta", {}, "Sessions of before the server restarted: their recordings can be replayed."),
+    el("table.list", { "aria-label": "past sessions" },
+      el("thead", {}, el("tr", {}, el("th", {}, "#"), el("th", {}, "Name"), el("th", {}, "Scenario"), el("th", {}, "State"), el("th", {}, "Sim time"), el("th", {}, ""))),
+      el("tbody", {}, past.map((r) => el("tr", { dataset: { sessionId: r.id, state: r.state } },
+        el("td", {}, r.id), el("td", {}, r.name), el("td", {}, r.scenario),
+        el("td", {}, el("span.state", { dataset: { state: r.state } }, r.state)), el("td", {}, clock(r.sim_time_s)),
+        el("td", {}, replayLink(r)))))));
 }
 
 async function refresh() {
@@ -60,6 +101,7 @@ async function refresh() {
     }
     throw err;
   }
+  refreshPast(sessions);
   const list = $("#sessions");
   const sig = JSON.stringify(sessions.map((s) => ({ ...s, sim_time_s: 0 })));
   if (sig === shown) {

@@ -24,6 +24,7 @@ from pydantic import BaseModel, Field
 
 from uastb.portal import picture
 from uastb.portal.deps import AuthUser, current_user, require, user_from_websocket
+from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import SessionError, SessionManager, SessionParams, TrainingSession
 
@@ -250,8 +251,22 @@ class SceneOut(BaseModel):
 async def get_scene(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
 ):
-    """The static layers of the session's map (the live picture carries what moves)."""
-    return picture.scene(_session(request, session_id).scenario)
+    """The static layers of the session's map (the live picture carries what moves); for a
+    session of before a restart, from the scenario its recording kept."""
+    manager = manager_of(request)
+    if session_id in manager.sessions:
+        return picture.scene(manager.sessions[session_id].scenario)
+    from uastb.record.store import Recording, RecordingError
+    from uastb.scenario.schema import Scenario
+
+    path = manager.recording_path(session_id)
+    try:
+        with Recording(path) as rec:
+            scenario = Scenario.model_validate(rec.meta["scenario"])
+    except (RecordingError, KeyError, TypeError, ValueError):
+        _session(request, session_id)  # the 404 of an unknown session
+        raise
+    return picture.scene(scenario)
 
 
 @router.post("/{session_id}/start", response_model=SessionOut)
@@ -355,9 +370,45 @@ async def leave_session(
     return sess.summary()
 
 
+def _live_hub(websocket: WebSocket, sess: TrainingSession) -> LiveHub:
+    """The session's broadcast hub on this loop (made on the first subscriber)."""
+    state = websocket.app.state
+    registry = getattr(state, "live_hubs", None)
+    if registry is None:
+        registry = state.live_hubs = HubRegistry()
+
+    def make(on_empty) -> LiveHub:
+        def version() -> tuple:
+            snap = sess.snapshot
+            return (snap.seq if snap is not None else -1, sess.state)
+
+        return LiveHub(version, sess.picture_json, on_empty=on_empty)
+
+    return registry.hub(id(sess), make)
+
+
+async def _until_disconnect(websocket: WebSocket, sub: Subscriber) -> None:
+    """Read (and ignore) what the client sends until it leaves or the hub gives up on it."""
+    closed = asyncio.ensure_future(sub.closed.wait())
+    try:
+        while True:
+            receive = asyncio.ensure_future(websocket.receive())
+            await asyncio.wait((receive, closed), return_when=asyncio.FIRST_COMPLETED)
+            if not receive.done():
+                receive.cancel()
+                return
+            if receive.result()["type"] == "websocket.disconnect":
+                return
+    finally:
+        closed.cancel()
+
+
 @router.websocket("/{session_id}/live")
 async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0, ge=0.2, le=20.0)):
-    """Stream the session's picture for the caller's role (cookie or ?token= bearer)."""
+    """Stream the session's picture for the caller's role (cookie or ?token= bearer).
+
+    The client subscribes to the session's hub (portal.livehub), which sends each fresh picture
+    of the caller's view at ``rate_hz``; a late joiner gets the full current picture first."""
     user = await user_from_websocket(websocket)
     if user is None:
         await websocket.close(code=4401, reason="not authenticated")
@@ -372,20 +423,13 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
         await websocket.close(code=4404, reason=str(exc))
         return
     await websocket.accept()
-    period = 1.0 / rate_hz
-    loop = asyncio.get_running_loop()
-    next_at = loop.time()
+    hub = _live_hub(websocket, sess)
+    sub = hub.subscribe(role, 1.0 / rate_hz, websocket.send_text)
     try:
-        while True:
-            await websocket.send_text(sess.picture_json(role))  # first: the full picture
-            next_at += period
-            delay = next_at - loop.time()
-            if delay < -period:  # fell behind (slow client): skip, do not burst
-                next_at = loop.time()
-                delay = 0.0
-            await asyncio.sleep(max(delay, 0.0))
-    except (WebSocketDisconnect, RuntimeError):
+        await _until_disconnect(websocket, sub)
+    except (WebSocketDisconnect, RuntimeError, OSError):
         pass
     finally:
+        hub.unsubscribe(sub)
         with contextlib.suppress(Exception):
             await websocket.close()

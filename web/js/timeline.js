@@ -1,0 +1,249 @@
+// The replay timeline: recorded events described by category, a seek bar over the recording's
+// span with a marker per event, and a filterable list of events; both seek when clicked.
+
+import { clock, el, field, num } from "./ui.js";
+
+/** Event categories shown on the timeline, in filter order: key → label. */
+export const CATEGORIES = {
+  command: "Commands",
+  seat: "Seats & handoffs",
+  inject: "Injects",
+  chat: "Chat",
+  sim: "Detections & phases",
+  bookmark: "Bookmarks",
+  session: "Session",
+};
+
+const SEAT_KINDS = ["join", "leave", "assign", "control"];
+
+export function category(kind) {
+  if (kind === "command" || kind === "inject" || kind === "chat" || kind === "bookmark" || kind === "sim") return kind;
+  if (SEAT_KINDS.includes(kind) || kind.startsWith("handoff")) return "seat";
+  return "session";
+}
+
+/** Sim time with tenths: 83.27 → "01:23.2". */
+export function clockTenths(t_s) {
+  if (t_s === undefined || t_s === null || Number.isNaN(t_s)) return "–";
+  const tenths = Math.floor((Math.max(0, t_s) % 1) * 10 + 1e-6) % 10;
+  return `${clock(t_s)}.${tenths}`;
+}
+
+function fieldsText(fields) {
+  return Object.entries(fields || {})
+    .filter(([, v]) => v !== null && v !== undefined)
+    .map(([k, v]) => `${k}=${typeof v === "number" ? num(v, Math.abs(v) < 10 ? 2 : 1) : JSON.stringify(v)}`)
+    .join(" ");
+}
+
+function answersText(answers) {
+  return Object.entries(answers || {}).map(([uav, a]) => {
+    const ms = a.latency_s === undefined ? "" : ` ${Math.round(a.latency_s * 1000)} ms`;
+    return `UAV ${uav} ${a.result}${ms}`;
+  }).join(", ");
+}
+
+function commandOk(answers) {
+  const results = Object.values(answers || {}).map((a) => a.result);
+  if (!results.length) return "";
+  if (results.every((r) => r === "accepted")) return "ok";
+  return results.some((r) => r === "pending") ? "pending" : "bad";
+}
+
+const seatText = {
+  join: (d) => `joined ${d.position}`,
+  leave: (d) => `left ${(d.positions || []).join(", ")}`,
+  assign: (d) => `assigned ${d.user} to ${d.position}${d.previous ? ` (was ${d.previous})` : ""}`,
+  handoff_request: (d) => `asked for ${d.seat}${d.granted ? " (free: taken)" : d.holder ? ` held by ${d.holder}` : ""}`,
+  handoff_grant: (d) => `handed ${d.seat} to ${d.to}`,
+  handoff_deny: (d) => `refused ${d.seat} to ${d.to}`,
+  handoff_release: (d) => `released ${d.seat}`,
+  control: (d) => `control: ${(d.moves || []).map((m) => `UAV ${m.uav}/${m.station ? "payload" : "vehicle"} → ${m.holder} ${m.result}`).join(", ")}`,
+};
+
+/** One recorded event as {cat, text, status} for the timeline (status: ok | bad | pending | ""). */
+export function describe(e) {
+  const d = e.data || {};
+  const who = e.actor ? `${e.actor}: ` : "";
+  const cat = category(e.kind);
+  if (e.kind === "command") {
+    const fields = fieldsText(d.fields);
+    return { cat, text: `${who}${d.type || `#${d.message}`}${fields ? ` ${fields}` : ""} → ${answersText(d.answers) || "no answer"}`, status: commandOk(d.answers) };
+  }
+  if (e.kind === "inject") return { cat, text: `${who}inject ${d.inject}: ${d.detail || fieldsText(d.args)}`, status: "" };
+  if (e.kind === "bookmark") return { cat, text: `${who}bookmark “${d.label}”`, status: "" };
+  if (e.kind === "sim") return { cat, text: d.text || JSON.stringify(d), status: "" };
+  if (e.kind === "chat") {
+    const where = d.channel || d.room ? `[${d.channel || d.room}] ` : "";
+    return { cat, text: `${where}${who}${d.text ?? d.body ?? d.message ?? JSON.stringify(d)}`, status: "" };
+  }
+  if (seatText[e.kind]) {
+    const bad = (e.kind === "handoff_request" && d.holder) || e.kind === "handoff_deny";
+    return { cat, text: `${who}${seatText[e.kind](d)}`, status: bad ? "bad" : "" };
+  }
+  if (e.kind === "state") return { cat, text: `session ${d.state}${d.error ? `: ${d.error}` : ""}`, status: d.error ? "bad" : "" };
+  if (e.kind === "time_scale") return { cat, text: `time scale ${d.time_scale}×`, status: "" };
+  return { cat, text: `${who}${e.kind} ${JSON.stringify(d)}`, status: "" };
+}
+
+/** The events in time order, without the world's echo of an instructor inject (the inject
+ * event itself says who did what). */
+export function prepare(events) {
+  const injects = events.filter((e) => e.kind === "inject");
+  const echo = (e) => e.kind === "sim" && /^inject /.test(e.data?.text || "")
+    && injects.some((i) => Math.abs(i.t_s - e.t_s) < 1 && e.data.text.includes(i.data?.detail || "\u0000"));
+  return events.filter((e) => !echo(e)).sort((a, b) => a.t_s - b.t_s || a.seq - b.seq);
+}
+
+/** The last event at or before t_s (events sorted by t_s), or null. */
+export function lastAt(events, t_s) {
+  let found = null;
+  for (const e of events) {
+    if (e.t_s > t_s + 1e-6) break;
+    found = e;
+  }
+  return found;
+}
+
+/**
+ * The seek bar: a range input over the span (labelled, data-t-s) and a strip of event markers
+ * (data-seq, data-kind); onSeek(t_s) when the user drags the bar or clicks a marker.
+ */
+export class SeekBar {
+  constructor(root, { onSeek }) {
+    this.onSeek = onSeek;
+    this.span = [0, 0];
+    this.events = [];
+    this.hidden = new Set();
+    this.dragging = false;
+    this.markers = el("div.seek-markers", { "aria-hidden": "true" });
+    this.played = el("div.seek-played");
+    this.input = el("input#seek", { type: "range", min: "0", max: "0", step: "0.1", value: "0", "aria-label": "Replay position (sim time)" });
+    const start = () => { this.dragging = true; };
+    const end = () => { this.dragging = false; };
+    this.input.addEventListener("pointerdown", start);
+    this.input.addEventListener("pointerup", end);
+    this.input.addEventListener("blur", end);
+    this.input.addEventListener("input", () => this.onSeek(Number(this.input.value)));
+    this.input.addEventListener("change", () => { end(); this.onSeek(Number(this.input.value)); });
+    this.startLabel = el("span.seek-start", {}, "–");
+    this.endLabel = el("span.seek-end", {}, "–");
+    root.append(el("div.seekbar", { dataset: { role: "seekbar" } },
+      el("div.seek-track", {}, this.played, this.markers, this.input),
+      el("div.seek-ends", {}, this.startLabel, this.endLabel)));
+  }
+
+  frac(t_s) {
+    const [t0, t1] = this.span;
+    return t1 > t0 ? Math.min(1, Math.max(0, (t_s - t0) / (t1 - t0))) : 0;
+  }
+
+  setSpan(span) {
+    if (span[0] === this.span[0] && span[1] === this.span[1]) return;
+    this.span = [span[0], span[1]];
+    this.input.min = String(span[0]);
+    this.input.max = String(span[1]);
+    this.startLabel.textContent = clock(span[0]);
+    this.endLabel.textContent = clock(span[1]);
+    this.drawMarkers();
+  }
+
+  setEvents(events) {
+    this.events = events;
+    this.drawMarkers();
+  }
+
+  setHidden(hidden) {
+    this.hidden = hidden;
+    this.drawMarkers();
+  }
+
+  drawMarkers() {
+    this.markers.replaceChildren(...this.events.filter((e) => !this.hidden.has(category(e.kind))).map((e) => {
+      const d = describe(e);
+      return el(`span.seek-marker.cat-${d.cat}`, {
+        title: `${clockTenths(e.t_s)} ${d.text}`,
+        style: `left: ${(this.frac(e.t_s) * 100).toFixed(3)}%`,
+        dataset: { seq: e.seq, kind: e.kind, tS: e.t_s, status: d.status },
+        onclick: () => this.onSeek(e.t_s),
+      });
+    }));
+  }
+
+  setTime(t_s) {
+    this.input.dataset.tS = String(t_s);
+    this.played.style.width = `calc((100% - 16px) * ${this.frac(t_s).toFixed(5)})`; // thumb inset
+    if (!this.dragging) this.input.value = String(t_s);
+  }
+}
+
+/**
+ * The list of events with a filter per category and a text filter; each item is a button
+ * (data-seq, data-kind, data-t-s) that seeks to the event. onFilter(hiddenCategories).
+ */
+export class EventList {
+  constructor(root, { onSeek, onFilter }) {
+    this.onSeek = onSeek;
+    this.onFilter = onFilter || (() => {});
+    this.events = [];
+    this.hidden = new Set(["session"]);
+    this.items = new Map();
+    this.current = null;
+    const boxes = Object.entries(CATEGORIES).map(([key, text]) => {
+      const box = el("input", { type: "checkbox", id: `filter-${key}`, checked: !this.hidden.has(key), dataset: { category: key } });
+      box.addEventListener("change", () => {
+        if (box.checked) this.hidden.delete(key);
+        else this.hidden.add(key);
+        this.render();
+        this.onFilter(this.hidden);
+      });
+      return el(`label.inline.filter.cat-${key}`, { for: box.id }, box, el("span.swatch"), ` ${text}`);
+    });
+    this.search = el("input#timeline-search", { type: "search", placeholder: "e.g. UAV 2, wind, target" });
+    this.search.addEventListener("input", () => this.render());
+    this.count = el("span.muted#timeline-count");
+    this.list = el("ol#timeline-list.timeline-list", { "aria-label": "recorded events" });
+    root.append(el("div.timeline-filters", { role: "group", "aria-label": "show events of kind" }, boxes),
+      el("div.row", {}, field("Filter text", this.search), this.count), this.list);
+  }
+
+  setEvents(events) {
+    this.events = events;
+    this.render();
+  }
+
+  render() {
+    const needle = this.search.value.trim().toLowerCase();
+    this.items.clear();
+    const shown = [];
+    for (const e of this.events) {
+      const d = describe(e);
+      if (this.hidden.has(d.cat)) continue;
+      if (needle && !`${e.kind} ${d.text}`.toLowerCase().includes(needle)) continue;
+      const item = el(`li.cat-${d.cat}`, { dataset: { seq: e.seq, kind: e.kind, tS: e.t_s, status: d.status } },
+        el("button.event", { type: "button", "aria-label": `Seek to ${clockTenths(e.t_s)}: ${d.text}`, onclick: () => this.onSeek(e.t_s) },
+          el("span.time", {}, clockTenths(e.t_s)), el("span.swatch"), el("span.text", {}, d.text)));
+      this.items.set(e.seq, item);
+      shown.push(item);
+    }
+    this.list.replaceChildren(...(shown.length ? shown : [el("li.muted", {}, "No events match.")]));
+    this.count.textContent = `${shown.length} of ${this.events.length}`;
+    this.current = null;
+    if (this.t_s !== undefined) this.setTime(this.t_s);
+  }
+
+  /** Mark the items up to t_s as past and the last of them as current. */
+  setTime(t_s) {
+    this.t_s = t_s;
+    const shown = this.events.filter((e) => this.items.has(e.seq));
+    const cur = lastAt(shown, t_s);
+    const seq = cur ? cur.seq : null;
+    if (seq === this.current) return;
+    this.current = seq;
+    for (const e of shown) {
+      const item = this.items.get(e.seq);
+      item.classList.toggle("past", e.t_s <= t_s + 1e-6);
+      item.classList.toggle("current", e.seq === seq);
+    }
+  }
+}
