@@ -229,6 +229,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             host=args.host,
             port=args.port,
             log_level="warning",
+            # the live picture is sent to every client: compressing it per connection cost as
+            # much CPU as the rest of the send (benchmarks/bench_live.py)
+            ws_per_message_deflate=False,
             proxy_headers=bool(allow),  # client addresses (login throttle) from X-Forwarded-For
             forwarded_allow_ips=allow or None,
         )
@@ -257,8 +260,12 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                 f"first run: created user 'instructor' with password {password} "
                 "(shown once; change it with `uastb users passwd instructor`)"
             )
-        print(f"UAS test bed portal at {url}  (API: {url}/docs)", flush=True)
-        await server.serve()
+        serving = asyncio.create_task(server.serve())
+        while not server.started and not serving.done():
+            await asyncio.sleep(0.05)  # print the URL once it answers
+        if server.started:
+            print(f"UAS test bed portal at {url}  (API: {url}/docs)", flush=True)
+        await serving
 
     asyncio.run(main())
     return 0

@@ -166,9 +166,17 @@ def test_kill_9_mid_session_leaves_a_readable_recording(tmp_path):
                 break
         assert password, "serve did not print the first-run password"
         base = f"http://127.0.0.1:{port}"
-        tok = httpx.post(
-            f"{base}/api/auth/token", data={"username": "instructor", "password": password}
-        ).json()["access_token"]
+        deadline = time.monotonic() + 30
+        while True:  # the URL is printed before uvicorn has bound its socket
+            try:
+                tok = httpx.post(
+                    f"{base}/api/auth/token",
+                    data={"username": "instructor", "password": password},
+                ).json()["access_token"]
+                break
+            except httpx.ConnectError:
+                assert time.monotonic() < deadline, "serve never accepted connections"
+                time.sleep(0.2)
         h = {"Authorization": f"Bearer {tok}"}
         seen = 0.0
         while seen < 60.0:

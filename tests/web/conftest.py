@@ -124,17 +124,29 @@ def portal(tmp_path_factory) -> Iterator[Portal]:
 
 
 @pytest.fixture(scope="session")
-def browser():
-    """Headless Debian Chromium (never a downloaded browser)."""
-    executable = _chromium()
+def playwright_driver():
+    """The one Playwright (sync API) of the test run; modules launch their browsers from it
+    (two sync_playwright() at once in one thread are refused)."""
+    _chromium()
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=executable, headless=True)
-        try:
-            yield b
-        finally:
-            b.close()
+        yield p
+
+
+def launch_chromium(driver, args: tuple[str, ...] = ()):
+    """Headless Debian Chromium (never a downloaded browser)."""
+    return driver.chromium.launch(executable_path=_chromium(), headless=True, args=list(args))
+
+
+@pytest.fixture(scope="session")
+def browser(playwright_driver):
+    """Headless Debian Chromium for the HCI tests."""
+    b = launch_chromium(playwright_driver)
+    try:
+        yield b
+    finally:
+        b.close()
 
 
 @pytest.fixture(scope="session")

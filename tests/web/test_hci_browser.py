@@ -339,3 +339,24 @@ def test_instructor_assigns_a_seat_and_injects_wind_from_the_console(tab, portal
         json={"action": "release"},
     )
     tab.clean()
+
+
+def test_hci_opens_the_3d_view_and_the_sensor_camera(tab, portal, artifacts):
+    page = open_hci(tab, portal, "obs", "observer")
+    page.get_by_role("button", name="3D view").click()
+    pane = page.locator("#view3d-pane")
+    assert pane.is_visible()
+    page.wait_for_function(
+        "() => ['open', 'loading'].includes(document.querySelector('#view3d-pane')"
+        "?.querySelector('[data-state]')?.dataset.state"
+        " ?? document.querySelector('#view3d-pane').dataset.state)",
+        timeout=30_000,
+    )
+    page.get_by_role("button", name="2D map").click()
+    assert not pane.is_visible()
+    page.get_by_role("button", name="Open sensor camera").click()
+    page.wait_for_selector(".sensor-camera [data-state]", timeout=30_000)
+    page.wait_for_selector('.sensor-camera [data-state="open"]', timeout=45_000)
+    page.wait_for_timeout(4000)  # software WebGL: let the first frames render for the picture
+    page.screenshot(path=str(artifacts / "hci-observer-sensor-camera.png"))
+    tab.clean()

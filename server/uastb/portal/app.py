@@ -15,6 +15,8 @@ from uastb.portal.routers import commands as commands_router
 from uastb.portal.routers import replay as replay_router
 from uastb.portal.routers import routes as routes_router
 from uastb.portal.routers import sessions as sessions_router
+from uastb.portal.routers.comms import CommsSettings, install_comms
+from uastb.portal.routers.view3d import install_view3d
 from uastb.portal.sessions import SessionManager
 from uastb.portal.web import router as web_router
 
@@ -39,6 +41,7 @@ def create_app(
     settings: PortalSettings,
     manager: SessionManager | None = None,
     scenarios_dir: Path | None = None,
+    comms: CommsSettings | None = None,
 ) -> FastAPI:
     """Build the portal; sessions are stopped (their worlds and data links torn down) on exit."""
     db = Database(Path(settings.data_dir) / DB_FILENAME)
@@ -67,6 +70,8 @@ def create_app(
     app.include_router(commands_router.router)
     app.include_router(routes_router.router)
     app.include_router(replay_router.router)
+    install_comms(app, comms)  # text and voice channels (chat on the test bed's Prosody)
+    install_view3d(app)  # the 3D view and sensor camera (viser on loopback, behind the portal)
     app.include_router(web_router)
 
     @app.get("/api/health", tags=["meta"])

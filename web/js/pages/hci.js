@@ -3,6 +3,8 @@
 
 import { get, logout, me, openLive } from "../api.js";
 import { commanderConsole } from "../commander.js";
+import { mountComms } from "../comms.js";
+import { mountSensorCamera, mountView3d } from "../view3d.js";
 import { handoffPanel } from "../handoff.js";
 import { MissionMap, setTileUrl, tileUrl } from "../map.js";
 import { has, isCommand, label } from "../roles.js";
@@ -46,7 +48,18 @@ async function main() {
   map.onFollowChange = (on) => { follow.checked = on; };
   const tiles = el("input", { type: "url", id: "tile-url", placeholder: "https://tiles.example/{z}/{x}/{y}.png", value: tileUrl() });
   const saveTiles = el("button", { type: "button", onclick: () => { setTileUrl(tiles.value.trim()); map.applyTiles(); } }, "Apply");
+  // the 3D view: mounted on first use (its renderer is costly), over the map area
+  let v3d = null;
+  const pane = $("#view3d-pane");
+  const toggle3d = el("button#toggle-3d", { type: "button", "aria-pressed": "false", onclick: () => {
+    const on = pane.hidden;
+    pane.hidden = !on;
+    toggle3d.setAttribute("aria-pressed", String(on));
+    toggle3d.textContent = on ? "2D map" : "3D view";
+    if (on && !v3d) v3d = mountView3d(pane, { sid, user, uav: selected });
+  } }, "3D view");
   $("#map-tools").append(
+    toggle3d,
     el("label.inline", { for: "follow-selected" }, follow, " Follow selected"),
     el("details.tiles", {}, el("summary", {}, "Map settings"), field("Tile URL (optional)", tiles), saveTiles),
   );
@@ -71,6 +84,8 @@ async function main() {
   let consoles = [];
   let handoff = null;
   let sensorView = null;
+  let comms = null;
+  let cam = null;
   let built = "";
   const health = el("div#health");
 
@@ -101,10 +116,18 @@ async function main() {
       side.append(panel(command ? "Vehicle (selected UAV)" : "Vehicle console", "vehicle-console", c, !command));
       consoles.push(vehicleConsole(c, ctx));
     }
+    if (cam) cam.destroy();
+    cam = null;
     if (has(user.role, "view_sensor")) {
       const canvas = el("canvas#sensor-canvas", { width: 340, height: 240, role: "img", "aria-label": "sensor output" });
       sensorView = new SensorView(canvas, scene.area[0] || null);
-      side.append(panel("Sensor output", "sensor-output", el("div", {}, canvas)));
+      // the camera through the gimbal (3D, on demand); the projected 2D view stays as the quick look
+      const camBox = el("div.sensor-camera");
+      const openCam = el("button#open-sensor-camera", { type: "button", onclick: () => {
+        openCam.remove();
+        cam = mountSensorCamera(camBox, { sid, user, uav: ctx.target() ?? selected });
+      } }, "Open sensor camera");
+      side.append(panel("Sensor output", "sensor-output", el("div", {}, canvas, openCam, camBox)));
     } else sensorView = null;
     if (has(user.role, "steer_payload") && (command || pos?.kind === "sensor_operator")) {
       const c = el("div");
@@ -112,6 +135,13 @@ async function main() {
       consoles.push(sensorConsole(c, ctx, sensorView || new SensorView(document.createElement("canvas"))));
     }
     side.append(panel("Health", "health-panel", health));
+    if (comms) comms.close();  // channel rights follow the seat: mount anew
+    comms = null;
+    if (has(user.role, "chat")) {
+      const c = el("div");
+      side.append(panel("Comms", "comms-section", c));
+      comms = mountComms(c, { sid, user });
+    }
     if (has(user.role, "request_handoff") || has(user.role, "grant_handoff")) {
       const c = el("div");
       side.append(panel("Handoff", "handoff-panel", c, !command));
@@ -125,6 +155,8 @@ async function main() {
   function select(id) {
     selected = id;
     map.select(id);
+    v3d?.select(id);
+    cam?.select(id);
     redraw();
   }
 

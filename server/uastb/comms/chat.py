@@ -1,0 +1,660 @@
+"""Test-bed chat on Prosody: a members-only MUC room per session channel, bridged to the portal.
+
+One test-bed-wide ManagedProsody (separate from the sessions' STANAG servers) carries the chat.
+Each session channel (portal.channels) is the room ``s<session>-<channel>@conference.<domain>``,
+members-only and moderated; the room's member list is the channel table's listeners and its
+voice (participant role) their talk right. Accounts: every portal user has the XMPP account
+``<name lowercased>@<domain>`` whose password is derived from the portal's secret key
+(``xmpp_password``), so the portal can show it to its owner and log in on their behalf; nothing
+extra is stored. The bridge (account ``_bridge``, a server admin, hence owner of every room)
+keeps the affiliations in step with the channel table, and sees (and persists) every message.
+An HCI user speaks through a puppet client logged in as their own account, so web users and
+standard XMPP clients are peers under the same rules.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import contextlib
+import hashlib
+import hmac
+import itertools
+import logging
+import os
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from slixmpp import JID, ClientXMPP
+
+from uastb.comms.prosody import ManagedProsody, ProsodyError, prosody_available
+
+log = logging.getLogger(__name__)
+
+BRIDGE_USER = "_bridge"  # never a portal name: NAME_PATTERN starts with a letter or digit
+BRIDGE_NICK = "portal"
+PUPPET_RESOURCE = "portal-hci"
+MAX_BODY = 4000
+_ROOM_RE = re.compile(r"^s(\d+)-([a-z0-9-]+)$")
+
+
+class ChatError(RuntimeError):
+    """The chat service could not do what was asked (not running, send not confirmed …)."""
+
+
+class JoinRefused(ChatError):
+    """A MUC room refused entry (``condition``: e.g. registration-required: not a member)."""
+
+    def __init__(self, room: str, condition: str) -> None:
+        super().__init__(f"{room} refused entry: {condition}")
+        self.room = room
+        self.condition = condition
+
+
+@dataclass(frozen=True)
+class ChatSettings:
+    """Where the chat Prosody listens and how the bridge behaves (env: ``UASTB_CHAT_*``)."""
+
+    enabled: bool = True
+    domain: str = "localhost"
+    host: str = "127.0.0.1"  # c2s address; "0.0.0.0" lets XMPP clients on the LAN in
+    port: int | None = None  # None: a free port (status() tells clients which)
+    run_dir: Path | None = None  # None: <portal data_dir>/chat-xmpp
+    xmpp_history: int = 50  # messages Prosody replays to a joining XMPP client
+    sync_interval_s: float = 1.0
+    connect_timeout_s: float = 10.0
+    send_timeout_s: float = 5.0
+    puppet_linger_s: float = 30.0
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] = os.environ) -> ChatSettings:
+        """UASTB_CHAT_XMPP (0/off disables), _DOMAIN, _HOST, _PORT, _DIR."""
+
+        def get(name: str) -> str | None:
+            return env.get(f"UASTB_CHAT_{name}") or None
+
+        flag = (get("XMPP") or "1").lower()
+        port = get("PORT")
+        run_dir = get("DIR")
+        return cls(
+            enabled=flag not in {"0", "off", "false", "no"},
+            domain=get("DOMAIN") or cls.domain,
+            host=get("HOST") or cls.host,
+            port=int(port) if port else None,
+            run_dir=Path(run_dir) if run_dir else None,
+        )
+
+
+def xmpp_localpart(name: str) -> str:
+    """The XMPP localpart of portal user ``name`` (localparts are case-insensitive)."""
+    return name.lower()
+
+
+def xmpp_password(secret_key: str, user_id: int, name: str) -> str:
+    """The XMPP password of a portal account: base64url(HMAC-SHA256(secret, "xmpp|id|name"))[:24].
+
+    Derived, not stored: the portal can show it to its owner and log in as them; it changes
+    with the portal's secret key, and a re-created account (new id) gets a new one."""
+    msg = f"uastb-xmpp|{int(user_id)}|{name}".encode()
+    digest = hmac.new(secret_key.encode(), msg, hashlib.sha256).digest()
+    return base64.urlsafe_b64encode(digest).decode()[:24]
+
+
+def room_localpart(session_id: int, channel_id: str) -> str:
+    """The room localpart of a session channel: ``s<session>-<channel>``."""
+    return f"s{int(session_id)}-{channel_id}"
+
+
+def parse_room(localpart: str) -> tuple[int, str] | None:
+    """(session id, channel id) of a room localpart, or None when it is not one of ours."""
+    m = _ROOM_RE.match(localpart)
+    return (int(m.group(1)), m.group(2)) if m else None
+
+
+# -- what the portal provides ---------------------------------------------------------------------
+
+
+class Directory(Protocol):
+    """The portal side: accounts, channel tables and message storage (portal.routers.comms).
+
+    ``accounts`` and ``store_message`` block (they run in a worker thread); ``channel_ids``
+    and ``rights`` are pure and cheap."""
+
+    def accounts(self) -> Mapping[str, tuple[int, str]]:
+        """Enabled portal accounts with a unique XMPP name: name → (id, role)."""
+        ...
+
+    def channel_ids(self, sess: Any) -> list[str]:
+        """The channel ids of training session ``sess``."""
+        ...
+
+    def rights(self, sess: Any, user: str, role: str, channel_id: str) -> tuple[bool, bool]:
+        """(may listen, may talk) of ``user`` on a channel of ``sess``."""
+        ...
+
+    def store_message(self, sid: int, channel: str, sender: str, body: str, via: str) -> dict:
+        """Persist a message; the stored row as a dict with at least id, session, channel."""
+        ...
+
+
+# -- XMPP clients ---------------------------------------------------------------------------------
+
+
+class _Client(ClientXMPP):
+    """A plaintext-SCRAM client for the loopback Prosody with MUC support."""
+
+    def __init__(self, jid: str, password: str) -> None:
+        super().__init__(
+            jid, password, plugin_config={"feature_mechanisms": {"unencrypted_scram": True}}
+        )
+        self.enable_plaintext = True
+        self.enable_starttls = False
+        self.enable_direct_tls = False
+        self.use_ipv6 = False
+        self.register_plugin("xep_0045")
+        self.joined: set[str] = set()  # bare room JIDs we are in
+
+    @property
+    def muc(self) -> Any:
+        return self.plugin["xep_0045"]
+
+    async def start(self, host: str, port: int, timeout_s: float) -> None:
+        """Connect, authenticate and send presence; ChatError when that fails in time."""
+        ready: asyncio.Future = asyncio.get_running_loop().create_future()
+
+        def ok(_event: object) -> None:
+            self.send_presence()
+            if not ready.done():
+                ready.set_result(True)
+
+        def fail(event: object) -> None:
+            if not ready.done():
+                ready.set_exception(ChatError(f"{self.boundjid.bare}: {event or 'disconnected'}"))
+
+        handlers = (("session_start", ok), ("connection_failed", fail), ("disconnected", fail))
+        for name, fn in handlers:
+            self.add_event_handler(name, fn)
+        try:
+            self.connect(host, port)
+            await asyncio.wait_for(ready, timeout_s)
+        except TimeoutError:
+            raise ChatError(f"{self.boundjid.bare}: no XMPP session within {timeout_s} s") from None
+        finally:
+            for name, fn in handlers:
+                self.del_event_handler(name, fn)
+
+    async def join(self, room: str, nick: str, timeout_s: float) -> None:
+        """Enter ``room`` as ``nick`` (no history replay); JoinRefused when the room says no.
+
+        (Prosody's refusal carries no MUC payload, so slixmpp's join_muc_wait would not see
+        it and wait out its timeout: the generic presence_error is watched as well.)"""
+        if room in self.joined:
+            return
+        refused: asyncio.Future = asyncio.get_running_loop().create_future()
+
+        def on_error(pr: Any) -> None:
+            if pr["from"].bare == room and not refused.done():
+                refused.set_exception(JoinRefused(room, pr["error"]["condition"]))
+
+        self.add_event_handler("presence_error", on_error)
+        joining = asyncio.ensure_future(
+            self.muc.join_muc_wait(JID(room), nick, maxstanzas=0, timeout=timeout_s)
+        )
+        try:
+            done, _ = await asyncio.wait(
+                {joining, refused}, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED
+            )
+            if not done:
+                raise ChatError(f"no answer from {room} within {timeout_s} s")
+            (done.pop()).result()
+        finally:
+            self.del_event_handler("presence_error", on_error)
+            joining.cancel()
+            if not refused.done():
+                refused.cancel()
+        self.joined.add(room)
+
+    async def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.disconnect()
+            await asyncio.sleep(0)
+
+
+class Puppet(_Client):
+    """A portal user's own XMPP session, through which the HCI speaks in the rooms."""
+
+    def __init__(self, jid: str, password: str, nick: str) -> None:
+        super().__init__(f"{jid}/{PUPPET_RESOURCE}", password)
+        self.nick = nick
+        self.dead = False
+        self.refs = 0
+        self.linger: asyncio.TimerHandle | None = None
+        self.add_event_handler("groupchat_presence", self._on_presence)
+        self.add_event_handler("disconnected", self._on_disconnected)
+
+    def _on_presence(self, pr: Any) -> None:
+        if pr["type"] == "unavailable" and pr["from"].resource == self.nick:
+            self.joined.discard(pr["from"].bare)  # left, kicked or membership revoked
+
+    def _on_disconnected(self, _event: object) -> None:
+        self.dead = True
+        self.joined.clear()
+
+
+class Bridge(_Client):
+    """The portal's account in every room: owner, keeper of affiliations, message recorder."""
+
+    def __init__(self, jid: str, password: str, on_message: Callable[..., None]) -> None:
+        super().__init__(jid, password)
+        self.on_message = on_message
+        self.on_occupant: Callable[[str], None] | None = None
+        self.occupants: dict[str, dict[str, tuple[str, str]]] = {}  # room → nick → (jid, role)
+        self.members: dict[str, set[str]] = {}  # room → bare JIDs affiliated "member"
+        self.add_event_handler("groupchat_message", self._on_groupchat)
+        self.add_event_handler("groupchat_presence", self._on_presence)
+
+    def _on_presence(self, pr: Any) -> None:
+        room, nick = pr["from"].bare, pr["from"].resource
+        people = self.occupants.setdefault(room, {})
+        if pr["type"] == "unavailable":
+            people.pop(nick, None)
+            return
+        people[nick] = (JID(pr["muc"]["jid"]).bare, pr["muc"]["role"])
+        if self.on_occupant is not None and nick != BRIDGE_NICK:
+            self.on_occupant(room)
+
+    def _on_groupchat(self, msg: Any) -> None:
+        room, nick = msg["from"].bare, msg["from"].resource
+        if not nick or nick == BRIDGE_NICK or msg.get_plugin("delay", check=True) is not None:
+            return
+        real, _role = self.occupants.get(room, {}).get(nick, ("", ""))
+        self.on_message(room, nick, real, msg["body"], msg["id"])
+
+    async def ensure_room(self, room: str, timeout_s: float) -> None:
+        """Join (creating it if needed) and learn its member list once."""
+        if room in self.joined:
+            return
+        await self.join(room, BRIDGE_NICK, timeout_s)
+        found = await self.muc.get_affiliation_list(room, "member", timeout=timeout_s)
+        self.members[room] = {JID(j).bare for j in found}
+
+    async def set_members(self, room: str, want: set[str], timeout_s: float) -> None:
+        """Make the room's member list ``want`` (bare JIDs); the others lose membership (and
+        Prosody removes them from the members-only room)."""
+        have = set(self.members.get(room, set()))
+        delta = [(j, "member") for j in sorted(want - have)]
+        delta += [(j, "none") for j in sorted(have - want)]
+        for jid, affiliation in delta:  # Prosody 0.12 applies one item per muc#admin iq
+            await self.muc.set_affiliation(room, affiliation, jid=jid, timeout=timeout_s)
+            if affiliation == "member":
+                have.add(jid)
+            else:
+                have.discard(jid)
+        self.members[room] = have
+
+    async def set_voices(self, room: str, talk: Callable[[str], bool], timeout_s: float) -> None:
+        """Occupants without the talk right become visitors; those with it, participants."""
+        for nick, (real, role) in list(self.occupants.get(room, {}).items()):
+            if nick == BRIDGE_NICK or role == "moderator" or not real:
+                continue
+            want = "participant" if talk(real) else "visitor"
+            if role != want:
+                await self.muc.set_role(room, nick, want, timeout=timeout_s)
+                self.occupants[room][nick] = (real, want)
+
+
+# -- the service ----------------------------------------------------------------------------------
+
+_listener_ids = itertools.count(1)
+
+
+@dataclass
+class Listener:
+    """A portal connection following a session's channels (a websocket of the HCI)."""
+
+    user: str
+    role: str
+    deliver: Callable[[dict], None]
+    id: int = field(default_factory=lambda: next(_listener_ids))
+
+
+class ChatService:
+    """The test bed's chat: Prosody, bridge, puppets, and the portal's listeners.
+
+    ``sessions()`` returns the live training sessions (id → TrainingSession-like: ``id``,
+    ``positions``, ``scenario.uavs``). Without Prosody (not installed, disabled, failed to
+    start) the service keeps working inside the portal only — messages persisted and relayed
+    among HCI users — and ``status()`` says why XMPP is off."""
+
+    def __init__(
+        self,
+        directory: Directory,
+        secret_key: str,
+        sessions: Callable[[], Mapping[int, Any]],
+        data_dir: Path,
+        settings: ChatSettings | None = None,
+    ) -> None:
+        self.directory = directory
+        self.secret_key = secret_key
+        self.sessions = sessions
+        self.settings = settings or ChatSettings.from_env()
+        self.data_dir = Path(data_dir)
+        self.server: ManagedProsody | None = None
+        self.bridge: Bridge | None = None
+        self.reason = "not started"
+        self._puppets: dict[str, Puppet] = {}
+        self._provisioned: set[str] = set()
+        self._listeners: dict[int, dict[int, Listener]] = {}
+        self._pending: dict[str, asyncio.Future] = {}
+        self._sync_lock = asyncio.Lock()
+        self._sync_wanted = asyncio.Event()
+        self._puppet_lock = asyncio.Lock()
+        self._tasks: set[asyncio.Task] = set()
+        self._sync_task: asyncio.Task | None = None
+        self._stopping = False
+        self._ids = itertools.count(1)
+        self._accounts: dict[str, tuple[int, str]] = {}
+
+    # -- life cycle -------------------------------------------------------------------------------
+    @property
+    def online(self) -> bool:
+        """True while messages go through Prosody (the bridge is connected)."""
+        return self.bridge is not None and self.bridge.is_connected() and not self.reason
+
+    @property
+    def muc_domain(self) -> str:
+        return f"conference.{self.settings.domain}"
+
+    def status(self) -> dict:
+        """Where XMPP clients connect (or why there is no XMPP)."""
+        srv = self.server
+        return {
+            "available": self.online,
+            "reason": "" if self.online else self.reason,
+            "domain": self.settings.domain,
+            "muc_domain": self.muc_domain,
+            "host": self.settings.host,
+            "port": srv.port if srv is not None and self.online else None,
+        }
+
+    async def start(self) -> None:
+        """Start Prosody and the bridge; on failure log why and run portal-only."""
+        s = self.settings
+        if not s.enabled:
+            self.reason = "XMPP chat is disabled (UASTB_CHAT_XMPP=0): chat is portal-only"
+        elif not prosody_available():
+            self.reason = "Prosody is not installed (apt-get install prosody): chat is portal-only"
+        else:
+            try:
+                await self._start_xmpp()
+            except (ProsodyError, ChatError, OSError) as exc:
+                self.reason = f"the chat XMPP server failed to start ({exc}): chat is portal-only"
+                await self._stop_xmpp()
+        if self.reason:
+            log.warning("comms: %s", self.reason)
+        self._sync_task = asyncio.create_task(self._sync_forever(), name="chat-sync")
+
+    async def _start_xmpp(self) -> None:
+        s = self.settings
+        self.server = ManagedProsody(
+            s.run_dir or self.data_dir / "chat-xmpp",
+            domain=s.domain,
+            port=s.port,
+            host=s.host,
+            admins=[f"{BRIDGE_USER}@{s.domain}"],
+            muc_options={
+                "restrict_room_creation": True,  # only the bridge (an admin) makes rooms
+                "muc_room_default_members_only": True,
+                "muc_room_default_moderated": True,
+                "muc_room_default_persistent": True,
+                "muc_room_default_public": False,
+                "muc_room_default_history_length": s.xmpp_history,
+            },
+        )
+        bridge_pw = xmpp_password(self.secret_key, 0, BRIDGE_USER)
+        await self.server.register(BRIDGE_USER, bridge_pw)
+        await self.server.start()
+        self.bridge = Bridge(f"{BRIDGE_USER}@{s.domain}/bridge", bridge_pw, self._on_room_message)
+        self.bridge.on_occupant = self._on_occupant
+        await self.bridge.start(s.host, self.server.port, s.connect_timeout_s)
+        self.bridge.add_event_handler("disconnected", self._on_bridge_down)
+        self.reason = ""
+        log.info("comms: chat XMPP on %s:%s (%s)", s.host, self.server.port, s.domain)
+
+    def _on_bridge_down(self, _event: object) -> None:
+        if self._stopping or self.bridge is None:
+            return
+        self.bridge.joined.clear()
+        self.bridge.occupants.clear()
+        self.reason = "the chat XMPP connection was lost; reconnecting"
+        self._spawn(self._reconnect_bridge())
+
+    async def _reconnect_bridge(self) -> None:
+        bridge, s = self.bridge, self.settings
+        while not self._stopping and bridge is self.bridge and not bridge.is_connected():
+            await asyncio.sleep(0.5)
+            with contextlib.suppress(ChatError):
+                await bridge.start(s.host, self.server.port, s.connect_timeout_s)
+        if bridge.is_connected():
+            self.reason = ""
+            self._sync_wanted.set()
+
+    async def stop(self) -> None:
+        """Stop the sync loop, the clients and Prosody."""
+        self._stopping = True
+        if self._sync_task is not None:
+            self._sync_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._sync_task
+        for t in list(self._tasks):
+            t.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        await self._stop_xmpp()
+
+    async def _stop_xmpp(self) -> None:
+        for p in list(self._puppets.values()):
+            await p.close()
+        self._puppets.clear()
+        if self.bridge is not None:
+            await self.bridge.close()
+            self.bridge = None
+        if self.server is not None:
+            await self.server.stop()
+
+    def _spawn(self, coro) -> None:
+        task = asyncio.create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    # -- accounts ---------------------------------------------------------------------------------
+    async def accounts(self) -> dict[str, tuple[int, str]]:
+        """Reload the portal's enabled accounts (name → (id, role))."""
+        self._accounts = dict(await asyncio.to_thread(self.directory.accounts))
+        return self._accounts
+
+    def jid_of(self, name: str) -> str:
+        return f"{xmpp_localpart(name)}@{self.settings.domain}"
+
+    def _user_of_jid(self, bare: str) -> str | None:
+        local, _, domain = bare.partition("@")
+        if domain != self.settings.domain:
+            return None
+        return next((n for n in self._accounts if xmpp_localpart(n) == local), None)
+
+    async def provision(self, name: str) -> dict:
+        """Create (or refresh) ``name``'s XMPP account: its JID and password, and the server."""
+        accounts = await self.accounts()
+        if name not in accounts:
+            raise ChatError(f"no enabled account {name!r} with a unique XMPP name")
+        if self.server is None or not self.online:
+            raise ChatError(self.reason or "the chat XMPP server is not running")
+        pw = xmpp_password(self.secret_key, accounts[name][0], name)
+        if name not in self._provisioned:
+            await self.server.register(xmpp_localpart(name), pw)
+            self._provisioned.add(name)
+        return {"jid": self.jid_of(name), "password": pw, **self.status()}
+
+    # -- rooms follow the channel table -----------------------------------------------------------
+    def room_jid(self, session_id: int, channel_id: str) -> str:
+        return f"{room_localpart(session_id, channel_id)}@{self.muc_domain}"
+
+    def may(self, sess: Any, user: str, role: str, channel_id: str) -> tuple[bool, bool]:
+        """(listen, talk) of ``user`` on a channel of ``sess`` (the portal's channel table)."""
+        return self.directory.rights(sess, user, role, channel_id)
+
+    async def _sync_forever(self) -> None:
+        while True:
+            try:
+                await self.sync()
+            except asyncio.CancelledError:
+                raise
+            except Exception:
+                log.exception("comms: room sync failed")
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._sync_wanted.wait(), self.settings.sync_interval_s)
+            self._sync_wanted.clear()
+
+    async def sync(self, only: int | None = None) -> None:
+        """Bring the sessions' rooms (members, voices) in line with their channel tables."""
+        accounts = await self.accounts()
+        if not self.online:
+            return
+        async with self._sync_lock:
+            for sid, sess in list(self.sessions().items()):
+                if only is None or sid == only:
+                    for channel_id in self.directory.channel_ids(sess):
+                        await self._sync_room(sid, sess, channel_id, accounts)
+
+    async def _sync_room(self, sid: int, sess: Any, channel_id: str, accounts: dict) -> None:
+        bridge, t = self.bridge, self.settings.send_timeout_s
+        room = self.room_jid(sid, channel_id)
+        rights = {n: self.may(sess, n, role, channel_id) for n, (_i, role) in accounts.items()}
+        await bridge.ensure_room(room, t)
+        await bridge.set_members(room, {self.jid_of(n) for n, r in rights.items() if r[0]}, t)
+
+        def talk(bare: str) -> bool:
+            name = self._user_of_jid(bare)
+            return name is not None and rights.get(name, (False, False))[1]
+
+        await bridge.set_voices(room, talk, t)
+
+    def _on_occupant(self, _room: str) -> None:
+        self._sync_wanted.set()  # someone entered a room: set their voice soon
+
+    # -- messages ---------------------------------------------------------------------------------
+    def subscribe(self, session_id: int, listener: Listener) -> None:
+        self._listeners.setdefault(session_id, {})[listener.id] = listener
+
+    def unsubscribe(self, session_id: int, listener: Listener) -> None:
+        self._listeners.get(session_id, {}).pop(listener.id, None)
+
+    def _fan_out(self, sess: Any, message: dict) -> None:
+        for lst in list(self._listeners.get(message["session"], {}).values()):
+            if self.may(sess, lst.user, lst.role, message["channel"])[0]:
+                lst.deliver(message)
+
+    def _on_room_message(self, room: str, nick: str, real: str, body: str, msg_id: str) -> None:
+        parsed = parse_room(JID(room).user)
+        sess = self.sessions().get(parsed[0]) if parsed else None
+        if sess is None or not body:
+            return
+        sid, channel = parsed
+        name = self._user_of_jid(real) if real else None
+        account = self._accounts.get(name) if name else None
+        if account is None or not self.may(sess, name, account[1], channel)[1]:
+            log.warning(
+                "comms: dropped a message in %s from %s (%s): may not talk", room, nick, real
+            )
+            return
+        via = "portal" if msg_id in self._pending else "xmpp"
+        self._spawn(self._record(sess, sid, channel, name, body[:MAX_BODY], via, msg_id))
+
+    async def _record(self, sess, sid, channel, sender, body, via, msg_id) -> None:
+        store = self.directory.store_message
+        message = await asyncio.to_thread(store, sid, channel, sender, body, via)
+        self._fan_out(sess, message)
+        waiter = self._pending.pop(msg_id, None)
+        if waiter is not None and not waiter.done():
+            waiter.set_result(message)
+
+    async def post(self, sess: Any, user: str, channel: str, body: str) -> dict:
+        """``user`` says ``body`` on ``channel`` (the caller checked the talk right): the stored
+        message. It goes through the user's own XMPP account while the chat server runs."""
+        body = body.strip()[:MAX_BODY]
+        if not body:
+            raise ChatError("empty message")
+        if not self.online:
+            store = self.directory.store_message
+            message = await asyncio.to_thread(store, sess.id, channel, user, body, "portal")
+            self._fan_out(sess, message)
+            return message
+        await self.sync(only=sess.id)  # the membership of a seat just taken
+        puppet = await self.acquire(user)
+        try:
+            return await self._say(puppet, self.room_jid(sess.id, channel), user, body)
+        finally:
+            self.release(user)
+
+    async def _say(self, puppet: Puppet, room: str, nick: str, body: str) -> dict:
+        await puppet.join(room, nick, self.settings.send_timeout_s)
+        msg = puppet.make_message(mto=room, mbody=body, mtype="groupchat")
+        msg_id = f"hci-{next(self._ids)}-{os.urandom(4).hex()}"
+        msg["id"] = msg_id
+        waiter = asyncio.get_running_loop().create_future()
+        self._pending[msg_id] = waiter
+        msg.send()
+        try:
+            return await asyncio.wait_for(waiter, self.settings.send_timeout_s)
+        except TimeoutError:
+            raise ChatError("the chat server did not confirm the message") from None
+        finally:
+            self._pending.pop(msg_id, None)
+
+    # -- puppets ----------------------------------------------------------------------------------
+    async def acquire(self, user: str) -> Puppet:
+        """The user's connected puppet (made on first use), held until ``release``."""
+        async with self._puppet_lock:
+            p = self._puppets.get(user)
+            if p is not None and (p.dead or not p.is_connected()):
+                await p.close()
+                p = None
+            if p is None:
+                creds = await self.provision(user)
+                p = Puppet(creds["jid"], creds["password"], nick=user)
+                await p.start(self.settings.host, self.server.port, self.settings.connect_timeout_s)
+                self._puppets[user] = p
+            p.refs += 1
+            if p.linger is not None:
+                p.linger.cancel()
+                p.linger = None
+            return p
+
+    async def hold(self, user: str) -> bool:
+        """``acquire`` when the chat server runs, so the user's first message is quick; False
+        (nothing held) when it does not or the login fails."""
+        if not self.online:
+            return False
+        try:
+            await self.acquire(user)
+        except (ChatError, OSError) as exc:
+            log.warning("comms: no XMPP session for %s: %s", user, exc)
+            return False
+        return True
+
+    def release(self, user: str) -> None:
+        """Drop a hold on the user's puppet; it logs out after ``puppet_linger_s`` unheld."""
+        p = self._puppets.get(user)
+        if p is None:
+            return
+        p.refs = max(0, p.refs - 1)
+        if p.refs == 0 and p.linger is None:
+            loop = asyncio.get_running_loop()
+            p.linger = loop.call_later(self.settings.puppet_linger_s, self._drop_puppet, user, p)
+
+    def _drop_puppet(self, user: str, p: Puppet) -> None:
+        if self._puppets.get(user) is p and p.refs == 0:
+            del self._puppets[user]
+            self._spawn(p.close())

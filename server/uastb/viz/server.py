@@ -1,0 +1,650 @@
+"""The viser server of a test bed: loopback only, one scene per client, fed from snapshots.
+
+Design. One ``ViserServer`` per portal, bound to 127.0.0.1 on an OS-assigned port. Every scene
+node is *client-scoped* (``client.scene``): a browser sees only what was built for its binding
+(session, user, kind of view, selected UAV), so sessions and roles never leak into each other and
+choosing a session or a UAV only rebinds or rebuilds that one client. Clients reach the server
+only through the portal's proxy (portal.routers.view3d), which authenticates the user, checks the
+seat, and opens the upstream websocket on ``/t/<ticket>`` with a single-use ticket naming the
+binding; a connection without a valid ticket (or with another Host than the loopback address) is
+closed before any scene node is sent. A background thread reads the sessions' latest snapshots at
+``rate_hz``, builds one ``scene.Frame`` per (session, snapshot, view) and applies it to each
+client inside ``client.atomic()``, updating only nodes whose state changed.
+
+Nodes: ``/ground``, ``/graticule``, ``/area``, ``/search/centres``, ``/search/progress``,
+``/obstacle/<k>``, ``/target/<id>`` (+ ``/label``), ``/uav/<id>`` (+ ``/body``, ``/label``),
+``/trail/<id>``, ``/route/<id>``, ``/frustum/<id>``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import io
+import logging
+import math
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uastb.scenario.schema import Scenario
+from uastb.sim.snapshot import Snapshot
+from uastb.viz import scene as sc
+
+log = logging.getLogger(__name__)
+
+SourceFn = Callable[[int], "tuple[Snapshot | None, Scenario] | None"]
+"""session id → (latest snapshot, scenario), or None when there is no such session."""
+
+TICKET_TTL_S = 30.0
+TRAIL_PERIOD_S = 0.5  # trails and frustums are redrawn at most this often per client
+FRUSTUM_PERIOD_S = 0.2
+RECHECK_S = 1.0
+UAV_SPAN_M = 250.0  # drawn large so the glyphs read at area scale (real span ~10 m)
+
+
+@dataclass(frozen=True)
+class Binding:
+    """Who a viser client is and what it may see (set by the portal's proxy)."""
+
+    session_id: int
+    user: str
+    kind: str  # "map" (the 3D situational view) | "sensor" (the sensor camera)
+    key: str  # the browser view's key (survives reconnects; the UAV choice is kept under it)
+    view: sc.ViewFlags
+    allowed: Callable[[], bool] = field(default=lambda: True, compare=False)  # re-checked
+
+
+@dataclass
+class ViewState:
+    """A browser view's choices, kept under its key: the selected UAV."""
+
+    user: str
+    session_id: int
+    kind: str
+    uav: int | None = None
+
+
+class ClientView:
+    """The scene of one connected viser client and the handles of its nodes."""
+
+    def __init__(self, client, binding: Binding) -> None:
+        self.client = client
+        self.binding = binding
+        self.nodes: dict[str, object] = {}
+        self.last: dict[str, object] = {}  # node name → the value last sent
+        self.built: str | None = None  # what the static layers were built for
+        self.updated: dict[str, float] = {}  # slow layer → monotonic time of its last update
+        self.targets: set[str] = set()  # names of the /target/<id> nodes
+        self.pending: set[int] = set()  # UAVs whose trail grew since it was last drawn
+        self.checked = time.monotonic()
+
+    # -- node helpers ---------------------------------------------------------------------------
+    def _add(self, name: str, factory) -> object:
+        handle = self.nodes.get(name)
+        if handle is None:
+            handle = factory()
+            self.nodes[name] = handle
+        return handle
+
+    def _remove(self, name: str) -> None:
+        handle = self.nodes.pop(name, None)
+        for k in [k for k in self.last if k == name or k.startswith(name + "/")]:
+            del self.last[k]
+        for k in [k for k in self.nodes if k.startswith(name + "/")]:
+            del self.nodes[k]
+        if handle is not None:
+            with contextlib.suppress(Exception):
+                handle.remove()
+
+    def _changed(self, name: str, value, tol: float = 0.0) -> bool:
+        prev = self.last.get(name)
+        if prev is not None:
+            if isinstance(value, np.ndarray):
+                if prev.shape == value.shape and (
+                    np.array_equal(prev, value)
+                    if value.dtype == bool
+                    else float(np.abs(prev - value).max(initial=0.0)) <= tol
+                ):
+                    return False
+            elif prev == value:
+                return False
+        self.last[name] = value
+        return True
+
+    def due(self, layer: str, now: float, period_s: float) -> bool:
+        """Rate-limit a slow layer (trails, frustums) to one update per ``period_s``."""
+        if now - self.updated.get(layer, -math.inf) < period_s:
+            return False
+        self.updated[layer] = now
+        return True
+
+    def reset(self) -> None:
+        self.client.scene.reset()
+        self.nodes.clear()
+        self.last.clear()
+        self.updated.clear()
+        self.targets = set()
+        self.built = None
+
+    def names(self) -> list[str]:
+        return sorted(self.nodes)
+
+    # -- static layers --------------------------------------------------------------------------
+    def build_static(self, static: sc.StaticScene, pal: sc.Palette, top_down: bool) -> None:
+        s = self.client.scene
+        x0, x1, y0, y1 = static.bounds_m
+        cx, cy, _ = static.centre_m
+        s.set_up_direction("+z")
+        s.set_background_image(np.full((4, 4, 3), pal.sky, dtype=np.uint8), format="png")
+        self.nodes["/ground"] = s.add_box(
+            "/ground",
+            color=pal.ground,
+            dimensions=(x1 - x0, y1 - y0, 2.0),
+            position=(cx, cy, -1.0),
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+        self.nodes["/graticule"] = s.add_line_segments(
+            "/graticule", points=static.graticule, colors=pal.grid, thickness=12.0
+        )
+        self.nodes["/area"] = s.add_line_segments(
+            "/area",
+            points=sc.polyline_segments(static.area_m),
+            colors=pal.area,
+            thickness=40.0 if top_down else 25.0,
+        )
+        cam = self.client.camera
+        cam.near, cam.far = 5.0, 200_000.0
+        if top_down:  # an oblique overview of the whole area from the south
+            d = static.size_m
+            cam.position = (cx, cy - 0.9 * d, 0.75 * d)
+            cam.look_at = (cx, cy, 0.0)
+            cam.up_direction = (0.0, 0.0, 1.0)
+
+    # -- dynamic layers -------------------------------------------------------------------------
+    def apply_obstacles(self, obstacles: np.ndarray, pal: sc.Palette) -> None:
+        s = self.client.scene
+        for k, (x, y, r) in enumerate(obstacles):
+            name = f"/obstacle/{k}"
+            if self._changed(name + "#r", round(float(r), 1)):
+                self._remove(name)
+                self.last[name + "#r"] = round(float(r), 1)
+                self.nodes[name] = s.add_cylinder(
+                    name,
+                    radius=float(r),
+                    height=sc.OBSTACLE_HEIGHT_M,
+                    color=pal.obstacle,
+                    opacity=0.75,
+                    position=(float(x), float(y), sc.OBSTACLE_HEIGHT_M / 2),
+                )
+                self.last[name] = np.array((x, y))
+            elif self._changed(name, np.array((x, y)), tol=0.5):
+                self.nodes[name].position = (float(x), float(y), sc.OBSTACLE_HEIGHT_M / 2)
+        k = len(obstacles)
+        while f"/obstacle/{k}" in self.nodes:
+            self._remove(f"/obstacle/{k}")
+            self.last.pop(f"/obstacle/{k}#r", None)
+            k += 1
+
+    def apply_uavs(
+        self,
+        uavs: tuple[sc.UavNode, ...],
+        static: sc.StaticScene,
+        pal: sc.Palette,
+        selected: int | None,
+        hide: int | None = None,
+        labels: bool = True,
+    ) -> None:
+        s = self.client.scene
+        verts, faces = sc.aircraft_mesh(UAV_SPAN_M)
+        for u in uavs:
+            name = f"/uav/{u.uid}"
+            if u.uid == hide:
+                if name in self.nodes:
+                    self._remove(name)
+                continue
+            frame = self._add(name, lambda name=name: s.add_frame(name, show_axes=False))
+            body = self._add(
+                name + "/body",
+                lambda name=name: s.add_mesh_simple(
+                    name + "/body", verts, faces, color=pal.uav, side="double", flat_shading=True
+                ),
+            )
+            if labels:
+                self._add(
+                    name + "/label",
+                    lambda name=name, u=u: s.add_label(
+                        name + "/label",
+                        static.names.get(u.uid, f"UAV-{u.uid}"),
+                        position=(0.0, 0.0, 60.0),
+                        anchor="bottom-center",
+                    ),
+                )
+            if self._changed(name, u.position, tol=0.05):
+                frame.position = u.position
+            if self._changed(name + "#q", u.wxyz, tol=1e-4):
+                frame.wxyz = u.wxyz
+            colour = (
+                pal.uav_stale if u.stale else pal.uav_selected if u.uid == selected else pal.uav
+            )
+            if self._changed(name + "#c", colour):
+                body.color = colour
+
+    def apply_trails(self, trails: sc.TrailBuffer, grown: set[int], pal: sc.Palette) -> None:
+        s = self.client.scene
+        for uid in grown:
+            seg = trails.segments(uid)
+            name = f"/trail/{uid}"
+            if not len(seg):
+                continue
+            handle = self.nodes.get(name)
+            if handle is None:
+                self.nodes[name] = s.add_line_segments(
+                    name, points=seg, colors=pal.trail, thickness=3.0, thickness_units="screen"
+                )
+            else:
+                handle.points = seg
+
+    def apply_tasks(self, tasks: dict[int, sc.TaskNode], uav_ids, pal: sc.Palette) -> None:
+        s = self.client.scene
+        for uid in uav_ids:
+            name = f"/route/{uid}"
+            task = tasks.get(uid)
+            if task is None:
+                if name in self.nodes:
+                    self._remove(name)
+                continue
+            if self.last.get(name) is task.source:
+                continue
+            self._remove(name)
+            self.last[name] = task.source
+            seg = sc.polyline_segments(task.points)
+            if len(seg):
+                self.nodes[name] = s.add_line_segments(
+                    name, points=seg, colors=pal.route, thickness=2.0, thickness_units="screen"
+                )
+
+    def apply_targets(
+        self, targets: tuple[sc.TargetNode, ...], pal: sc.Palette, radius_m: float
+    ) -> None:
+        s = self.client.scene
+        keep = set()
+        self.targets |= {f"/target/{t.tid}" for t in targets}
+        for t in targets:
+            name = f"/target/{t.tid}"
+            pos = np.array((t.position[0], t.position[1], radius_m))  # resting on the ground
+            keep.add(name)
+            colour = pal.target_found if t.found else pal.target
+            if self._changed(name + "#c", colour):
+                self._remove(name)
+                self.last[name + "#c"] = colour
+            handle = self._add(
+                name,
+                lambda name=name, pos=pos, colour=colour: s.add_icosphere(
+                    name, radius=radius_m, color=colour, position=pos
+                ),
+            )
+            self._add(
+                name + "/label",
+                lambda name=name, t=t: s.add_label(
+                    name + "/label",
+                    t.tid,
+                    position=(0.0, 0.0, radius_m * 1.5),
+                    anchor="bottom-center",
+                ),
+            )
+            if self._changed(name, pos, tol=0.5):
+                handle.position = pos
+        for name in self.targets - keep:
+            self._remove(name)
+            self.last.pop(name + "#c", None)
+        self.targets = keep
+
+    def apply_search(self, frame: sc.Frame, pal: sc.Palette) -> None:
+        s = self.client.scene
+        if len(frame.search_points) and self._changed("/search/centres", frame.search_visited):
+            colours = np.where(
+                frame.search_visited[:, None], np.array((40, 170, 60)), np.array((230, 120, 30))
+            ).astype(np.uint8)
+            handle = self.nodes.get("/search/centres")
+            if handle is None or len(handle.points) != len(frame.search_points):
+                self._remove("/search/centres")
+                self.last["/search/centres"] = frame.search_visited
+                self.nodes["/search/centres"] = s.add_point_cloud(
+                    "/search/centres",
+                    points=frame.search_points.astype(np.float32),
+                    colors=colours,
+                    point_size=60.0,
+                    point_shape="circle",
+                    point_shading="flat",
+                )
+            else:
+                handle.colors = colours
+        text = f"search plan {frame.search_progress:.0%} visited"
+        if frame.coverage_fraction is not None:
+            text += f" · area covered {frame.coverage_fraction:.0%} (truth)"
+        if self._changed("/search/progress", text):
+            self._remove("/search/progress")
+            self.last["/search/progress"] = text
+            self.nodes["/search/progress"] = s.add_label(
+                "/search/progress", text, position=tuple(self._corner), anchor="bottom-left"
+            )
+
+    def apply_frustums(self, frustums: dict[int, np.ndarray], uav_ids, pal: sc.Palette) -> None:
+        s = self.client.scene
+        for uid in uav_ids:
+            name = f"/frustum/{uid}"
+            seg = frustums.get(uid)
+            if seg is None:
+                if name in self.nodes:
+                    self._remove(name)
+                continue
+            handle = self.nodes.get(name)
+            if handle is None:
+                self.nodes[name] = s.add_line_segments(
+                    name, points=seg, colors=pal.frustum, thickness=2.0, thickness_units="screen"
+                )
+                self.last[name] = seg
+            elif self._changed(name, seg, tol=0.5):
+                handle.points = seg
+
+    _corner = (0.0, 0.0, 0.0)
+
+
+class View3DServer:
+    """The loopback viser server, its client bindings and the feeder thread."""
+
+    def __init__(
+        self,
+        source: SourceFn,
+        rate_hz: float = 10.0,
+        host: str = "127.0.0.1",
+        extrapolate: bool = True,
+        trail_length: int = 120,
+    ) -> None:
+        if host not in ("127.0.0.1", "::1", "localhost"):
+            raise ValueError("the viser server has no authentication: bind it to loopback only")
+        self.source = source
+        self.rate_hz = rate_hz
+        self.host = "127.0.0.1" if host == "localhost" else host
+        self.extrapolate = extrapolate
+        self.trail_length = trail_length
+        self.viser = None
+        self._lock = threading.Lock()
+        self._tickets: dict[str, tuple[Binding, float]] = {}
+        self._clients: dict[int, ClientView] = {}
+        self._states: dict[str, ViewState] = {}
+        self._feeds: dict[int, _SessionFeed] = {}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frame_costs_s: list[float] = []  # wall time of each feeding pass (bounded)
+        self.refused = 0  # upstream connections closed for want of a valid ticket
+
+    # -- life cycle -----------------------------------------------------------------------------
+    @property
+    def port(self) -> int:
+        return self.viser.get_port()
+
+    @property
+    def running(self) -> bool:
+        return self.viser is not None
+
+    def start(self, feed: bool = True) -> None:
+        """Start viser on a free loopback port (and the feeder thread unless ``feed`` is off)."""
+        if self.viser is not None:
+            return
+        import viser
+
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner
+            server = viser.ViserServer(host=self.host, port=0, verbose=False)
+        server.gui.configure_theme(show_logo=False, show_share_button=False)
+        server.gui.main_panel.minimize()  # the view is embedded: keep viser's panel out of it
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        self.viser = server
+        self._stop.clear()
+        if feed:
+            self._thread = threading.Thread(target=self._run, name="viser-feed", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+            self._thread = None
+        if self.viser is not None:
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.viser.stop()
+            self.viser = None
+        with self._lock:
+            self._clients.clear()
+            self._tickets.clear()
+            self._feeds.clear()
+
+    # -- bindings (called by the portal's proxy) ------------------------------------------------
+    def issue_ticket(self, binding: Binding) -> str:
+        """A single-use ticket naming ``binding``; the proxy connects upstream on /t/<ticket>."""
+        ticket = secrets.token_urlsafe(24)
+        now = time.monotonic()
+        with self._lock:
+            self._tickets = {k: v for k, v in self._tickets.items() if v[1] > now}
+            self._tickets[ticket] = (binding, now + TICKET_TTL_S)
+            state = self._states.get(binding.key)
+            if state is None or state.user != binding.user:
+                self._remember(
+                    binding.key, ViewState(binding.user, binding.session_id, binding.kind)
+                )
+        return ticket
+
+    def _remember(self, key: str, state: ViewState) -> None:
+        self._states[key] = state
+        while len(self._states) > 2000:  # bounded: forget the oldest keys
+            self._states.pop(next(iter(self._states)))
+
+    def select(self, key: str, user: str, session_id: int, kind: str, uav: int | None) -> ViewState:
+        """Choose the UAV a browser view follows; connected clients of that view switch."""
+        with self._lock:
+            state = self._states.get(key)
+            if state is None or state.user != user or state.session_id != session_id:
+                state = ViewState(user, session_id, kind)
+                self._remember(key, state)
+            state.kind = kind
+            state.uav = uav
+        return state
+
+    def state_of(self, key: str) -> ViewState | None:
+        with self._lock:
+            return self._states.get(key)
+
+    def clients(self, session_id: int | None = None) -> list[ClientView]:
+        with self._lock:
+            return [
+                v
+                for v in self._clients.values()
+                if session_id is None or v.binding.session_id == session_id
+            ]
+
+    def close_client(self, view: ClientView, code: int = 4403, reason: str = "") -> None:
+        conn = self._connection(view.client.client_id)
+        if conn is not None and self.viser is not None:
+            asyncio.run_coroutine_threadsafe(conn.close(code, reason), self.viser.get_event_loop())
+
+    def _connection(self, client_id: int):
+        ws = getattr(self.viser, "_websock_server", None)
+        return getattr(ws, "_live_connections", {}).get(client_id)
+
+    async def _on_connect(self, client) -> None:
+        conn = self._connection(client.client_id)
+        binding = None
+        try:
+            binding = self._admit(conn)
+        finally:  # anything but a valid ticket on the loopback Host: closed, nothing sent
+            if binding is None:
+                self.refused += 1
+                if conn is not None:
+                    await conn.close(4403, "reach the 3D view through the portal")
+        if binding is not None:
+            with self._lock:
+                self._clients[client.client_id] = ClientView(client, binding)
+
+    def _admit(self, conn) -> Binding | None:
+        """The binding of the ticket in the upstream request's path, if the request is the
+        proxy's: exactly one Host header naming the loopback port, an unexpired ticket."""
+        request = getattr(conn, "request", None)
+        if request is None:
+            return None
+        path = request.path or ""
+        ticket = path[3:] if path.startswith("/t/") else ""
+        with self._lock:
+            entry = self._tickets.pop(ticket, None)  # presented once, whatever follows
+        hosts = request.headers.get_all("Host")
+        if hosts not in ([f"127.0.0.1:{self.port}"], [f"[::1]:{self.port}"]):
+            return None
+        if entry is None or entry[1] < time.monotonic():
+            return None
+        return entry[0]
+
+    async def _on_disconnect(self, client) -> None:
+        with self._lock:
+            self._clients.pop(client.client_id, None)
+
+    # -- feeding --------------------------------------------------------------------------------
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        next_at = time.monotonic()
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                self.step()
+            except Exception:  # a bad frame must not stop the view
+                log.exception("3D view update failed")
+            cost = time.perf_counter() - t0
+            if len(self.frame_costs_s) < 100_000:
+                self.frame_costs_s.append(cost)
+            next_at += period
+            delay = next_at - time.monotonic()
+            if delay < -period:  # fell behind: skip frames, do not burst
+                next_at = time.monotonic()
+                delay = 0.0
+            self._stop.wait(max(delay, 0.0))
+
+    def step(self) -> int:
+        """One feeding pass over every connected client; returns the number of clients fed."""
+        views = self.clients()
+        by_session: dict[int, list[ClientView]] = {}
+        for v in views:
+            by_session.setdefault(v.binding.session_id, []).append(v)
+        for sid in [s for s in self._feeds if s not in by_session]:
+            del self._feeds[sid]
+        now = time.monotonic()
+        fed = 0
+        for sid, group in by_session.items():
+            got = self.source(sid)
+            if got is None:
+                for v in group:
+                    self.close_client(v, 4404, f"no session {sid}")
+                continue
+            snap, scenario = got
+            feed = self._feeds.get(sid)
+            if feed is None:
+                feed = self._feeds[sid] = _SessionFeed(sc.static_scene(scenario), self.trail_length)
+            if snap is None:
+                continue
+            grown = feed.advance(snap)
+            for v in group:
+                if now - v.checked >= RECHECK_S:
+                    v.checked = now
+                    if not v.binding.allowed():
+                        self.close_client(v, 4403, "the seat no longer permits this view")
+                        continue
+                state = self.state_of(v.binding.key)
+                self._apply(v, feed, snap, grown, state)
+                fed += 1
+        return fed
+
+    def _apply(self, v: ClientView, feed: _SessionFeed, snap: Snapshot, grown, state) -> None:
+        selected = state.uav if state is not None else None
+        if v.binding.kind == "sensor":
+            self._apply_sensor(v, feed, snap, selected)
+            return
+        frame = feed.frame(snap, v.binding.view, self.extrapolate)
+        pal = sc.PALETTES["map"]
+        with v.client.atomic():
+            if v.built is None:
+                v.build_static(feed.static, pal, top_down=True)
+                x0, _x1, y0, _y1 = feed.static.bounds_m
+                v._corner = (x0 + 200.0, y0 + 200.0, 10.0)
+                v.built = "map"
+                grown = set(feed.trails._points)
+            uav_ids = snap.uav_ids
+            now = time.monotonic()
+            v.apply_obstacles(frame.obstacles, pal)
+            v.apply_search(frame, pal)
+            v.apply_targets(frame.targets, pal, radius_m=90.0)
+            v.apply_tasks(frame.tasks, uav_ids, pal)
+            v.pending |= grown
+            if v.due("trails", now, TRAIL_PERIOD_S):
+                v.apply_trails(feed.trails, v.pending, pal)
+                v.pending = set()
+            v.apply_uavs(frame.uavs, feed.static, pal, selected)
+            if v.binding.view.sensor and v.due("frustums", now, FRUSTUM_PERIOD_S):
+                v.apply_frustums(frame.frustums, uav_ids, pal)
+
+    def _apply_sensor(self, v: ClientView, feed: _SessionFeed, snap: Snapshot, selected) -> None:
+        uid = selected if selected in snap.uav_ids else (snap.uav_ids[0] if snap.uav_ids else None)
+        if uid is None:
+            return
+        cam = v.client.camera
+        try:
+            aspect = float(cam.aspect) if cam.aspect and math.isfinite(cam.aspect) else 4 / 3
+        except (AssertionError, ZeroDivisionError):
+            aspect = 4 / 3
+        spec = sc.sensor_spec(snap, feed.static, uid, aspect, extrapolate=self.extrapolate)
+        if spec is None:
+            return
+        pal = sc.sensor_palette(spec.sensor, spec.polarity)
+        frame = feed.frame(snap, sc.ViewFlags(sensor=False, truth=False), self.extrapolate)
+        with v.client.atomic():
+            if v.built != pal.name:
+                if v.built is not None:
+                    v.reset()
+                v.build_static(feed.static, pal, top_down=False)
+                v.built = pal.name
+            v.apply_obstacles(frame.obstacles, pal)
+            v.apply_uavs(frame.uavs, feed.static, pal, None, hide=uid, labels=False)
+            v.apply_targets(spec.in_view, pal, radius_m=25.0)
+            pose = spec.pose
+            if v._changed("#camera", np.concatenate((pose.position, pose.forward)), tol=1e-3):
+                cam.position = pose.position
+                cam.look_at = pose.look_at(1000.0)
+                cam.up_direction = pose.up
+            if v._changed("#fov", round(pose.vfov_rad, 5)):
+                cam.fov = pose.vfov_rad
+
+
+class _SessionFeed:
+    """Per session: the static scene, the trails, and the frames of the latest snapshot."""
+
+    def __init__(self, static: sc.StaticScene, trail_length: int) -> None:
+        self.static = static
+        self.trails = sc.TrailBuffer(trail_length)
+        self.seq = -1
+        self._frames: dict[sc.ViewFlags, sc.Frame] = {}
+
+    def advance(self, snap: Snapshot) -> set[int]:
+        if snap.seq == self.seq:
+            return set()
+        self.seq = snap.seq
+        self._frames = {}
+        return self.trails.update(snap, self.static)
+
+    def frame(self, snap: Snapshot, view: sc.ViewFlags, extrapolate: bool) -> sc.Frame:
+        f = self._frames.get(view)
+        if f is None:
+            f = self._frames[view] = sc.build_frame(snap, self.static, view, extrapolate)
+        return f

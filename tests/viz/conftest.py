@@ -1,0 +1,112 @@
+"""Fixtures of the 3D-view tests: the real portal (create_app + install_view3d) on loopback."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import httpx
+import pytest
+
+from uastb.portal import security
+from uastb.portal.app import create_app
+from uastb.portal.db import DB_FILENAME, Database
+from uastb.portal.deps import PortalSettings
+from uastb.portal.routers.view3d import install_view3d
+from uastb.portal.users_cli import add_user, bootstrap_instructor
+
+FAST_HASHER = security.make_hasher(1, 1024, 1)
+USERS = {
+    "obs": "observer",
+    "obs2": "observer",
+    "plan": "planner",
+    "sop": "sensor_operator",
+    "nobody": "observer",  # holds no seat
+}
+SECRET = "viz-tests-secret-key-0123456789"
+
+
+@dataclass
+class Portal:
+    url: str
+    app: object
+    passwords: dict[str, str]
+    api: httpx.Client
+    session_id: int = 0
+
+    def bearer(self, name: str) -> dict[str, str]:
+        r = self.api.post(
+            "/api/auth/token", data={"username": name, "password": self.passwords[name]}
+        )
+        r.raise_for_status()
+        return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+    def token(self, name: str) -> str:
+        return self.bearer(name)["Authorization"].split(" ", 1)[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="package")
+def portal(tmp_path_factory) -> Iterator[Portal]:
+    """The real portal with the 3D view installed and one running Kabul session, in which obs,
+    obs2 and plan sit as observer/observer/planner and sop as sensor operator of UAV 2."""
+    import uvicorn
+
+    data = tmp_path_factory.mktemp("viz-portal")
+    settings = PortalSettings(
+        data_dir=data,
+        secret_key=SECRET,
+        throttle_base_delay_s=0.0,
+        throttle_max_delay_s=0.0,
+        argon2_time_cost=1,
+        argon2_memory_kib=1024,
+        argon2_parallelism=1,
+    )
+    passwords = {"instructor": bootstrap_instructor(Database(data / DB_FILENAME), FAST_HASHER)}
+    for name, role in USERS.items():
+        add_user(data, name, role, f"pw-{name}-1234", FAST_HASHER)
+        passwords[name] = f"pw-{name}-1234"
+    app = create_app(settings)
+    install_view3d(app, rate_hz=10.0)
+    port = _free_port()
+    server = uvicorn.Server(
+        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
+    )
+    thread = threading.Thread(target=server.run, name="viz-portal", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 15
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            pytest.fail("portal did not start within 15 s")
+        time.sleep(0.05)
+    url = f"http://127.0.0.1:{port}"
+    with httpx.Client(base_url=url, timeout=10) as api:
+        p = Portal(url, app, passwords, api)
+        inst = p.bearer("instructor")
+        r = api.post("/api/sessions", headers=inst, json={"scenario": "kabul", "time_scale": 4})
+        r.raise_for_status()
+        p.session_id = sid = r.json()["id"]
+        api.post(f"/api/sessions/{sid}/start", headers=inst).raise_for_status()
+        for name, body in (
+            ("obs", {"position": "observer"}),
+            ("obs2", {"position": "observer"}),
+            ("plan", {"position": "planner"}),
+            ("sop", {"position": "sensor_operator", "uav_id": 2}),
+        ):
+            api.post(
+                f"/api/sessions/{sid}/join", headers=p.bearer(name), json=body
+            ).raise_for_status()
+        try:
+            yield p
+        finally:
+            api.post(f"/api/sessions/{sid}/stop", headers=inst)
+            server.should_exit = True
+            thread.join(15)

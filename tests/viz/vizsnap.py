@@ -1,0 +1,97 @@
+"""Synthetic snapshots for the 3D-view tests and benchmark (any number of UAVs)."""
+
+from __future__ import annotations
+
+import math
+from types import MappingProxyType
+
+import numpy as np
+
+from uastb.sim.messages import FlightMode, LoiterCommand, PayloadStatus, SearchCommand, StateReport
+from uastb.sim.snapshot import Snapshot
+
+
+def snapshot(
+    n: int = 3,
+    t_s: float = 10.0,
+    seq: int = 1,
+    report_age_s: float = 0.0,
+    payload: dict | None = None,
+    commanded: dict | None = None,
+    targets: np.ndarray | None = None,
+    found: dict | None = None,
+    turn_rate_rps: float = 0.0,
+) -> Snapshot:
+    """n UAVs on a ring of 3 km radius, heading CCW, reports ``report_age_s`` old."""
+    ids = tuple(range(1, n + 1))
+    reports = {}
+    for k, uid in enumerate(ids):
+        a = 2 * math.pi * k / n + 0.01 * t_s
+        reports[uid] = StateReport(
+            uid,
+            t_s - report_age_s,
+            3000.0 * math.cos(a),
+            3000.0 * math.sin(a),
+            a + math.pi / 2,
+            30.0,
+            turn_rate_rps,
+            FlightMode.SEARCH,
+        )
+    targets = (
+        np.array([[500.0, 0.0, 0.0, 0.0], [-2500.0, 2500.0, 0.0, 0.0]])
+        if targets is None
+        else targets
+    )
+    centres = np.array([[0.0, 0.0], [1000.0, 1000.0], [-1000.0, 500.0], [2000.0, -2000.0]])
+    return Snapshot(
+        seq=seq,
+        t_s=t_s,
+        reports=MappingProxyType(reports),
+        link_quality=MappingProxyType({u: 1.0 for u in ids}),
+        commanded=MappingProxyType(commanded or {}),
+        payload=MappingProxyType(payload or {}),
+        in_control=MappingProxyType({u: True for u in ids}),
+        payload_control=MappingProxyType({u: True for u in ids}),
+        controllers=MappingProxyType({}),
+        found=MappingProxyType(found or {}),
+        search_centres=centres,
+        search_labels=np.zeros(len(centres), dtype=int),
+        search_visited=np.array([True, False, False, True]),
+        phase="search",
+        done=False,
+        truth_xy_m=np.array([[r.x_m, r.y_m] for r in reports.values()]),
+        truth_theta_rad=np.array([r.theta_rad for r in reports.values()]),
+        alive=np.ones(n, dtype=bool),
+        obstacles=np.array([[1500.0, -800.0, 0.0, 0.0, 600.0], [-900.0, 1200.0, 2.0, 0.0, 400.0]]),
+        coverage_fraction=0.25,
+        targets=targets,
+        target_ids=tuple(f"T{k + 1}" for k in range(len(targets))),
+        uav_ids=ids,
+    )
+
+
+def camera_message() -> bytes:
+    """The first message a viser browser client sends (it counts as connected after it)."""
+    import msgspec
+
+    return msgspec.msgpack.encode(
+        {
+            "type": "ViewerCameraMessage",
+            "wxyz": [1.0, 0.0, 0.0, 0.0],
+            "position": [0.0, -10.0, 10.0],
+            "fov": 1.0,
+            "near": 1.0,
+            "far": 1e5,
+            "image_height": 480,
+            "image_width": 640,
+            "look_at": [0.0, 0.0, 0.0],
+            "up_direction": [0.0, 0.0, 1.0],
+        }
+    )
+
+
+def look(uid: int, t_s: float, az: float, el: float, fov: float, sensor: str = "eo"):
+    return PayloadStatus(uid, t_s, az, el, fov, None, sensor)
+
+
+__all__ = ["LoiterCommand", "SearchCommand", "camera_message", "look", "snapshot"]

@@ -1,0 +1,239 @@
+"""The comms panel in Debian's Chromium against the real portal (install_comms): text on a crew
+channel from one HCI reaches the other (unread count, history), and push-to-talk voice between
+two pages with fake audio devices connects over WebRTC with host candidates only and delivers
+non-silent audio (inbound-rtp bytesReceived > 0, audio energy > 0) — only while the button is
+held — with the speaking indicator lit."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import httpx
+import pytest
+
+from uastb.comms import prosody_available
+from uastb.comms.chat import ChatSettings
+from uastb.comms.prosody import free_tcp_port
+from uastb.portal import security
+from uastb.portal.app import create_app
+from uastb.portal.deps import PortalSettings
+from uastb.portal.routers.comms import CommsSettings, VoiceSettings, install_comms
+from uastb.portal.users_cli import add_user
+
+FAST_HASHER = security.make_hasher(1, 1024, 1)
+
+
+def _chromium() -> str:
+    path = shutil.which("chromium") or shutil.which("chromium-browser")
+    if path is None:
+        if os.environ.get("CI"):
+            pytest.fail("Debian's chromium is not installed")
+        pytest.skip("Debian's chromium is not installed (apt-get install chromium)")
+    return path
+
+
+pytestmark = pytest.mark.timeout(120)
+
+CREW = {"pilot1": ("vehicle_operator", 1), "sensor1": ("sensor_operator", 1)}
+MEDIA_FLAGS = [
+    "--use-fake-device-for-media-stream",
+    "--use-fake-ui-for-media-stream",
+    "--autoplay-policy=no-user-gesture-required",
+]
+
+
+def pw(name: str) -> str:
+    return f"pw-{name}-1234"
+
+
+@dataclass
+class VoicePortal:
+    url: str
+    sid: int
+
+
+@pytest.fixture(scope="module")
+def voice_portal(tmp_path_factory) -> Iterator[VoicePortal]:
+    """A portal with comms installed, one session with UAV 1's crew seated."""
+    import uvicorn
+
+    data = tmp_path_factory.mktemp("voice-portal")
+    settings = PortalSettings(
+        data_dir=data,
+        secret_key="voice-tests-secret-key-0123456789",
+        argon2_time_cost=1,
+        argon2_memory_kib=1024,
+        argon2_parallelism=1,
+    )
+    add_user(data, "ina", "instructor", pw("ina"), FAST_HASHER)
+    for name, (role, _uav) in CREW.items():
+        add_user(data, name, role, pw(name), FAST_HASHER)
+    app = create_app(settings)
+    chat = ChatSettings(enabled=prosody_available(), sync_interval_s=0.3)
+    install_comms(app, CommsSettings(chat, VoiceSettings()))  # no STUN/TURN: host candidates
+    port = free_tcp_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, name="voice-portal", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 15
+    while not server.started:
+        assert time.monotonic() < deadline and thread.is_alive(), "portal did not start"
+        time.sleep(0.05)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        with httpx.Client(base_url=url, timeout=10) as api:
+
+            def bearer(name: str) -> dict:
+                r = api.post("/api/auth/token", data={"username": name, "password": pw(name)})
+                r.raise_for_status()
+                return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+            r = api.post(
+                "/api/sessions",
+                headers=bearer("ina"),
+                json={"scenario": "crossing", "n_uavs": 2, "name": "voice"},
+            )
+            r.raise_for_status()
+            sid = r.json()["id"]
+            for name, (position, uav) in CREW.items():
+                api.post(
+                    f"/api/sessions/{sid}/join",
+                    headers=bearer(name),
+                    json={"position": position, "uav_id": uav},
+                ).raise_for_status()
+        yield VoicePortal(url, sid)
+    finally:
+        server.should_exit = True
+        thread.join(15)
+
+
+@pytest.fixture(scope="module")
+def media_browser(playwright_driver):
+    """Headless Debian Chromium with fake microphone and auto-accepted media prompts."""
+    b = playwright_driver.chromium.launch(
+        executable_path=_chromium(), headless=True, args=MEDIA_FLAGS
+    )
+    try:
+        yield b
+    finally:
+        b.close()
+
+
+@pytest.fixture
+def crew_pages(media_browser, voice_portal) -> Iterator[dict]:
+    """One page per crew member, signed in, with the comms panel mounted (as the HCI does)."""
+    contexts, pages = [], {}
+    for name in CREW:
+        ctx = media_browser.new_context(viewport={"width": 900, "height": 700})
+        ctx.set_default_timeout(10_000)
+        contexts.append(ctx)
+        r = ctx.request.post(
+            f"{voice_portal.url}/api/auth/login", data={"name": name, "password": pw(name)}
+        )
+        assert r.ok, r.text()
+        page = ctx.new_page()
+        errors: list[str] = []
+        page.on("console", lambda m, e=errors: e.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda exc, e=errors: e.append(f"pageerror: {exc}"))
+        page.goto(f"{voice_portal.url}/api/health")
+        page.evaluate(
+            """async ([sid, name]) => {
+                document.body.innerHTML = '<div id="host" style="width:420px"></div>';
+                const { mountComms } = await import('/static/js/comms.js');
+                window.comms = mountComms(document.querySelector('#host'), { sid, user: { name } });
+            }""",
+            [voice_portal.sid, name],
+        )
+        page.wait_for_selector("#comms-panel[data-ready=true]")
+        page.errors = errors
+        pages[name] = page
+    try:
+        yield pages
+    finally:
+        for ctx in contexts:
+            ctx.close()
+
+
+def _stats(page) -> list[dict]:
+    return page.evaluate("() => window.comms.voice.stats()")
+
+
+def _wait(pred, timeout_s: float, what: str):
+    t0 = time.monotonic()
+    while True:
+        value = pred()
+        if value:
+            return value
+        if time.monotonic() - t0 > timeout_s:
+            pytest.fail(f"{what} not within {timeout_s} s")
+        time.sleep(0.1)
+
+
+def test_text_on_a_crew_channel_shows_unread_then_history(crew_pages):
+    a, b = crew_pages["pilot1"], crew_pages["sensor1"]
+    b.click('button[data-channel="all"]')
+    a.click('button[data-channel="crew-1"]')
+    a.fill(".comms-input", "climbing to 1200")
+    a.press(".comms-input", "Enter")
+    a.wait_for_selector('.comms-log li.mine:has-text("climbing to 1200")')
+    badge = b.locator('button[data-channel="crew-1"] .unread')
+    badge.wait_for(state="visible")
+    assert badge.inner_text() == "1"
+    b.click('button[data-channel="crew-1"]')
+    b.wait_for_selector('.comms-log li:has-text("climbing to 1200") .sender:text("pilot1")')
+    assert not badge.is_visible()
+    assert a.errors == [] and b.errors == []
+
+
+def test_push_to_talk_voice_between_two_browsers(crew_pages, artifacts):
+    a, b = crew_pages["pilot1"], crew_pages["sensor1"]
+    for page in (a, b):
+        page.click('button[data-channel="crew-1"]')
+        page.click("#comms-voice-join")
+    for page, other in ((a, "sensor1"), (b, "pilot1")):
+        page.wait_for_selector(f'.comms-peers li[data-user="{other}"][data-state="connected"]')
+
+    def inbound() -> dict | None:
+        got = [s for s in _stats(b) if s["user"] == "pilot1"]
+        return got[0] if got else None
+
+    # not pressed: the track is disabled, so what arrives is silence
+    time.sleep(1.0)
+    quiet = _wait(inbound, 5, "an inbound audio stream")
+    assert quiet["totalAudioEnergy"] < 1e-6, quiet
+
+    t0 = time.monotonic()
+    a.locator("#comms-ptt").dispatch_event("pointerdown")
+    assert a.locator("#comms-ptt").get_attribute("aria-pressed") == "true"
+
+    def heard() -> dict | None:
+        s = inbound()
+        ok = s and s["bytesReceived"] > 0 and s["totalAudioEnergy"] > quiet["totalAudioEnergy"]
+        return s if ok and s["totalAudioEnergy"] > 1e-4 else None
+
+    loud = _wait(heard, 10, "non-silent audio from pilot1")
+    took = time.monotonic() - t0
+    b.wait_for_selector('.comms-peers li[data-user="pilot1"].speaking', timeout=10_000)
+    levels = _wait(
+        lambda: [s for s in (inbound(),) if s and s["audioLevel"] > 0], 10, "an audio level"
+    )
+    print(
+        f"PTT → audio at the other browser in {took:.2f} s; bytesReceived "
+        f"{loud['bytesReceived']}, energy {loud['totalAudioEnergy']:.4f}, "
+        f"level {levels[0]['audioLevel']:.3f}"
+    )
+    b.locator("#comms-panel").screenshot(path=str(artifacts / "comms-voice-listener.png"))
+
+    a.locator("#comms-ptt").dispatch_event("pointerup")
+    assert a.locator("#comms-ptt").get_attribute("aria-pressed") == "false"
+    time.sleep(1.0)  # let the last voiced packets drain
+    e1 = inbound()["totalAudioEnergy"]
+    time.sleep(1.5)
+    e2 = inbound()["totalAudioEnergy"]
+    assert e2 - e1 < 0.01 * max(e1, 1e-9) + 1e-6, (e1, e2)  # released: silence again
+    assert a.errors == [] and b.errors == []
