@@ -23,6 +23,13 @@ Frame age includes the picture's inherent staleness: the server sends the curren
 own schedule, and sim time moves in steps of dt (0.25 s sim = 25 ms wall at 10×), so a frame is
 up to one step old when built, plus build/serialise/transport/parse time.
 
+Where the time goes. The benchmark also stamps, in the server process, every websocket send
+(it wraps starlette's WebSocket.send_text, as it wraps sim.act): server-side age = send call −
+reached, so frame age − server-side age is transport plus the client's own delay. The client
+process runs a 10 ms sleeper beside its clients (its loop lag), and a third, idle process runs
+the same sleeper during the window (the machine's stalls while the run goes on; the probe of
+`--machine-probe` seconds before the run is kept too).
+
 Also measured, per client, from receive times alone: inter-frame interval (jitter), and delay
 behind the expected schedule (first in-window frame + k / rate). CPU of the server process is
 taken over the measurement window, with a baseline second of the same session with no client
@@ -80,8 +87,17 @@ async def _client(
             await asyncio.wait_for(ws.close(), 5)
 
 
+async def _loop_lag(late: list, stop: asyncio.Event, period_s: float = 0.01) -> None:
+    """How late this loop wakes from a ``period_s`` sleep (ms), until ``stop``."""
+    while not stop.is_set():
+        t = time.monotonic()
+        await asyncio.sleep(period_s)
+        late.append((time.monotonic() - t - period_s) * 1e3)
+
+
 async def _clients(url: str, n: int, seconds: float, conn) -> None:
     out: list[tuple[int, float, float]] = []
+    lag: list[float] = []
     closes: list[str] = []
     connected: asyncio.Queue = asyncio.Queue()
     stop = asyncio.Event()
@@ -93,9 +109,11 @@ async def _clients(url: str, n: int, seconds: float, conn) -> None:
                 ok += await connected.get()
     t0 = time.monotonic()
     conn.send({"t0": t0, "connected": ok})
+    lagging = asyncio.create_task(_loop_lag(lag, stop))
     await asyncio.sleep(seconds)
     t1 = time.monotonic()
     stop.set()
+    await lagging
     for t in tasks:
         t.cancel()
     await asyncio.gather(*tasks, return_exceptions=True)
@@ -107,6 +125,7 @@ async def _clients(url: str, n: int, seconds: float, conn) -> None:
             "closes": closes,
             "cpu_s": ru.ru_utime + ru.ru_stime,
             "rss_mib": _peak_rss_mib(),
+            "loop_lag_ms": np.array(lag),
         }
     )
 
@@ -121,6 +140,11 @@ def _peak_rss_mib() -> float:
 
 def _client_main(url: str, n: int, seconds: float, conn) -> None:
     asyncio.run(_clients(url, n, seconds, conn))
+
+
+def _probe_main(seconds: float, conn) -> None:
+    """An idle process's wake-up stalls during the window (see machine_stalls_ms)."""
+    conn.send(machine_stalls_ms(seconds))
 
 
 # -- server (this process) -----------------------------------------------------------------------
@@ -155,6 +179,67 @@ def _hook_reached(sim) -> dict[float, float]:
     return reached
 
 
+def _profile_start(path: str | None):
+    """cProfile of the portal's thread (this one) over the window, if asked for."""
+    if not path:
+        return None
+    import cProfile
+
+    prof = cProfile.Profile()
+    prof.enable()
+    return prof
+
+
+def _profile_stop(prof, path: str | None) -> None:
+    if prof is not None:
+        prof.disable()
+        prof.dump_stats(path)
+
+
+def _hook_published(sess) -> dict[float, float]:
+    """Wrap the session's _publish on this instance: sim time → monotonic time first published."""
+    published: dict[float, float] = {}
+    publish = sess._publish
+
+    def timed_publish() -> None:
+        publish()
+        snap = sess.snapshot
+        if snap is not None:
+            published.setdefault(round(snap.t_s, 2), time.monotonic())
+
+    sess._publish = timed_publish
+    return published
+
+
+def _hook_sends() -> list[tuple[float, str]]:
+    """Wrap WebSocket.send_text (class-wide, this process): (monotonic at the call, text) per send.
+    The text objects are the session's cached pictures, so keeping them costs no copy."""
+    from starlette.websockets import WebSocket
+
+    sends: list[tuple[float, str]] = []
+    send_text = WebSocket.send_text
+
+    async def timed_send_text(self, data: str) -> None:
+        sends.append((time.monotonic(), data))
+        await send_text(self, data)
+
+    WebSocket.send_text = timed_send_text
+    return sends
+
+
+def _send_stamps(sends: list[tuple[float, str]], t0: float, t1: float) -> np.ndarray:
+    """Rows (send monotonic s, t_s) of the sends inside [t0, t1]; each distinct text parsed once."""
+    t_of: dict[int, float] = {}
+    rows = []
+    for when, text in sends:
+        if t0 <= when <= t1:
+            key = id(text)
+            if key not in t_of:
+                t_of[key] = json.loads(text).get("t_s", np.nan)
+            rows.append((when, t_of[key]))
+    return np.array(rows, dtype=float).reshape(-1, 2)
+
+
 async def _token(http, name: str) -> str:
     r = await http.post("/api/auth/token", data={"username": name, "password": PASSWORD})
     r.raise_for_status()
@@ -172,6 +257,7 @@ class Run:
     frames: np.ndarray  # rows (client, receive monotonic s, t_s) inside the window
     first: tuple[float, float]  # (receive s, t_s) of the very first frame
     reached: dict[float, float]
+    published: dict[float, float]  # sim time → monotonic time its snapshot was published
     cpu_window_s: float
     cpu_baseline_per_s: float
     cpu_total_s: float
@@ -179,6 +265,11 @@ class Run:
     client_cpu_s: float
     client_rss_mib: float
     closes: list[str]
+    sends: np.ndarray  # rows (server send-call monotonic s, t_s) inside the window
+    client_lag_ms: np.ndarray  # the client process's loop lag (10 ms sleeper)
+    portal_lag_ms: np.ndarray  # the portal's (uvicorn's) loop lag, same sleeper
+    window_stalls_ms: np.ndarray  # an idle process's stalls during the window
+    hub: str  # the live hubs' counters, if the portal has any
 
 
 async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
@@ -194,12 +285,21 @@ async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
     app = create_app(PortalSettings(data_dir=data_dir, secret_key="bench-" + "k" * 32))
     if not args.no_tuning:
         tune_interpreter()  # as `uastb serve` does
+    sends = _hook_sends()
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
     server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
+        uvicorn.Config(
+            app,
+            host="127.0.0.1",
+            port=port,
+            log_level="warning",
+            lifespan="on",
+            ws=args.ws,
+            ws_per_message_deflate=args.ws_deflate,  # as `uastb serve` (off) unless asked
+        )
     )
     serving = asyncio.create_task(server.serve(sockets=[sock]))
     proc = None
@@ -217,6 +317,7 @@ async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
             sid = r.json()["id"]
             (await http.post(f"/api/sessions/{sid}/start", headers=h)).raise_for_status()
             reached = _hook_reached(app.state.sessions.get(sid).mission.sim)
+            published = _hook_published(app.state.sessions.get(sid))
             c0 = _cpu_s()
             await asyncio.sleep(args.baseline)
             baseline = (_cpu_s() - c0) / args.baseline
@@ -226,9 +327,23 @@ async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
             proc = ctx.Process(target=_client_main, args=(url, args.clients, args.seconds, child))
             proc.start()
             start = await _recv(parent, 90)
+            profile = _profile_start(args.profile)
             c1 = _cpu_s()
-            done = await _recv(parent, args.seconds + 60)
+            p_parent, p_child = ctx.Pipe()
+            probe = ctx.Process(target=_probe_main, args=(args.seconds - 2.0, p_child))
+            probe.start()  # starts ~1 s into the window (spawn), ends before it
+            portal_lag: list[float] = []
+            lag_stop = asyncio.Event()
+            lagging = asyncio.create_task(_loop_lag(portal_lag, lag_stop))
+            await asyncio.sleep(max(args.seconds - 0.5, 0.0))
+            hub = _hub_counters(app)  # while the clients are still subscribed
+            lag_stop.set()
+            await lagging
+            done = await _recv(parent, 60)
             c2 = _cpu_s()
+            _profile_stop(profile, args.profile)
+            window_stalls = await _recv(p_parent, 30)
+            probe.join(10)
             state = (await http.post(f"/api/sessions/{sid}/stop", headers=h)).json()["state"]
             assert state == "stopped", state
     finally:
@@ -253,6 +368,7 @@ async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
         frames=inside,
         first=first,
         reached=reached,
+        published=published,
         cpu_window_s=c2 - c1,
         cpu_baseline_per_s=baseline,
         cpu_total_s=ru.ru_utime + ru.ru_stime,
@@ -260,6 +376,26 @@ async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
         client_cpu_s=done["cpu_s"],
         client_rss_mib=done["rss_mib"],
         closes=done["closes"],
+        sends=_send_stamps(sends, start["t0"], done["t1"]),
+        client_lag_ms=done["loop_lag_ms"],
+        portal_lag_ms=np.array(portal_lag),
+        window_stalls_ms=window_stalls,
+        hub=hub,
+    )
+
+
+def _hub_counters(app) -> str:
+    """Frames sent and dropped (slow clients) by the portal's live hubs, if it has them."""
+    registry = getattr(app.state, "live_hubs", None)
+    if registry is None:
+        return ""
+    subs = [s for h in registry.all_hubs() for s in h.subscribers]
+    passes = sum(h.passes for h in registry.all_hubs())
+    wakeups = sum(getattr(h, "wakeups", 0) for h in registry.all_hubs())
+    return (
+        f"{len(subs)} subscribers, {sum(s.sent for s in subs)} sent, "
+        f"{sum(s.dropped for s in subs)} dropped (send pending), {passes} publisher passes "
+        f"that sent, {wakeups} in all"
     )
 
 
@@ -301,6 +437,31 @@ def pacing(run: Run) -> float:
     return (pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0])
 
 
+def server_ages_ms(run: Run) -> np.ndarray:
+    """Server-side age of each send in ms: send call − wall time the session reached its t_s."""
+    at = np.array([run.reached.get(round(float(t), 2), np.nan) for t in run.sends[:, 1]])
+    age = (run.sends[:, 0] - at) * 1e3
+    return age[np.isfinite(age)]
+
+
+def publish_delays_ms(run: Run) -> np.ndarray:
+    """Snapshot published − sim time reached (ms), over the window (the simulation's share)."""
+    t0, t1 = run.frames[:, 1].min(), run.frames[:, 1].max()
+    d = [
+        (w - run.reached[t]) * 1e3
+        for t, w in run.published.items()
+        if t in run.reached and t0 <= w <= t1
+    ]
+    return np.array(d)
+
+
+def _line(name: str, x: np.ndarray, note: str = "") -> str:
+    if not x.size:
+        return f"{name:<22}(none)"
+    p50, p99 = _pct(x)
+    return f"{name:<22}p50 {p50:.1f}  p99 {p99:.1f}  max {x.max():.1f} ms{note}"
+
+
 def report(run: Run) -> str:
     n = len(run.frames)
     exact, est = frame_ages_ms(run)
@@ -322,6 +483,11 @@ def report(run: Run) -> str:
         f"({exact.size} frames matched a tick stamp)",
         f"frame age, estimate   p50 {s50:.1f}  p99 {s99:.1f}  max {est.max():.1f} ms "
         "(scale + first frame)",
+        _line("published after", publish_delays_ms(run), " (snapshot publish − sim time reached)"),
+        _line("age at server send", server_ages_ms(run), f" ({len(run.sends)} sends stamped)"),
+        _line("portal loop lag", run.portal_lag_ms, " (10 ms sleeper on uvicorn's loop)"),
+        _line("client loop lag", run.client_lag_ms, " (10 ms sleeper in the client process)"),
+        _line("machine during run", run.window_stalls_ms, " (idle process, 10 ms sleep, late by)"),
         f"inter-frame interval  p50 {g50:.1f}  p99 {g99:.1f} ms (ideal {1e3 / run.rate_hz:.1f}); "
         f"std {gaps.std():.1f} ms",
         f"behind schedule       p50 {l50:.1f}  p99 {l99:.1f}  max {lags.max():.1f} ms",
@@ -334,6 +500,8 @@ def report(run: Run) -> str:
         f"peak RSS {run.client_rss_mib:.0f} MiB",
         f"p99 frame age < {P99_TARGET_MS:g} ms  {'YES' if ok else 'NO'}",
     ]
+    if run.hub:
+        lines.append(f"live hub              {run.hub}")
     if run.closes:
         lines.append(f"client errors         {len(run.closes)}: {run.closes[:3]}")
     return "\n".join(lines)
@@ -362,6 +530,23 @@ def main() -> None:
     )
     ap.add_argument(
         "--machine-probe", type=float, default=10.0, help="seconds of idle-stall probe first"
+    )
+    ap.add_argument(
+        "--ws",
+        default="auto",
+        help="uvicorn websocket implementation (auto, websockets, websockets-sansio); "
+        "serve uses auto",
+    )
+    ap.add_argument(
+        "--ws-deflate",
+        action="store_true",
+        help="with per-message deflate (serve has it off: it doubled the CPU per frame)",
+    )
+    ap.add_argument(
+        "--profile",
+        metavar="FILE",
+        help="cProfile the portal's thread over the window into FILE (slows it; for where, "
+        "not how fast)",
     )
     args = ap.parse_args()
     stalls = machine_stalls_ms(args.machine_probe) if args.machine_probe > 0 else None

@@ -195,3 +195,33 @@ def test_kill_9_mid_session_leaves_a_readable_recording(tmp_path):
         _t, pic, _truth = rec.frame_at(t1)
         assert pic["type"] == "picture" and len(pic["uavs"]) == 6
         assert json.dumps(rec.meta["params"])
+
+
+def test_chat_is_on_the_recording_and_replayed_to_those_who_may_read_it(client, tmp_path):
+    h = client.inst
+    sid = client.post(
+        "/api/sessions", headers=h, json={"scenario": "crossing", "time_scale": 20}
+    ).json()["id"]
+    client.post(f"/api/sessions/{sid}/start", headers=h)
+    for channel, body in (("all", "good morning"), ("instructors", "watch UAV 2")):
+        r = client.post(
+            f"/api/comms/{sid}/channels/{channel}/messages", headers=h, json={"body": body}
+        )
+        assert r.status_code in (200, 201), r.text
+    _wait(lambda: client.get(f"/api/sessions/{sid}", headers=h).json()["sim_time_s"] > 5)
+    client.post(f"/api/sessions/{sid}/stop", headers=h)
+    with Recording(tmp_path / "recordings" / f"session-{sid}.sqlite3") as rec:
+        chat = [(e.actor, e.data["channel"], e.data["text"]) for e in rec.events(("chat",))]
+    assert chat == [
+        ("instructor", "all", "good morning"),
+        ("instructor", "instructors", "watch UAV 2"),
+    ]
+    seen = {
+        who: [
+            e["data"]["text"]
+            for e in client.get(f"/api/sessions/{sid}/recording", headers=hdr).json()["events"]
+            if e["kind"] == "chat"
+        ]
+        for who, hdr in (("instructor", h), ("op", client.op))
+    }
+    assert seen == {"instructor": ["good morning", "watch UAV 2"], "op": ["good morning"]}

@@ -128,8 +128,10 @@ def _row(m: ChatMessage) -> dict:
 class PortalDirectory:
     """Accounts, channel tables and the chat_messages table, for the ChatService and routes."""
 
-    def __init__(self, db: Database) -> None:
+    def __init__(self, db: Database, sessions: Any = None) -> None:
+        """``sessions``: the SessionManager, whose sessions record every message (replay)."""
         self.db = db
+        self.sessions = sessions
 
     def accounts(self) -> dict[str, tuple[int, str]]:
         """Enabled accounts whose XMPP name is unique (names differing only in case get none)."""
@@ -160,7 +162,11 @@ class PortalDirectory:
             m = ChatMessage(session_id=sid, channel=channel, sender=sender, body=body, via=via)
             s.add(m)
             s.flush()
-            return _row(m)
+            row = _row(m)
+        sess = self.sessions.sessions.get(sid) if self.sessions is not None else None
+        if sess is not None:  # on the session's recording, on the sim-time axis
+            sess.note("chat", sender, channel=channel, text=body, via=via, id=row["id"])
+        return row
 
     def history(self, sid: int, channel: str, after_id: int = 0, limit: int = 500) -> list[dict]:
         """The channel's messages since the session started, oldest first (the last ``limit``)."""
@@ -281,7 +287,7 @@ class Comms:
     def __init__(self, app: FastAPI, settings: CommsSettings) -> None:
         portal = app.state.settings
         self.settings = settings
-        self.directory = PortalDirectory(app.state.db)
+        self.directory = PortalDirectory(app.state.db, app.state.sessions)
         self.chat = ChatService(
             self.directory,
             portal.secret_key,

@@ -82,6 +82,14 @@ def _live(request, session_id: int) -> bool:
     return sess is not None and sess.state.value in ("running", "paused")
 
 
+def _may_see(role: Role, kind: str, data: dict) -> bool:
+    """Chat on the recording: the "all" channel for everyone; the other channels (crews,
+    operations, instructors) for instructors and mission commanders only."""
+    if kind != "chat":
+        return True
+    return data.get("channel") == "all" or has_perm(role, Perm.VIEW_TRUTH)
+
+
 def _frame(rec: Recording, t_s: float, view: picture.View, span: tuple[float, float]) -> dict:
     got = rec.frame_at(t_s)
     if got is None:
@@ -109,7 +117,9 @@ def recording(
             "frames": rec.frame_count(),
             "datagrams": rec.datagram_count(),
             "live": _live(request, session_id),
-            "events": [e.as_dict() for e in rec.events()],
+            "events": [
+                e.as_dict() for e in rec.events() if _may_see(Role(user.role), e.kind, e.data)
+            ],
         }
 
 
