@@ -226,6 +226,9 @@ def test_observer_jumps_to_bookmarks_but_cannot_add_or_review(tab, portal, recor
     wait_time(page, 20.0)
     assert page.evaluate(UNLABELLED) == []
     page.screenshot(path=str(artifacts / "replay-observer.png"))
+    page.get_by_role("button", name="3D view").click()  # the 3D view on the replay clock
+    page.wait_for_selector('#view3d-pane [data-state="open"]', timeout=45_000)
+    assert page.get_attribute("#toggle-3d", "aria-pressed") == "true"
     tab.clean()
 
 

@@ -7,6 +7,9 @@
 //   v.setSession(otherSid);            // another session: a new scene
 //   v.destroy();
 //
+//   const r = mountView3d(container, { sid, user, uav, replay: t_s });  // a replay's 3D view
+//   r.setTime(t_s);  // follow the replay clock (PUTs at most 5 times a second, the last wins)
+//
 // Each mount has its own random key; the UAV it follows is kept under that key on the server
 // (PUT /api/sessions/{sid}/view3d/{key}), so the viser client switches at its next frame.
 
@@ -29,7 +32,9 @@ function newKey() {
 const deg = (x) => `${Math.round(x)}°`;
 const SENSOR_RENDER_W = 960; // CSS px the sensor camera is rendered at (then scaled to fit)
 
-function mount(container, { sid, user, uav = null, kind, title, hud = false, pollMs = 1000 }) {
+const REPLAY_PUT_MS = 200; // setTime sends at most this often
+
+function mount(container, { sid, user, uav = null, kind, title, hud = false, pollMs = 1000, replay = null }) {
   ensureStyles();
   const key = newKey();
   const frame = el("iframe.view3d-frame", { title, referrerpolicy: "same-origin", dataset: { kind } });
@@ -45,7 +50,10 @@ function mount(container, { sid, user, uav = null, kind, title, hud = false, pol
     new ResizeObserver(fit).observe(viewport);
     fit();
   }
-  const state = { sid, uav, timer: null, destroyed: false };
+  const state = { sid, uav, timer: null, destroyed: false, t_s: replay, sent: 0, timeTimer: null, busy: false };
+  if (replay !== null) root.dataset.replay = "true";
+  // the view's choices for the server: in replay mode the recorded time it shows, too
+  const body = () => (state.t_s === null ? { kind, uav: state.uav } : { kind, uav: state.uav, replay_t_s: Math.max(0, state.t_s) });
 
   const refuse = (reason) => {
     root.dataset.state = "refused";
@@ -82,7 +90,7 @@ function mount(container, { sid, user, uav = null, kind, title, hud = false, pol
     clearTimeout(state.timer);
     root.dataset.state = "loading";
     try {
-      const view = await api("PUT", `/api/sessions/${state.sid}/view3d/${key}`, { kind, uav: state.uav }, { redirect: false });
+      const view = await api("PUT", `/api/sessions/${state.sid}/view3d/${key}`, body(), { redirect: false });
       showHud(view);
     } catch (err) {
       return refuse(err.reason || err.message);
@@ -95,7 +103,7 @@ function mount(container, { sid, user, uav = null, kind, title, hud = false, pol
   }
 
   open();
-  return {
+  const handle = {
     key,
     root,
     frame,
@@ -105,10 +113,34 @@ function mount(container, { sid, user, uav = null, kind, title, hud = false, pol
       state.uav = uavId;
       if (root.dataset.state === "refused") return;
       try {
-        showHud(await api("PUT", `/api/sessions/${state.sid}/view3d/${key}`, { kind, uav: uavId }, { redirect: false }));
+        showHud(await api("PUT", `/api/sessions/${state.sid}/view3d/${key}`, body(), { redirect: false }));
       } catch (err) {
         refuse(err.reason || err.message);
       }
+    },
+    /** Replay mode: show the recording at sim time ``t_s`` (throttled; the latest time wins). */
+    setTime(t_s) {
+      if (state.t_s === null || state.destroyed || !Number.isFinite(t_s)) return;
+      state.t_s = t_s;
+      root.dataset.tS = String(t_s);
+      if (state.timeTimer !== null || state.busy || root.dataset.state === "refused") return;
+      const wait = Math.max(0, state.sent + REPLAY_PUT_MS - Date.now());
+      state.timeTimer = setTimeout(async () => {
+        state.timeTimer = null;
+        if (state.destroyed) return;
+        state.busy = true;
+        state.sent = Date.now();
+        const sent = state.t_s;
+        try {
+          showHud(await api("PUT", `/api/sessions/${state.sid}/view3d/${key}`, body(), { redirect: false }));
+          root.dataset.shownTS = String(sent);
+        } catch (err) {
+          if (err.status === 403 || err.status === 404) refuse(err.reason || err.message);
+        } finally {
+          state.busy = false;
+        }
+        if (state.t_s !== sent) handle.setTime(state.t_s);
+      }, wait);
     },
     /** Show another session (a new scene, checked against that session's seat). */
     setSession(newSid, uavId = null) {
@@ -119,15 +151,17 @@ function mount(container, { sid, user, uav = null, kind, title, hud = false, pol
     destroy() {
       state.destroyed = true;
       clearTimeout(state.timer);
+      clearTimeout(state.timeTimer);
       frame.src = "about:blank";
       root.remove();
     },
   };
+  return handle;
 }
 
 /** The 3D situational view (swarm, area, obstacles, routes, targets; frustums for sensor seats). */
-export function mountView3d(container, { sid, user, uav = null } = {}) {
-  return mount(container, { sid, user, uav, kind: "map", title: "3D view" });
+export function mountView3d(container, { sid, user, uav = null, replay = null } = {}) {
+  return mount(container, { sid, user, uav, kind: "map", title: "3D view", replay });
 }
 
 /** The sensor camera of one UAV: its gimbal's view, EO or IR, with the targets in view listed. */

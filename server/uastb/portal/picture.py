@@ -8,6 +8,7 @@ out (no simulation object is touched, so any thread may build it).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -45,11 +46,22 @@ def _ll(frame: FastLocalMap, x: float, y: float) -> list[float]:
     return [round(float(lon), 7), round(float(lat), 7)]
 
 
+@functools.lru_cache(maxsize=512)
+def _route_ll(frame: FastLocalMap, waypoints_m: tuple) -> list[list[float]]:
+    """A commanded route in lon/lat, converted once (routes outlive many snapshots). Callers
+    must not modify the list."""
+    if not waypoints_m:
+        return []
+    xy = np.asarray(waypoints_m, dtype=float)
+    lon, lat = frame.to_geodetic(xy[:, 0], xy[:, 1])
+    return np.round(np.column_stack((lon, lat)), 7).tolist()
+
+
 def task_of(snap: Snapshot, frame: FastLocalMap, uid: int) -> dict:
     """The route or loiter zone the GCS last gave this UAV, in lon/lat (for the map)."""
     msg = snap.commanded.get(uid)
     if isinstance(msg, SearchCommand | FormationCommand):
-        return {"route": [_ll(frame, x, y) for x, y in msg.waypoints_m]}
+        return {"route": _route_ll(frame, msg.waypoints_m)}
     if isinstance(msg, LoiterCommand):
         return {
             "loiter": {

@@ -28,22 +28,27 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from uastb.scenario.schema import Scenario
 from uastb.sim.snapshot import Snapshot
+from uastb.viz import replay as rp
 from uastb.viz import scene as sc
 
 log = logging.getLogger(__name__)
 
 SourceFn = Callable[[int], "tuple[Snapshot | None, Scenario] | None"]
 """session id → (latest snapshot, scenario), or None when there is no such session."""
+RecordingFn = Callable[[int], "Path | None"]
+"""session id → the file of its recording (replay views), or None."""
 
 TICKET_TTL_S = 30.0
 TRAIL_PERIOD_S = 0.5  # trails and frustums are redrawn at most this often per client
 FRUSTUM_PERIOD_S = 0.2
 RECHECK_S = 1.0
+REPLAY_JUMP_S = 30.0  # a replay view moving back or further than this starts its trails afresh
 UAV_SPAN_M = 250.0  # drawn large so the glyphs read at area scale (real span ~10 m)
 
 
@@ -57,16 +62,19 @@ class Binding:
     key: str  # the browser view's key (survives reconnects; the UAV choice is kept under it)
     view: sc.ViewFlags
     allowed: Callable[[], bool] = field(default=lambda: True, compare=False)  # re-checked
+    replay: bool = False  # the view shows the session's recording at its key's replay time
 
 
 @dataclass
 class ViewState:
-    """A browser view's choices, kept under its key: the selected UAV."""
+    """A browser view's choices, kept under its key: the selected UAV, the replay time (None:
+    the live session)."""
 
     user: str
     session_id: int
     kind: str
     uav: int | None = None
+    replay_t_s: float | None = None
 
 
 class ClientView:
@@ -366,10 +374,12 @@ class View3DServer:
         host: str = "127.0.0.1",
         extrapolate: bool = True,
         trail_length: int = 120,
+        recording: RecordingFn | None = None,
     ) -> None:
         if host not in ("127.0.0.1", "::1", "localhost"):
             raise ValueError("the viser server has no authentication: bind it to loopback only")
         self.source = source
+        self.recording = recording
         self.rate_hz = rate_hz
         self.host = "127.0.0.1" if host == "localhost" else host
         self.extrapolate = extrapolate
@@ -380,6 +390,7 @@ class View3DServer:
         self._clients: dict[int, ClientView] = {}
         self._states: dict[str, ViewState] = {}
         self._feeds: dict[int, _SessionFeed] = {}
+        self._replays: dict[str, _ReplayFeed] = {}  # view key → its recording and feed
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frame_costs_s: list[float] = []  # wall time of each feeding pass (bounded)
@@ -425,6 +436,9 @@ class View3DServer:
             self._clients.clear()
             self._tickets.clear()
             self._feeds.clear()
+            replays, self._replays = self._replays, {}
+        for r in replays.values():
+            r.close()
 
     # -- bindings (called by the portal's proxy) ------------------------------------------------
     def issue_ticket(self, binding: Binding) -> str:
@@ -446,8 +460,17 @@ class View3DServer:
         while len(self._states) > 2000:  # bounded: forget the oldest keys
             self._states.pop(next(iter(self._states)))
 
-    def select(self, key: str, user: str, session_id: int, kind: str, uav: int | None) -> ViewState:
-        """Choose the UAV a browser view follows; connected clients of that view switch."""
+    def select(
+        self,
+        key: str,
+        user: str,
+        session_id: int,
+        kind: str,
+        uav: int | None,
+        replay_t_s: float | None = None,
+    ) -> ViewState:
+        """Choose the UAV a browser view follows and (replay views) the sim time it shows;
+        connected clients of that view switch at the next frame."""
         with self._lock:
             state = self._states.get(key)
             if state is None or state.user != user or state.session_id != session_id:
@@ -455,6 +478,7 @@ class View3DServer:
                 self._remember(key, state)
             state.kind = kind
             state.uav = uav
+            state.replay_t_s = replay_t_s
         return state
 
     def state_of(self, key: str) -> ViewState | None:
@@ -538,11 +562,12 @@ class View3DServer:
         views = self.clients()
         by_session: dict[int, list[ClientView]] = {}
         for v in views:
-            by_session.setdefault(v.binding.session_id, []).append(v)
+            if not v.binding.replay:
+                by_session.setdefault(v.binding.session_id, []).append(v)
         for sid in [s for s in self._feeds if s not in by_session]:
             del self._feeds[sid]
         now = time.monotonic()
-        fed = 0
+        fed = self._step_replays([v for v in views if v.binding.replay], now)
         for sid, group in by_session.items():
             got = self.source(sid)
             if got is None:
@@ -566,6 +591,52 @@ class View3DServer:
                 self._apply(v, feed, snap, grown, state)
                 fed += 1
         return fed
+
+    def _step_replays(self, views: list[ClientView], now: float) -> int:
+        """Feed the replay views: each key its recording's frame at the key's replay time."""
+        keys = {v.binding.key for v in views}
+        for key in [k for k in self._replays if k not in keys]:
+            self._replays.pop(key).close()
+        fed = 0
+        for v in views:
+            if now - v.checked >= RECHECK_S:
+                v.checked = now
+                if not v.binding.allowed():
+                    self.close_client(v, 4403, "this replay view is no longer permitted")
+                    continue
+            state = self.state_of(v.binding.key)
+            if state is None or state.replay_t_s is None:
+                continue
+            feed = self._replay_feed(v)
+            if feed is None:
+                self.close_client(v, 4404, f"no recording of session {v.binding.session_id}")
+                continue
+            got = feed.at(state.replay_t_s)
+            if got is None:
+                continue
+            snap, grown = got
+            if v.last.get("#epoch") != feed.epoch:  # a seek: the drawn trails are stale
+                v.last["#epoch"] = feed.epoch
+                for name in [n for n in v.nodes if n.startswith("/trail/")]:
+                    v._remove(name)
+                grown = set(feed.feed.trails._points)
+            self._apply(v, feed.feed, snap, grown, state)
+            fed += 1
+        return fed
+
+    def _replay_feed(self, v: ClientView) -> _ReplayFeed | None:
+        feed = self._replays.get(v.binding.key)
+        if feed is not None and feed.session_id == v.binding.session_id:
+            return feed
+        if feed is not None:
+            self._replays.pop(v.binding.key).close()
+        path = self.recording(v.binding.session_id) if self.recording is not None else None
+        if path is None or not Path(path).is_file():
+            return None
+        feed = self._replays[v.binding.key] = _ReplayFeed(
+            v.binding.session_id, Path(path), self.trail_length
+        )
+        return feed
 
     def _apply(self, v: ClientView, feed: _SessionFeed, snap: Snapshot, grown, state) -> None:
         selected = state.uav if state is not None else None
@@ -648,3 +719,46 @@ class _SessionFeed:
         if f is None:
             f = self._frames[view] = sc.build_frame(snap, self.static, view, extrapolate)
         return f
+
+
+class _ReplayFeed:
+    """Per replay view: its session's recording, the scene feed, the snapshot of the frame."""
+
+    def __init__(self, session_id: int, path: Path, trail_length: int) -> None:
+        from uastb.record.store import Recording
+
+        self.session_id = session_id
+        self.rec = Recording(path)
+        scenario = Scenario.model_validate(self.rec.meta["scenario"])
+        self.frame = scenario.frame()
+        self.trail_length = trail_length
+        self.feed = _SessionFeed(sc.static_scene(scenario), trail_length)
+        self.memo: dict = {}  # equal commands → one object (routes are redrawn only on change)
+        self.frame_t: float | None = None
+        self.snap: Snapshot | None = None
+        self.epoch = 0  # counts the seeks that restarted the trails
+        self.asked: float | None = None  # the replay time of the last lookup
+
+    def at(self, t_s: float) -> tuple[Snapshot, set[int]] | None:
+        """The snapshot of the last frame at or before ``t_s`` and the UAVs whose trail grew."""
+        if t_s == self.asked and self.snap is not None:
+            return self.snap, set()
+        got = self.rec.frame_at(t_s)
+        if got is None:
+            return None
+        self.asked = t_s
+        t, picture, truth = got
+        if t == self.frame_t and self.snap is not None:
+            return self.snap, set()
+        if self.frame_t is not None and not 0.0 <= t - self.frame_t <= REPLAY_JUMP_S:
+            self.feed.trails = sc.TrailBuffer(self.trail_length)
+            self.epoch += 1
+        if len(self.memo) > 4096:
+            self.memo.clear()
+        self.frame_t = t
+        self.snap = rp.snapshot_of(t, picture, truth, self.frame, self.memo)
+        return self.snap, self.feed.advance(self.snap)
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.rec.close()

@@ -6,6 +6,7 @@ import { get, logout, me, post } from "../api.js";
 import { MissionMap } from "../map.js";
 import { StatesTable, renderHealth } from "../tables.js";
 import { $, clock, el, field, num, userBadge } from "../ui.js";
+import { mountView3d } from "../view3d.js";
 import { EventList, SeekBar, clockTenths, prepare } from "../timeline.js";
 
 const sid = Number(location.pathname.split("/").filter(Boolean)[1]);
@@ -122,7 +123,17 @@ async function main() {
   const follow = el("input", { type: "checkbox", id: "follow-selected" });
   follow.addEventListener("change", () => map.setFollow(follow.checked));
   map.onFollowChange = (on) => { follow.checked = on; };
-  $("#map-tools").append(el("label.inline", { for: "follow-selected" }, follow, " Follow selected"));
+  // the 3D view as in the HCI: mounted on first use over the map, following the replay clock
+  let v3d = null;
+  const pane = $("#view3d-pane");
+  const toggle3d = el("button#toggle-3d", { type: "button", "aria-pressed": "false", onclick: () => {
+    const on = pane.hidden;
+    pane.hidden = !on;
+    toggle3d.setAttribute("aria-pressed", String(on));
+    toggle3d.textContent = on ? "2D map" : "3D view";
+    if (on && !v3d) v3d = mountView3d(pane, { sid, user, uav: selected, replay: player?.state.t_s ?? rec.span_s[0] });
+  } }, "3D view");
+  $("#map-tools").append(toggle3d, el("label.inline", { for: "follow-selected" }, follow, " Follow selected"));
 
   /** Trails would draw a straight line across a jump: start them afresh. */
   const resetTrails = () => { for (const v of map.uavs.values()) v.trail.setLatLngs([]); };
@@ -153,6 +164,7 @@ async function main() {
     },
   };
   const bar = transportBar($("#transport"), actions);
+  let player = null; // the replay clock (opened below, once the first frame is known)
 
   // side panels: health, timeline, bookmarks, review
   const side = $("#side");
@@ -245,8 +257,10 @@ async function main() {
   }
 
   function select(id) {
+    const changed = id !== selected;
     selected = id;
     map.select(id);
+    if (v3d && changed) v3d.select(id);
     redraw();
   }
 
@@ -273,6 +287,7 @@ async function main() {
     bar.seek.setTime(r.t_s);
     list.setTime(r.t_s);
     bar.time.textContent = clockTenths(r.t_s);
+    if (v3d) v3d.setTime(r.t_s);
     bar.time.dataset.tS = String(r.t_s);
     bar.time.dataset.frameTS = r.frame_t_s === undefined ? "" : String(r.frame_t_s);
     bar.span.textContent = clock(r.span_s[1]);
@@ -305,7 +320,7 @@ async function main() {
   showRecording();
   showEvents();
   bar.seek.setSpan(rec.span_s);
-  const player = openReplay(await firstPicture(rec.span_s), {
+  player = openReplay(await firstPicture(rec.span_s), {
     onPicture,
     onError: (reason) => { bar.message.textContent = reason; },
     onStatus: (status, reason) => {

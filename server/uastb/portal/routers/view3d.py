@@ -14,6 +14,11 @@ same path without the slash, which is proxied to viser with a single-use ticket 
 binding. ``key`` is the browser view's own random id: ``PUT /api/sessions/{sid}/view3d/{key}``
 chooses the UAV it follows (the scene switches without a reload), ``GET`` reports what the
 sensor camera shows. The viser server starts and stops with the app (``install_view3d``).
+
+Replay: ``PUT`` with ``replay_t_s`` puts a key in replay mode (before its page is opened); its
+view then shows the session's recording at that sim time (PUT again to move it), tailored to
+the role as live. Replays have no seats: VIEW_MAP of the role for the 3D view, VIEW_SENSOR for
+the sensor camera; a session of before a restart works (its recording outlives it).
 """
 
 from __future__ import annotations
@@ -32,6 +37,9 @@ from starlette.concurrency import run_in_threadpool
 from uastb.portal.deps import AuthUser, current_user, user_from_websocket
 from uastb.portal.roles import PERMISSIONS, Perm, Role, position_perms
 from uastb.portal.sessions import SessionError, TrainingSession
+from uastb.record.store import Recording, RecordingError
+from uastb.scenario.schema import Scenario
+from uastb.viz import replay as rp
 from uastb.viz import scene as sc
 from uastb.viz.server import Binding, View3DServer
 
@@ -81,6 +89,32 @@ def view_flags(user_name: str, role: Role | str, sess: TrainingSession, kind: st
     return sc.ViewFlags(sensor=Perm.VIEW_SENSOR in perms, truth=Perm.VIEW_TRUTH in perms)
 
 
+def replay_flags(role: Role | str, kind: str) -> sc.ViewFlags:
+    """What a role may see of a recording in a view of ``kind`` (no seats in a replay)."""
+    perms = PERMISSIONS[Role(role)]
+    if Perm.VIEW_MAP not in perms:
+        raise Refused(403, "this role may not view the map")
+    if kind == "sensor" and Perm.VIEW_SENSOR not in perms:
+        raise Refused(403, "this role may not view sensor output")
+    return sc.ViewFlags(sensor=Perm.VIEW_SENSOR in perms, truth=Perm.VIEW_TRUTH in perms)
+
+
+def _recording_path(conn, session_id: int):
+    path = conn.app.state.sessions.recording_path(session_id)
+    return path if path is not None and path.is_file() else None
+
+
+def _is_replay(conn, user: AuthUser, session_id: int, key: str) -> bool:
+    """The key was put in replay mode, by this user, for this session."""
+    state = conn.app.state.view3d.state_of(key)
+    return (
+        state is not None
+        and state.replay_t_s is not None
+        and state.user == user.name
+        and state.session_id == session_id
+    )
+
+
 def _viz(conn) -> View3DServer:
     viz: View3DServer = conn.app.state.view3d
     if not viz.running:
@@ -88,11 +122,17 @@ def _viz(conn) -> View3DServer:
     return viz
 
 
-def _check(conn, user: AuthUser, session_id: int, kind: str, key: str | None):
+def _check(conn, user: AuthUser, session_id: int, kind: str, key: str | None, replay: bool = False):
+    """(live session or None, view flags) of a view; raises Refused."""
     if kind not in ("map", "sensor"):
         raise Refused(404, f"no 3D view {kind!r}")
     if key is not None and not KEY_RE.match(key):
         raise Refused(404, "a view key is 8–64 letters, digits, '-' or '_'")
+    if replay:
+        flags = replay_flags(user.role, kind)
+        if _recording_path(conn, session_id) is None:
+            raise Refused(404, f"no recording of session {session_id}")
+        return None, flags
     try:
         sess = conn.app.state.sessions.get(session_id)
     except SessionError as exc:
@@ -154,7 +194,7 @@ async def view_page(
 ) -> Response:
     """The viser client page of one 3D view (the seat is checked here and on the websocket)."""
     try:
-        _check(request, user, session_id, kind, key)
+        _check(request, user, session_id, kind, key, _is_replay(request, user, session_id, key))
     except Refused as exc:
         raise _http(exc) from None
     viz = await run_in_threadpool(_viz, request)
@@ -175,13 +215,24 @@ async def view_socket(websocket: WebSocket, session_id: int, kind: str, key: str
     if user is None:
         await websocket.close(code=4401, reason="not authenticated")
         return
+    replay = KEY_RE.match(key) is not None and _is_replay(websocket, user, session_id, key)
     try:
-        sess, flags = _check(websocket, user, session_id, kind, key)
+        sess, flags = _check(websocket, user, session_id, kind, key, replay)
     except Refused as exc:
         await websocket.close(code=4000 + exc.code, reason=exc.reason)
         return
     viz = await run_in_threadpool(_viz, websocket)
     manager = websocket.app.state.sessions
+    if replay:
+
+        def still_replay() -> bool:
+            return _is_replay(websocket, user, session_id, key) and (
+                _recording_path(websocket, session_id) is not None
+            )
+
+        binding = Binding(session_id, user.name, kind, key, flags, still_replay, replay=True)
+        await _pump(websocket, f"ws://127.0.0.1:{viz.port}/t/{viz.issue_ticket(binding)}")
+        return
 
     def allowed() -> bool:
         current = manager.sessions.get(session_id)
@@ -250,6 +301,9 @@ async def _pump(websocket: WebSocket, upstream_url: str) -> None:
 class Select(BaseModel):
     kind: Kind = "map"
     uav: int | None = Field(None, description="the UAV the view follows (sensor) or highlights")
+    replay_t_s: float | None = Field(
+        None, ge=0, description="replay mode: show the session's recording at this sim time"
+    )
 
 
 class SensorOut(BaseModel):
@@ -274,28 +328,30 @@ class ViewOut(BaseModel):
     clients: int = Field(description="viser clients connected under this key")
     nodes: list[str] = Field(default=[], description="scene nodes of the first client")
     sensor: SensorOut | None = None
+    replay_t_s: float | None = Field(None, description="the sim time a replay view shows")
 
 
-def _view_out(request: Request, sess: TrainingSession, key: str, kind: str) -> ViewOut:
+def _view_out(request: Request, session_id: int, key: str, kind: str, snap, scenario) -> ViewOut:
     viz: View3DServer = request.app.state.view3d
     state = viz.state_of(key)
-    uav = state.uav if state is not None and state.session_id == sess.id else None
-    clients = [c for c in viz.clients(sess.id) if c.binding.key == key]
+    mine = state is not None and state.session_id == session_id
+    uav = state.uav if mine else None
+    clients = [c for c in viz.clients(session_id) if c.binding.key == key]
     out = ViewOut(
         key=key,
-        session_id=sess.id,
+        session_id=session_id,
         kind=kind,
         uav=uav,
         clients=len(clients),
         nodes=clients[0].names() if clients else [],
+        replay_t_s=state.replay_t_s if mine else None,
     )
-    snap = sess.snapshot
     if kind == "sensor" and snap is not None and snap.uav_ids:
         uid = uav if uav in snap.uav_ids else snap.uav_ids[0]
         aspect = 4 / 3
         with contextlib.suppress(Exception):
             aspect = clients[0].client.camera.aspect
-        spec = sc.sensor_spec(snap, sc.static_scene(sess.scenario), uid, aspect)
+        spec = sc.sensor_spec(snap, sc.static_scene(scenario), uid, aspect)
         if spec is not None:
             az, el, fov, *_ = sc.payload_of(snap, uid)
             out.sensor = SensorOut(
@@ -322,15 +378,41 @@ async def select_view(
     body: Select,
     user: Annotated[AuthUser, Depends(current_user)],
 ) -> ViewOut:
-    """Choose the UAV a view follows; its connected viser clients switch at the next frame."""
+    """Choose the UAV a view follows (and, with ``replay_t_s``, the recorded time it shows);
+    its connected viser clients switch at the next frame."""
+    replay = body.replay_t_s is not None
     try:
-        sess, _flags = _check(request, user, session_id, body.kind, key)
+        sess, _flags = _check(request, user, session_id, body.kind, key, replay)
     except Refused as exc:
         raise _http(exc) from None
-    if body.uav is not None and body.uav not in {u.id for u in sess.scenario.uavs}:
+    if replay:
+        got = await run_in_threadpool(_replay_scene, request, session_id, body.replay_t_s)
+        scenario, snap = got
+    else:
+        scenario, snap = sess.scenario, sess.snapshot
+    if body.uav is not None and body.uav not in {u.id for u in scenario.uavs}:
         raise HTTPException(404, detail={"error": "not_found", "reason": f"no UAV {body.uav}"})
-    request.app.state.view3d.select(key, user.name, session_id, body.kind, body.uav)
-    return _view_out(request, sess, key, body.kind)
+    request.app.state.view3d.select(
+        key, user.name, session_id, body.kind, body.uav, body.replay_t_s
+    )
+    return _view_out(request, session_id, key, body.kind, snap, scenario)
+
+
+def _replay_scene(conn, session_id: int, t_s: float) -> tuple[Scenario, object]:
+    """The recorded scenario and the snapshot of the frame at ``t_s`` (None before any)."""
+    path = _recording_path(conn, session_id)
+    if path is None:
+        raise _http(Refused(404, f"no recording of session {session_id}"))
+    try:
+        with Recording(path) as rec:
+            scenario = Scenario.model_validate(rec.meta["scenario"])
+            got = rec.frame_at(t_s)
+    except (RecordingError, KeyError, ValueError) as exc:
+        raise HTTPException(422, detail={"error": "invalid", "reason": str(exc)}) from None
+    if got is None:
+        return scenario, None
+    t, picture, truth = got
+    return scenario, rp.snapshot_of(t, picture, truth, scenario.frame())
 
 
 @router.get("/api/sessions/{session_id}/view3d/{key}", response_model=ViewOut)
@@ -342,11 +424,17 @@ async def get_view(
     kind: Kind = "map",
 ) -> ViewOut:
     """What a view shows: its UAV and, for the sensor camera, pose, FOV and targets in view."""
+    replay = KEY_RE.match(key) is not None and _is_replay(request, user, session_id, key)
     try:
-        sess, _flags = _check(request, user, session_id, kind, key)
+        sess, _flags = _check(request, user, session_id, kind, key, replay)
     except Refused as exc:
         raise _http(exc) from None
-    return _view_out(request, sess, key, kind)
+    if replay:
+        t_s = request.app.state.view3d.state_of(key).replay_t_s or 0.0
+        scenario, snap = await run_in_threadpool(_replay_scene, request, session_id, t_s)
+    else:
+        scenario, snap = sess.scenario, sess.snapshot
+    return _view_out(request, session_id, key, kind, snap, scenario)
 
 
 # -- wiring ---------------------------------------------------------------------------------------
@@ -360,7 +448,12 @@ def install_view3d(app: FastAPI, rate_hz: float = 10.0, extrapolate: bool = True
         sess = app.state.sessions.sessions.get(session_id)
         return None if sess is None else (sess.snapshot, sess.scenario)
 
-    viz = View3DServer(source, rate_hz=rate_hz, extrapolate=extrapolate)
+    viz = View3DServer(
+        source,
+        rate_hz=rate_hz,
+        extrapolate=extrapolate,
+        recording=lambda session_id: app.state.sessions.recording_path(session_id),
+    )
     app.state.view3d = viz
     app.state.view3d_pages = {}
     app.include_router(router)
