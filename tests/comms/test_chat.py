@@ -9,7 +9,6 @@ import asyncio
 import functools
 import json
 import subprocess
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ from slixmpp import JID, ClientXMPP
 from sqlalchemy import select
 from websockets.asyncio.client import connect as ws_connect
 
+from portal_server import fast_settings, serving
 from uastb.comms import prosody_available
 from uastb.comms.chat import (
     BRIDGE_USER,
@@ -29,7 +29,7 @@ from uastb.comms.chat import (
     xmpp_localpart,
     xmpp_password,
 )
-from uastb.comms.prosody import free_tcp_port, render_config
+from uastb.comms.prosody import render_config
 from uastb.portal import security
 from uastb.portal.app import create_app
 from uastb.portal.db import DB_FILENAME, ChatMessage, Database
@@ -99,29 +99,13 @@ def bed(tmp_path_factory) -> Iterator[Bed]:
     """The real portal with install_comms under uvicorn, its chat Prosody, one seated session."""
     if not prosody_available():
         pytest.skip("Prosody is not installed (apt-get install prosody)")
-    import uvicorn
-
     data = tmp_path_factory.mktemp("chat-portal")
-    settings = PortalSettings(
-        data_dir=data,
-        secret_key="chat-tests-secret-key-0123456789",
-        throttle_base_delay_s=0.0,
-        throttle_max_delay_s=0.0,
-        argon2_time_cost=1,
-        argon2_memory_kib=1024,
-        argon2_parallelism=1,
-    )
+    settings = fast_settings(data, "chat-tests-secret-key-0123456789")
     for name, role in USERS.items():
         add_user(data, name, role, pw(name), HASHER)
     app = create_app(settings)
     install_comms(app, CommsSettings(ChatSettings(sync_interval_s=0.2), VoiceSettings()))
-    port = free_tcp_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, name="chat-portal", daemon=True)
-    thread.start()
-    _wait(lambda: server.started, 15, "portal start")
-    url = f"http://127.0.0.1:{port}"
-    with httpx.Client(base_url=url, timeout=10) as api:
+    with serving(app, "chat-portal") as url, httpx.Client(base_url=url, timeout=10) as api:
         headers = {}
         for name in USERS:
             r = api.post("/api/auth/token", data={"username": name, "password": pw(name)})
@@ -149,9 +133,6 @@ def bed(tmp_path_factory) -> Iterator[Bed]:
             yield Bed(url, api, sid, db, headers)
         finally:
             db.dispose()
-            server.should_exit = True
-            thread.join(15)
-    assert not thread.is_alive()
 
 
 class Refused(Exception):

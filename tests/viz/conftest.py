@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import httpx
 import pytest
 
+from portal_server import fast_settings, serving
 from uastb.portal import security
 from uastb.portal.app import create_app
 from uastb.portal.db import DB_FILENAME, Database
-from uastb.portal.deps import PortalSettings
 from uastb.portal.routers.view3d import install_view3d
 from uastb.portal.users_cli import add_user, bootstrap_instructor
 
@@ -48,47 +45,19 @@ class Portal:
         return self.bearer(name)["Authorization"].split(" ", 1)[1]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="package")
 def portal(tmp_path_factory) -> Iterator[Portal]:
     """The real portal with the 3D view installed and one running Kabul session, in which obs,
     obs2 and plan sit as observer/observer/planner and sop as sensor operator of UAV 2."""
-    import uvicorn
-
     data = tmp_path_factory.mktemp("viz-portal")
-    settings = PortalSettings(
-        data_dir=data,
-        secret_key=SECRET,
-        throttle_base_delay_s=0.0,
-        throttle_max_delay_s=0.0,
-        argon2_time_cost=1,
-        argon2_memory_kib=1024,
-        argon2_parallelism=1,
-    )
+    settings = fast_settings(data, SECRET)
     passwords = {"instructor": bootstrap_instructor(Database(data / DB_FILENAME), FAST_HASHER)}
     for name, role in USERS.items():
         add_user(data, name, role, f"pw-{name}-1234", FAST_HASHER)
         passwords[name] = f"pw-{name}-1234"
     app = create_app(settings)
     install_view3d(app, rate_hz=10.0)
-    port = _free_port()
-    server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
-    )
-    thread = threading.Thread(target=server.run, name="viz-portal", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 15
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            pytest.fail("portal did not start within 15 s")
-        time.sleep(0.05)
-    url = f"http://127.0.0.1:{port}"
-    with httpx.Client(base_url=url, timeout=10) as api:
+    with serving(app, "viz-portal") as url, httpx.Client(base_url=url, timeout=10) as api:
         p = Portal(url, app, passwords, api)
         inst = p.bearer("instructor")
         r = api.post("/api/sessions", headers=inst, json={"scenario": "kabul", "time_scale": 4})
@@ -108,5 +77,3 @@ def portal(tmp_path_factory) -> Iterator[Portal]:
             yield p
         finally:
             api.post(f"/api/sessions/{sid}/stop", headers=inst)
-            server.should_exit = True
-            thread.join(15)

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
-import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,10 +11,10 @@ from pathlib import Path
 import httpx
 import pytest
 
+from portal_server import fast_settings, serving
 from uastb.portal import security
 from uastb.portal.app import create_app
 from uastb.portal.db import DB_FILENAME, Database
-from uastb.portal.deps import PortalSettings
 from uastb.portal.users_cli import add_user, bootstrap_instructor
 
 REPO = Path(__file__).resolve().parents[2]
@@ -50,12 +47,6 @@ def _chromium() -> str:
     return path
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @dataclass
 class Portal:
     """A running portal: its URL, the passwords, a bearer-authenticated API client, session id."""
@@ -76,35 +67,13 @@ class Portal:
 @pytest.fixture(scope="session")
 def portal(tmp_path_factory) -> Iterator[Portal]:
     """The real portal (create_app under uvicorn in a thread) with one running Kabul session."""
-    import uvicorn
-
     data = tmp_path_factory.mktemp("portal")
-    settings = PortalSettings(
-        data_dir=data,
-        secret_key="web-tests-secret-key-0123456789",
-        throttle_base_delay_s=0.0,
-        throttle_max_delay_s=0.0,
-        argon2_time_cost=1,
-        argon2_memory_kib=1024,
-        argon2_parallelism=1,
-    )
+    settings = fast_settings(data)
     passwords = {"instructor": bootstrap_instructor(Database(data / DB_FILENAME), FAST_HASHER)}
     for name, role in USERS.items():
         add_user(data, name, role, password(name), FAST_HASHER)
         passwords[name] = password(name)
-    port = _free_port()
-    server = uvicorn.Server(
-        uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
-    )
-    thread = threading.Thread(target=server.run, name="portal", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 15
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            pytest.fail("portal did not start within 15 s")
-        time.sleep(0.05)
-    url = f"http://127.0.0.1:{port}"
-    with httpx.Client(base_url=url, timeout=10) as api:
+    with serving(create_app(settings)) as url, httpx.Client(base_url=url, timeout=10) as api:
         p = Portal(url, passwords, api)
         inst = p.bearer("instructor")
         r = api.post(
@@ -119,8 +88,6 @@ def portal(tmp_path_factory) -> Iterator[Portal]:
             yield p
         finally:
             api.post(f"/api/sessions/{p.session_id}/stop", headers=inst)
-            server.should_exit = True
-            thread.join(15)
 
 
 @pytest.fixture(scope="session")

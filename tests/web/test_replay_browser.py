@@ -5,14 +5,13 @@ backwards, the timeline's command and inject, bookmarks, the review hand-out), a
 
 from __future__ import annotations
 
-import contextlib
-import socket
-import threading
 import time
 from types import SimpleNamespace
 
 import httpx
 import pytest
+
+from portal_server import fast_settings, serving
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -243,40 +242,11 @@ def test_replay_of_a_running_session_grows(tab, portal, artifacts):
     tab.clean()
 
 
-@contextlib.contextmanager
 def serve(data):
     """A portal on `data` under uvicorn in a thread (stopped on exit): its URL."""
-    import uvicorn
-
     from uastb.portal.app import create_app
-    from uastb.portal.deps import PortalSettings
 
-    settings = PortalSettings(
-        data_dir=data,
-        secret_key="web-tests-secret-key-0123456789",
-        throttle_base_delay_s=0.0,
-        throttle_max_delay_s=0.0,
-        argon2_time_cost=1,
-        argon2_memory_kib=1024,
-        argon2_parallelism=1,
-    )
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    server = uvicorn.Server(
-        uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
-    )
-    thread = threading.Thread(target=server.run, name=f"portal-{port}", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 15
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "portal did not start"
-        time.sleep(0.05)
-    try:
-        yield f"http://127.0.0.1:{port}"
-    finally:
-        server.should_exit = True
-        thread.join(15)
+    return serving(create_app(fast_settings(data)), "portal-replay")
 
 
 def test_replay_of_a_session_from_before_a_restart(browser, tmp_path, artifacts):

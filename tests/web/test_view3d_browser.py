@@ -6,8 +6,6 @@ mounted into a bare page on the portal's origin; no request leaves that origin."
 from __future__ import annotations
 
 import io
-import socket
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -16,6 +14,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+
+from portal_server import fast_settings, serving
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -44,54 +44,26 @@ class Portal3d:
         return {"Authorization": f"Bearer {r.json()['access_token']}"}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def portal(tmp_path_factory) -> Iterator[Portal3d]:
     """The real portal as in conftest.py (which ``tabs`` then uses), with the 3D view installed
     (install_view3d is idempotent, so this keeps working once create_app installs it)."""
-    import uvicorn
-
     from uastb.portal import security
     from uastb.portal.app import create_app
     from uastb.portal.db import DB_FILENAME, Database
-    from uastb.portal.deps import PortalSettings
     from uastb.portal.routers.view3d import install_view3d
     from uastb.portal.users_cli import add_user, bootstrap_instructor
 
     hasher = security.make_hasher(1, 1024, 1)
     data = tmp_path_factory.mktemp("portal3d")
-    settings = PortalSettings(
-        data_dir=data,
-        secret_key="web-tests-secret-key-0123456789",
-        throttle_base_delay_s=0.0,
-        throttle_max_delay_s=0.0,
-        argon2_time_cost=1,
-        argon2_memory_kib=1024,
-        argon2_parallelism=1,
-    )
+    settings = fast_settings(data)
     passwords = {"instructor": bootstrap_instructor(Database(data / DB_FILENAME), hasher)}
     for name, role in USERS.items():
         passwords[name] = f"pw-{name}-1234"
         add_user(data, name, role, passwords[name], hasher)
     app = create_app(settings)
     install_view3d(app)
-    server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=_free_port(), log_level="warning")
-    )
-    thread = threading.Thread(target=server.run, name="portal3d", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 15
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            pytest.fail("portal did not start within 15 s")
-        time.sleep(0.05)
-    url = f"http://127.0.0.1:{server.servers[0].sockets[0].getsockname()[1]}"
-    with httpx.Client(base_url=url, timeout=10) as api:
+    with serving(app, "portal3d") as url, httpx.Client(base_url=url, timeout=10) as api:
         p = Portal3d(url, passwords, api, app)
         inst = p.bearer("instructor")
         r = api.post("/api/sessions", headers=inst, json={"scenario": "kabul", "time_scale": 4})
@@ -104,8 +76,6 @@ def portal(tmp_path_factory) -> Iterator[Portal3d]:
             yield p
         finally:
             api.post(f"/api/sessions/{sid}/stop", headers=inst)
-            server.should_exit = True
-            thread.join(15)
     assert not app.state.view3d.running, "the viser server outlived the app"
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -16,12 +15,11 @@ from dataclasses import dataclass
 import httpx
 import pytest
 
+from portal_server import fast_settings, serving
 from uastb.comms import prosody_available
 from uastb.comms.chat import ChatSettings
-from uastb.comms.prosody import free_tcp_port
 from uastb.portal import security
 from uastb.portal.app import create_app
-from uastb.portal.deps import PortalSettings
 from uastb.portal.routers.comms import CommsSettings, VoiceSettings, install_comms
 from uastb.portal.users_cli import add_user
 
@@ -60,32 +58,15 @@ class VoicePortal:
 @pytest.fixture(scope="module")
 def voice_portal(tmp_path_factory) -> Iterator[VoicePortal]:
     """A portal with comms installed, one session with UAV 1's crew seated."""
-    import uvicorn
-
     data = tmp_path_factory.mktemp("voice-portal")
-    settings = PortalSettings(
-        data_dir=data,
-        secret_key="voice-tests-secret-key-0123456789",
-        argon2_time_cost=1,
-        argon2_memory_kib=1024,
-        argon2_parallelism=1,
-    )
+    settings = fast_settings(data, "voice-tests-secret-key-0123456789")
     add_user(data, "ina", "instructor", pw("ina"), FAST_HASHER)
     for name, (role, _uav) in CREW.items():
         add_user(data, name, role, pw(name), FAST_HASHER)
     app = create_app(settings)
     chat = ChatSettings(enabled=prosody_available(), sync_interval_s=0.3)
     install_comms(app, CommsSettings(chat, VoiceSettings()))  # no STUN/TURN: host candidates
-    port = free_tcp_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, name="voice-portal", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 15
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "portal did not start"
-        time.sleep(0.05)
-    url = f"http://127.0.0.1:{port}"
-    try:
+    with serving(app, "voice-portal") as url:
         with httpx.Client(base_url=url, timeout=10) as api:
 
             def bearer(name: str) -> dict:
@@ -107,9 +88,6 @@ def voice_portal(tmp_path_factory) -> Iterator[VoicePortal]:
                     json={"position": position, "uav_id": uav},
                 ).raise_for_status()
         yield VoicePortal(url, sid)
-    finally:
-        server.should_exit = True
-        thread.join(15)
 
 
 @pytest.fixture(scope="module")
