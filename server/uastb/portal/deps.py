@@ -191,6 +191,19 @@ async def user_from_websocket(ws: WebSocket) -> AuthUser | None:
         return None
 
 
+async def websocket_user(ws: WebSocket, perm: Perm, doing: str) -> AuthUser | None:
+    """The websocket's user when authenticated and holding ``perm``; otherwise the socket is
+    closed (4401 not authenticated, 4403 "a ROLE may not DOING") and None is returned."""
+    user = await user_from_websocket(ws)
+    if user is None:
+        await ws.close(code=4401, reason="not authenticated")
+        return None
+    if not has_perm(user.role, perm):
+        await ws.close(code=4403, reason=f"a {Role(user.role)} may not {doing}")
+        return None
+    return user
+
+
 @cache
 def require(perm: Perm) -> Callable[..., AuthUser]:
     """A dependency yielding the current user if their role holds `perm`, else a 403 with reason.

@@ -44,8 +44,8 @@ from sqlalchemy import func, select
 from uastb.comms.chat import ChatError, ChatService, ChatSettings, Listener, xmpp_localpart
 from uastb.portal import channels as chan
 from uastb.portal.db import ChatMessage, Database, User
-from uastb.portal.deps import AuthUser, require, user_from_websocket
-from uastb.portal.roles import Perm, has_perm
+from uastb.portal.deps import AuthUser, require, websocket_user
+from uastb.portal.roles import Perm
 
 log = logging.getLogger(__name__)
 
@@ -535,12 +535,8 @@ async def comms_socket(websocket: WebSocket, sid: int):
     Server → client: hello, message, channels, voice_joined, voice_peer_joined, voice_peer_left,
     voice_left, rtc, ptt, sent, error. Client → server: send {channel, body, ref}, read
     {channel, upto}, voice_join {channel}, voice_leave, rtc {to, data}, ptt {on}, ping."""
-    user = await user_from_websocket(websocket)
+    user = await websocket_user(websocket, Perm.CHAT, "use comms")
     if user is None:
-        await websocket.close(code=4401, reason="not authenticated")
-        return
-    if not has_perm(user.role, Perm.CHAT):
-        await websocket.close(code=4403, reason=f"a {user.role} may not use comms")
         return
     comms: Comms | None = getattr(websocket.app.state, "comms", None)
     sess = websocket.app.state.sessions.sessions.get(sid)

@@ -13,6 +13,7 @@ import asyncio
 import contextlib
 import json
 import math
+import time
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -22,7 +23,7 @@ from pydantic import BaseModel, Field
 from starlette.websockets import WebSocketDisconnect
 
 from uastb.portal import picture
-from uastb.portal.deps import AuthUser, require, user_from_websocket
+from uastb.portal.deps import AuthUser, require, websocket_user
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.record import aar
 from uastb.record.store import Recorder, Recording, RecordingError
@@ -144,9 +145,7 @@ def add_bookmark(
 ):
     """An instructor's bookmark on the recording's timeline (replay can jump to it)."""
     path = _path(request, session_id)
-    import time as _time
-
-    wall = _time.time()
+    wall = time.time()
     writer = Recorder(path, {})
     try:
         writer.event(body.t_s, "bookmark", user.name, {"label": body.label}, wall)
@@ -182,19 +181,23 @@ def after_action_report(
     return HTMLResponse(body, headers={"Content-Disposition": f'inline; filename="{name}"'})
 
 
+def _download(request, session_id: int, render, media_type: str, ext: str):
+    with _open(request, session_id) as rec:
+        body = render(rec)
+    return PlainTextResponse(
+        body,
+        media_type=media_type,
+        headers={"Content-Disposition": f'attachment; filename="tracks-{session_id}.{ext}"'},
+    )
+
+
 @router.get("/{session_id}/recording/tracks.csv", response_class=PlainTextResponse)
 def tracks_csv(
     session_id: int,
     request: Request,
     user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
 ):
-    with _open(request, session_id) as rec:
-        body = aar.tracks_csv(rec)
-    return PlainTextResponse(
-        body,
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="tracks-{session_id}.csv"'},
-    )
+    return _download(request, session_id, aar.tracks_csv, "text/csv", "csv")
 
 
 @router.get("/{session_id}/recording/tracks.kml", response_class=PlainTextResponse)
@@ -203,13 +206,8 @@ def tracks_kml(
     request: Request,
     user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
 ):
-    with _open(request, session_id) as rec:
-        body = aar.tracks_kml(rec)
-    return PlainTextResponse(
-        body,
-        media_type="application/vnd.google-earth.kml+xml",
-        headers={"Content-Disposition": f'attachment; filename="tracks-{session_id}.kml"'},
-    )
+    kml = "application/vnd.google-earth.kml+xml"
+    return _download(request, session_id, aar.tracks_kml, kml, "kml")
 
 
 # -- the replay clock -------------------------------------------------------------------------
@@ -257,14 +255,10 @@ async def replay(
     speed: float = Query(1.0),
 ):
     """Stream the recording on a replay clock; send {"cmd": "play"|"pause"|"seek"|"speed"}."""
-    user = await user_from_websocket(websocket)
+    user = await websocket_user(websocket, Perm.VIEW_MAP, "view the map")
     if user is None:
-        await websocket.close(code=4401, reason="not authenticated")
         return
     role = Role(user.role)
-    if not has_perm(role, Perm.VIEW_MAP):
-        await websocket.close(code=4403, reason=f"a {role} may not view the map")
-        return
     try:
         rec = Recording(_path(websocket, session_id))
     except (HTTPException, RecordingError) as exc:

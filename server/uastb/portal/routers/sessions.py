@@ -23,7 +23,7 @@ from fastapi import (
 from pydantic import BaseModel, Field
 
 from uastb.portal import picture
-from uastb.portal.deps import AuthUser, current_user, require, user_from_websocket
+from uastb.portal.deps import AuthUser, current_user, require, websocket_user
 from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import SessionError, SessionManager, SessionParams, TrainingSession
@@ -409,14 +409,10 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
 
     The client subscribes to the session's hub (portal.livehub), which sends each fresh picture
     of the caller's view at ``rate_hz``; a late joiner gets the full current picture first."""
-    user = await user_from_websocket(websocket)
+    user = await websocket_user(websocket, Perm.VIEW_MAP, "view the map")
     if user is None:
-        await websocket.close(code=4401, reason="not authenticated")
         return
     role = Role(user.role)
-    if not has_perm(role, Perm.VIEW_MAP):
-        await websocket.close(code=4403, reason=f"a {role} may not view the map")
-        return
     try:
         sess = manager_of(websocket).get(session_id)
     except SessionError as exc:
