@@ -164,3 +164,13 @@ def test_fast_local_map_matches_the_exact_frame_and_falls_back_outside():
         assert abs(fe - e) < 1e-5 and abs(fn - n) < 1e-5
     far = fast.to_geodetic(250_000.0, 0.0)  # beyond the fitted radius: exact path
     assert far == frame.to_geodetic(250_000.0, 0.0)
+    assert fast.to_local(*far) == frame.to_local(*far)
+    # one point (the scalar fast path) and many (the array path) agree
+    pts = rng.uniform(-99_000, 99_000, size=(20, 2))
+    lon_a, lat_a = fast.to_geodetic(pts[:, 0], pts[:, 1])
+    e_a, n_a = fast.to_local(lon_a, lat_a)
+    for k, (e, n) in enumerate(pts.tolist()):  # plain Python floats
+        lon, lat = fast.to_geodetic(e, n)
+        assert type(lon) is float and abs(lon - lon_a[k]) < 1e-12 and abs(lat - lat_a[k]) < 1e-12
+        fe, fn = fast.to_local(lon, lat)
+        assert type(fe) is float and abs(fe - e_a[k]) < 1e-6 and abs(fn - n_a[k]) < 1e-6

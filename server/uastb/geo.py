@@ -135,6 +135,14 @@ class FastLocalMap:
 
     def to_geodetic(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[ArrayLike, ArrayLike]:
         """(east_m, north_m) → (lon_deg, lat_deg), as LocalFrame.to_geodetic."""
+        if isinstance(east_m, float | int) and isinstance(north_m, float | int):  # one point
+            u, v = east_m / self.radius_m, north_m / self.radius_m
+            if abs(u) > 1.0 or abs(v) > 1.0:
+                return self.frame.to_geodetic(east_m, north_m)  # outside the fit: exact
+            return (
+                self.frame.lon0_deg + self._eval(self._c_lon, u, v),
+                self.frame.lat0_deg + self._eval(self._c_lat, u, v),
+            )
         u, v = _arr(east_m) / self.radius_m, _arr(north_m) / self.radius_m
         if np.max(np.abs(u), initial=0.0) > 1.0 or np.max(np.abs(v), initial=0.0) > 1.0:
             return self.frame.to_geodetic(east_m, north_m)  # outside the fit: exact
@@ -144,6 +152,15 @@ class FastLocalMap:
 
     def to_local(self, lon_deg: ArrayLike, lat_deg: ArrayLike) -> tuple[ArrayLike, ArrayLike]:
         """(lon_deg, lat_deg) → (east_m, north_m), as LocalFrame.to_local at the frame height."""
+        if isinstance(lon_deg, float | int) and isinstance(lat_deg, float | int):  # one point
+            a = (lon_deg - self.frame.lon0_deg) / self._dlon0
+            b = (lat_deg - self.frame.lat0_deg) / self._dlat0
+            if abs(a) > 1.0 or abs(b) > 1.0:
+                return self.frame.to_local(lon_deg, lat_deg)  # outside the fit: exact
+            return (
+                self._eval(self._c_e, a, b) * self.radius_m,
+                self._eval(self._c_n, a, b) * self.radius_m,
+            )
         a, b = self._norm_geo(lon_deg, lat_deg)
         if np.max(np.abs(a), initial=0.0) > 1.0 or np.max(np.abs(b), initial=0.0) > 1.0:
             return self.frame.to_local(lon_deg, lat_deg)  # outside the fit: exact

@@ -158,6 +158,80 @@ def test_a_failed_send_ends_the_subscription_and_the_hub():
     assert gone == [[]]  # the registry forgot the empty hub
 
 
+class Publisher:
+    """A source that publishes from its own thread every ``step_s`` and tells its watchers, as a
+    training session does from the simulation thread."""
+
+    def __init__(self, step_s: float) -> None:
+        import threading
+
+        self.step_s = step_s
+        self.seq = 0
+        self.stamps: dict[int, float] = {}
+        self.watchers: list = []
+        self.built: list[tuple[int, str]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.step_s):
+            self.seq += 1
+            self.stamps[self.seq] = time.monotonic()
+            for notify in tuple(self.watchers):
+                notify()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+
+    def version(self) -> int:
+        return self.seq
+
+    def frame(self, view) -> str:
+        self.built.append((self.seq, view))
+        return f"{view}:{self.seq}"
+
+    def watch(self, notify) -> None:
+        self.watchers.append(notify)
+
+    def unwatch(self, notify) -> None:
+        self.watchers.remove(notify)
+
+
+def test_a_watched_source_is_followed_without_polling():
+    """Told of each publication (from another thread), the hub sends fresh pictures within
+    loop latency and wakes about once per publication and due time — it never polls."""
+
+    async def main():
+        src = Publisher(0.025)
+        hub = LiveHub(src.version, src.frame, poll_s=0.001, watch=src.watch, unwatch=src.unwatch)
+        got = [[] for _ in range(4)]
+        subs = [hub.subscribe("v", 0.1, recorder(out)) for out in got]
+        await asyncio.sleep(1.0)
+        watching = len(src.watchers)
+        for s in subs:
+            hub.unsubscribe(s)
+        await asyncio.sleep(0.05)
+        src.stop()
+        return src, hub, got, watching
+
+    src, hub, got, watching = run(main())
+    assert watching == 1 and src.watchers == []  # registered while streaming, removed after
+    for out in got:
+        assert 8 <= len(out) <= 12
+        ages = sorted(t - src.stamps[int(text.split(":")[1])] for t, text in out[1:])
+        assert ages[len(ages) // 2] < 0.010  # median: loop latency, not a snapshot interval
+    # ~40 publications in 1 s and nothing else: neither polls (hundreds at 1 ms) nor a wake-up
+    # per due time (another ~40)
+    assert hub.wakeups < 65
+
+
+def test_watch_needs_unwatch():
+    with pytest.raises(ValueError):
+        LiveHub(lambda: 0, str, watch=lambda f: None)
+
+
 # -- through the real app -------------------------------------------------------------------------
 @pytest.fixture
 def client(tmp_path: Path):
@@ -213,11 +287,14 @@ def test_clients_of_one_session_share_a_hub_tailored_by_role_and_leave_it(client
         assert all("payload" not in u for u in pics["planner"]["uavs"])
         hubs = client.app.state.live_hubs.all_hubs()
         assert len(hubs) == 1 and len(hubs[0].subscribers) == 2
+        sess = client.app.state.sessions.get(sid)
+        assert len(sess._publish_watchers) == 1  # the hub is told of each snapshot, no polling
         with client.websocket_connect(url + token(client, "observer")) as wo:
             assert wo.receive_json()["type"] == "picture"  # the current picture at once
             assert subscribers(client) == 3
         wait_until(lambda: subscribers(client) == 2)
     wait_until(lambda: client.app.state.live_hubs.all_hubs() == [])
+    assert sess._publish_watchers == []  # and stops listening when the last client leaves
     client.post(f"/api/sessions/{sid}/stop", headers=h)
 
 

@@ -14,7 +14,8 @@ others nor grows memory. A send that fails ends the subscription.
 
 The hub runs on the loop of its first subscriber (the portal's loop); the picture source is only
 read (``version()`` and ``frame(view)``), never written, so the simulation may live on another
-thread. When the last subscriber leaves, the publisher task ends.
+thread; a training session also announces each new snapshot (``watch``), so the hub wakes once
+per publication instead of polling. When the last subscriber leaves, the publisher task ends.
 """
 
 from __future__ import annotations
@@ -56,8 +57,13 @@ class LiveHub:
     ``frame(view)`` is the current picture's text for a view (the source caches it). A due
     subscriber gets the first picture that appears after its due time, or the current one
     ``grace_s`` after its due time if none came (a paused session still streams at the rate).
-    Meanwhile the hub polls ``version()`` every ``poll_s`` — unless the source has not changed
-    for ``idle_s`` (paused), then it waits out the grace — else sleeps until the next due time."""
+
+    How the hub learns of a new picture. With ``watch``, the source tells it: ``watch(notify)``
+    registers a callable the source calls (from any thread) after each publication, and
+    ``unwatch(notify)`` removes it; the hub then sleeps until notified (or a grace runs out): it
+    neither polls nor wakes for each subscriber's due time. Without it, while subscribers wait
+    for a fresh picture the hub polls ``version()`` every ``poll_s`` — unless the source has not
+    changed for ``idle_s`` (paused), then it waits out the grace."""
 
     def __init__(
         self,
@@ -67,13 +73,18 @@ class LiveHub:
         grace_s: float = 0.05,
         idle_s: float = 1.0,
         on_empty: Callable[[LiveHub], None] | None = None,
+        watch: Callable[[Callable[[], None]], None] | None = None,
+        unwatch: Callable[[Callable[[], None]], None] | None = None,
     ) -> None:
+        if (watch is None) != (unwatch is None):
+            raise ValueError("watch and unwatch go together")
         self.version = version
         self.frame = frame
         self.poll_s = poll_s
         self.grace_s = grace_s
         self.idle_s = idle_s
         self.on_empty = on_empty
+        self.watch, self.unwatch = watch, unwatch
         self.subscribers: list[Subscriber] = []
         self.passes = 0  # publisher passes that sent at least one frame
         self.wakeups = 0  # publisher passes in all
@@ -85,6 +96,7 @@ class LiveHub:
         self._count = 0
         self._task: asyncio.Task | None = None
         self._wake = asyncio.Event()
+        self._notified = False  # a publication was announced since the last pass
 
     # -- subscribers ------------------------------------------------------------------------------
     def subscribe(
@@ -147,39 +159,58 @@ class LiveHub:
         live = now - self._fresh_at < self.idle_s
         if version == self._version and now < self._next_check:  # a poll that found nothing
             self._last_pass = now
-            return min(self.poll_s if live else math.inf, self._next_check - now)
+            self._notified = False
+            poll = self.poll_s if live and self.watch is None else math.inf
+            return min(poll, self._next_check - now)
         if version != self._version:  # new since the last pass: when it appeared is known
-            polled = now - self._last_pass <= 2.0 * self.poll_s  # to a poll, or not at all
-            self._version, self._fresh_at = version, now if polled else self._last_pass
+            # notified: it appeared just now; polled: within a poll; else at any time since the
+            # last pass, so the earliest is assumed (it may predate a later due time: not fresh)
+            known = self._notified or now - self._last_pass <= 2.0 * self.poll_s
+            self._version, self._fresh_at = version, now if known else self._last_pass
             live = True
+        self._notified = False
         self._last_pass = now
         texts: dict = {}
         wait = check = math.inf
         sent = False
+        # watched, a subscriber's due time needs no wake-up of its own: the next publication
+        # after it wakes the hub, or else its grace running out does
+        lead = self.grace_s if self.watch is not None else 0.0
         for sub in tuple(self.subscribers):
             if now < sub.next_due:
-                check = min(check, sub.next_due - now)
-                wait = min(wait, sub.next_due - now)
+                check = min(check, sub.next_due + lead - now)
+                wait = min(wait, check)
                 continue
             stale = self._fresh_at < sub.next_due or sub.last_version == version
             if stale and now < sub.next_due + self.grace_s:
                 # due: waiting for a picture newer than that, or for the grace to run out
                 check = min(check, sub.next_due + self.grace_s - now)
-                wait = min(wait, self.poll_s if live else check)
+                wait = min(wait, self.poll_s if live and self.watch is None else check)
                 continue
             self._send(sub, version, texts, loop)
             sent = True
             sub.next_due += sub.period_s
             if sub.next_due + self.grace_s <= now:  # fell behind (a stall): skip, no burst
                 sub.next_due += math.ceil((now - sub.next_due) / sub.period_s) * sub.period_s
-            check = min(check, sub.next_due - now)
+            check = min(check, sub.next_due + lead - now)
             wait = min(wait, check)
         self.passes += sent
         self._next_check = now + check
         return wait
 
+    def _announced(self) -> None:
+        """On the hub's loop: the source published a new picture."""
+        self._notified = True
+        self._wake.set()
+
     async def _publish(self) -> None:
         loop = asyncio.get_running_loop()
+
+        def notify() -> None:  # from the source's thread
+            loop.call_soon_threadsafe(self._announced)
+
+        if self.watch is not None:
+            self.watch(notify)
         try:
             while self.subscribers:
                 try:
@@ -195,6 +226,8 @@ class LiveHub:
                     async with asyncio.timeout(max(wait, 0.0) if wait < math.inf else None):
                         await self._wake.wait()
         finally:
+            if self.unwatch is not None:
+                self.unwatch(notify)
             if not self.subscribers and self.on_empty is not None:
                 self.on_empty(self)
 

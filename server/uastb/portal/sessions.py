@@ -184,6 +184,7 @@ class TrainingSession:
     _next_frame_t: float = 0.0
     _seq: int = 0
     _picture_cache: dict = field(default_factory=dict)
+    _publish_watchers: list = field(default_factory=list)  # called after every new snapshot
     _map: object = None  # FastLocalMap of the scenario frame (the picture converts many points)
     _task: asyncio.Task | None = None
     _reconciler: asyncio.Future | None = None
@@ -198,6 +199,7 @@ class TrainingSession:
         if new not in TRANSITIONS[self.state]:
             raise SessionError(f"session {self.id} is {self.state}; cannot become {new}")
         self.state = new
+        self._notify_watchers()  # the picture names the state: a new one is due
         self.note("state", None, state=new.value)
         if callable(self.on_change):
             self.on_change(self)
@@ -718,6 +720,25 @@ class TrainingSession:
         self._seq += 1
         sim = self.mission.sim
         self.snapshot = take_snapshot(sim, self._seq, sim.controllers)
+        self._notify_watchers()
+
+    def _notify_watchers(self) -> None:
+        for notify in tuple(self._publish_watchers):
+            try:
+                notify()
+            except Exception:  # a watcher whose loop has gone: forget it
+                log.exception("session %s: publish watcher failed; dropped", self.id)
+                self.unwatch_publish(notify)
+
+    def watch_publish(self, notify) -> None:
+        """Call ``notify()`` after every new snapshot — on the simulation thread, so it must be
+        thread-safe and quick (e.g. ``loop.call_soon_threadsafe(event.set)``)."""
+        self._publish_watchers.append(notify)
+
+    def unwatch_publish(self, notify) -> None:
+        """Stop calling ``notify`` (idempotent)."""
+        with contextlib.suppress(ValueError):
+            self._publish_watchers.remove(notify)
 
     def picture(self, role: Role) -> dict:
         """The GCS picture (what arrived over the data link) of the latest snapshot, for a role."""

@@ -382,7 +382,13 @@ def _live_hub(websocket: WebSocket, sess: TrainingSession) -> LiveHub:
             snap = sess.snapshot
             return (snap.seq if snap is not None else -1, sess.state)
 
-        return LiveHub(version, sess.picture_json, on_empty=on_empty)
+        return LiveHub(
+            version,
+            sess.picture_json,
+            on_empty=on_empty,
+            watch=sess.watch_publish,
+            unwatch=sess.unwatch_publish,
+        )
 
     return registry.hub(id(sess), make)
 
