@@ -32,9 +32,9 @@ the same sleeper during the window (the machine's stalls while the run goes on; 
 
 Also measured, per client, from receive times alone: inter-frame interval (jitter), and delay
 behind the expected schedule (first in-window frame + k / rate). CPU of the server process is
-taken over the measurement window, with a baseline second of the same session with no client
-first (the marginal cost per frame subtracts it). Bounded: every wait has a timeout; the
-session is stopped and the server shut down at the end.
+taken over the measurement window, with a baseline of the same session with no client first
+(``--baseline`` s after a settling second; the marginal cost per frame subtracts it). Bounded:
+every wait has a timeout; the session is stopped and the server shut down at the end.
 """
 
 from __future__ import annotations
@@ -318,6 +318,7 @@ async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
             (await http.post(f"/api/sessions/{sid}/start", headers=h)).raise_for_status()
             reached = _hook_reached(app.state.sessions.get(sid).mission.sim)
             published = _hook_published(app.state.sessions.get(sid))
+            await asyncio.sleep(1.0)  # let the start (planning, first replans) settle
             c0 = _cpu_s()
             await asyncio.sleep(args.baseline)
             baseline = (_cpu_s() - c0) / args.baseline
@@ -524,7 +525,7 @@ def main() -> None:
     ap.add_argument("--clients", type=int, default=100)
     ap.add_argument("--rate", type=float, default=10.0, help="rate_hz per client (0.2…20)")
     ap.add_argument("--seconds", type=float, default=10.0, help="measurement window")
-    ap.add_argument("--baseline", type=float, default=1.0, help="seconds with no client first")
+    ap.add_argument("--baseline", type=float, default=5.0, help="seconds with no client first")
     ap.add_argument(
         "--no-tuning", action="store_true", help="without serve's interpreter tuning (GIL, gc)"
     )
