@@ -404,6 +404,33 @@ async def test_listen_only_observer_hears_but_cannot_talk(bed: Bed):
     assert all(body != "can you hear me" for _s, body, _v in _rows(bed, "operations"))
 
 
+@bounded(30)
+async def test_a_listeners_voice_offer_reaches_the_talker_receive_only(bed: Bed):
+    """The talk right holds for the audio itself: whatever a listen-only observer's browser
+    offers, the portal relays it receive-only, so the operator's side never takes its audio;
+    the operator's own offer passes unchanged."""
+    offer = "v=0\r\ns=-\r\nm=audio 9 UDP/TLS/RTP/SAVPF 111\r\na=mid:0\r\na=sendrecv\r\n"
+    async with (
+        ws_connect(_ws_url(bed), additional_headers=bed.headers["obs"]) as obs,
+        ws_connect(_ws_url(bed), additional_headers=bed.headers["vop"]) as vop,
+    ):
+        await _next(obs, "hello")
+        await _next(vop, "hello")
+        await vop.send(json.dumps({"type": "voice_join", "channel": "operations"}))
+        await _next(vop, "voice_joined")
+        await obs.send(json.dumps({"type": "voice_join", "channel": "operations"}))
+        joined = await _next(obs, "voice_joined")
+        (peer,) = [p for p in joined["peers"] if p["user"] == "vop"]
+        assert peer["talk"] and joined["you"]
+        desc = {"type": "offer", "sdp": offer}
+        await obs.send(json.dumps({"type": "rtc", "to": peer["id"], "data": {"sdp": desc}}))
+        got = (await _next(vop, "rtc"))["data"]["sdp"]
+        assert got["type"] == "offer" and "a=recvonly" in got["sdp"]
+        assert "a=sendrecv" not in got["sdp"]
+        await vop.send(json.dumps({"type": "rtc", "to": joined["you"], "data": {"sdp": desc}}))
+        assert (await _next(obs, "rtc"))["data"]["sdp"]["sdp"] == offer  # a talker's: as sent
+
+
 @bounded(40)
 async def test_unread_counts_and_a_seat_change_moves_room_membership(bed: Bed):
     base = f"/api/comms/{bed.sid}/channels"

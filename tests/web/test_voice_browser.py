@@ -38,6 +38,7 @@ def _chromium() -> str:
 pytestmark = pytest.mark.timeout(120)
 
 CREW = {"pilot1": ("vehicle_operator", 1), "sensor1": ("sensor_operator", 1)}
+SEATED = CREW | {"watch1": ("observer", None)}  # a seated observer listens on "operations"
 MEDIA_FLAGS = [
     "--use-fake-device-for-media-stream",
     "--use-fake-ui-for-media-stream",
@@ -61,7 +62,7 @@ def voice_portal(tmp_path_factory) -> Iterator[VoicePortal]:
     data = tmp_path_factory.mktemp("voice-portal")
     settings = fast_settings(data, "voice-tests-secret-key-0123456789")
     add_user(data, "ina", "instructor", pw("ina"), FAST_HASHER)
-    for name, (role, _uav) in CREW.items():
+    for name, (role, _uav) in SEATED.items():
         add_user(data, name, role, pw(name), FAST_HASHER)
     app = create_app(settings)
     chat = ChatSettings(enabled=prosody_available(), sync_interval_s=0.3)
@@ -81,7 +82,7 @@ def voice_portal(tmp_path_factory) -> Iterator[VoicePortal]:
             )
             r.raise_for_status()
             sid = r.json()["id"]
-            for name, (position, uav) in CREW.items():
+            for name, (position, uav) in SEATED.items():
                 api.post(
                     f"/api/sessions/{sid}/join",
                     headers=bearer(name),
@@ -105,8 +106,18 @@ def media_browser(playwright_driver):
 @pytest.fixture
 def crew_pages(media_browser, voice_portal) -> Iterator[dict]:
     """One page per crew member, signed in, with the comms panel mounted (as the HCI does)."""
+    yield from _pages(media_browser, voice_portal, CREW)
+
+
+@pytest.fixture
+def ops_pages(media_browser, voice_portal) -> Iterator[dict]:
+    """The pilot's and the observer's pages (both on the operations channel)."""
+    yield from _pages(media_browser, voice_portal, ("pilot1", "watch1"))
+
+
+def _pages(media_browser, voice_portal, names) -> Iterator[dict]:
     contexts, pages = [], {}
-    for name in CREW:
+    for name in names:
         ctx = media_browser.new_context(viewport={"width": 900, "height": 700})
         ctx.set_default_timeout(10_000)
         contexts.append(ctx)
@@ -215,3 +226,32 @@ def test_push_to_talk_voice_between_two_browsers(crew_pages, artifacts):
     e2 = inbound()["totalAudioEnergy"]
     assert e2 - e1 < 0.01 * max(e1, 1e-9) + 1e-6, (e1, e2)  # released: silence again
     assert a.errors == [] and b.errors == []
+
+
+def test_a_listen_only_observer_hears_but_its_browser_is_negotiated_receive_only(ops_pages):
+    """comms.js offers send-and-receive to everyone; the portal relays a listener's offer
+    receive-only, so the pilot's browser agrees to send only towards the observer (it would
+    drop audio the observer sent) — and the observer still hears push-to-talk."""
+    pilot, obs = ops_pages["pilot1"], ops_pages["watch1"]
+    pilot.click('button[data-channel="operations"]')
+    pilot.click("#comms-voice-join")
+    pilot.wait_for_selector("#comms-panel .comms-voice-status:has-text('in voice')")
+    obs.click('button[data-channel="operations"]')
+    obs.click("#comms-voice-join")  # the newcomer offers
+    pilot.wait_for_selector('.comms-peers li[data-user="watch1"][data-state="connected"]')
+    obs.wait_for_selector('.comms-peers li[data-user="pilot1"][data-state="connected"]')
+    directions = """() => [...window.comms.voice.peers.values()].map(
+        (e) => e.pc.getTransceivers()[0].currentDirection)"""
+    assert pilot.evaluate(directions) == ["sendonly"]
+    assert obs.evaluate(directions) == ["recvonly"]
+    assert obs.locator("#comms-ptt").is_disabled()
+
+    def heard() -> dict | None:
+        got = [s for s in _stats(obs) if s["user"] == "pilot1" and s["totalAudioEnergy"] > 1e-4]
+        return got[0] if got else None
+
+    pilot.locator("#comms-ptt").dispatch_event("pointerdown")
+    _wait(heard, 10, "the pilot's voice at the observer")
+    pilot.locator("#comms-ptt").dispatch_event("pointerup")
+    assert not [s for s in _stats(pilot) if s["user"] == "watch1" and s["bytesReceived"] > 0]
+    assert pilot.errors == [] and obs.errors == []

@@ -4,8 +4,10 @@ comms websocket (text chat plus WebRTC push-to-talk signalling).
 Rights come from the channel table (portal.channels); every route states ``Perm.CHAT`` in its
 signature and checks the per-channel right before acting (403 with a reason otherwise). Voice
 is peer to peer (a mesh per channel): the portal only relays SDP/ICE between the websockets of
-users who may listen on the channel; by default no STUN/TURN server is offered (host
-candidates, loopback/LAN), a TURN server comes from ``VoiceSettings`` (env ``UASTB_TURN_*``).
+users who may listen on the channel, and marks a listener's session descriptions receive-only
+(comms.sdp), so the talk right holds for the audio itself; by default no STUN/TURN server is
+offered (host candidates, loopback/LAN), a TURN server comes from ``VoiceSettings`` (env
+``UASTB_TURN_*``).
 
 ``install_comms(app)`` adds the router and runs the ChatService (its own Prosody) in the app's
 lifespan.
@@ -41,6 +43,7 @@ from fastapi import (
 from pydantic import BaseModel, Field
 from sqlalchemy import func, select
 
+from uastb.comms import sdp
 from uastb.comms.chat import ChatError, ChatService, ChatSettings, Listener, xmpp_localpart
 from uastb.portal import channels as chan
 from uastb.portal.db import ChatMessage, Database, User
@@ -229,6 +232,15 @@ class Conn:
         return {"id": self.id, "user": self.user, "talk": self.talk, "ptt": self.ptt}
 
 
+def _listen_only(data: Any) -> Any:
+    """A listener's signalling data with its session description receiving only (comms.sdp):
+    the talk right holds whatever the listener's browser runs."""
+    desc = data.get("sdp") if isinstance(data, dict) else None
+    if isinstance(desc, dict) and isinstance(desc.get("sdp"), str):
+        return data | {"sdp": desc | {"sdp": sdp.listen_only(desc["sdp"])}}
+    return data
+
+
 class VoiceHub:
     """Who is in which voice channel (a mesh per session channel) and signalling between them."""
 
@@ -269,6 +281,8 @@ class VoiceHub:
         target = self.rooms.get((conn.sid, conn.voice), {}).get(to)
         if target is None:
             return False
+        if not conn.talk:
+            data = _listen_only(data)
         target.send({"type": "rtc", "from": conn.id, "channel": conn.voice, "data": data})
         return True
 
