@@ -512,5 +512,18 @@ def test_without_prosody_chat_stays_in_the_portal(tmp_path):
             ws.send_json({"type": "send", "channel": "instructors", "body": "note", "ref": "a"})
             got = ws.receive_json()
             assert (got["type"], got["body"], got["via"]) == ("message", "note", "portal")
+            assert ws.receive_json()["type"] == "sent"
+            # garbage on the wire: a clear error each, and the connection goes on
+            for junk in (
+                "not json",
+                "[1, 2]",
+                '{"type": "read", "channel": "instructors", "upto": "abc"}',
+                '{"type": "nope"}',
+            ):
+                ws.send_text(junk)
+                err = ws.receive_json()
+                assert err["type"] == "error" and err["reason"], (junk, err)
+            ws.send_json({"type": "ping"})
+            assert ws.receive_json()["type"] == "pong"
         hist = c.get(f"/api/comms/{sid}/channels/instructors/messages", headers=h).json()
         assert [m["body"] for m in hist] == ["note"]

@@ -108,6 +108,16 @@ def test_replay_clock_plays_seeks_and_runs_backwards(recorded):
             if msg["type"] == "error":
                 break
         assert msg["type"] == "error" and "speed" in msg["reason"]
+        # garbage on the wire: an error each, the clock unharmed, the stream goes on
+        for junk in ("[1]", "not json", '{"cmd": "seek", "t_s": NaN}', '{"cmd": "seek"}'):
+            ws.send_text(junk)
+            for _ in range(5):
+                msg = ws.receive_json()
+                if msg["type"] == "error":
+                    break
+            assert msg["type"] == "error" and msg["reason"], junk
+        after = ws.receive_json()
+        assert after["type"] != "error" and after["replay"]["t_s"] == 42.7
 
 
 def test_bookmarks_review_and_exports(recorded):

@@ -584,8 +584,13 @@ async def comms_socket(websocket: WebSocket, sid: int):
             except ValueError:
                 conn.send({"type": "error", "reason": "not JSON"})
                 continue
-            if isinstance(msg, dict):
+            if not isinstance(msg, dict):
+                conn.send({"type": "error", "status": 400, "reason": "not a JSON object"})
+                continue
+            try:
                 await _handle(comms, sess, conn, msg)
+            except (ValueError, TypeError) as exc:  # a field of the wrong kind: say so, go on
+                _error(conn, msg, 400, f"bad {msg.get('type')!r} message: {exc}")
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:

@@ -222,13 +222,18 @@ class ReplayClock:
         self.playing = False
 
     def command(self, msg: dict) -> None:
+        if not isinstance(msg, dict):
+            raise ValueError("a command is a JSON object")
         cmd = msg.get("cmd")
         if cmd == "play":
             self.playing = True
         elif cmd == "pause":
             self.playing = False
         elif cmd == "seek":
-            self.t_s = min(max(float(msg["t_s"]), self.span[0]), self.span[1])
+            t_s = float(msg["t_s"])
+            if not math.isfinite(t_s):
+                raise ValueError("t_s must be a finite number of seconds")
+            self.t_s = min(max(t_s, self.span[0]), self.span[1])
         elif cmd == "speed":
             speed = float(msg["speed"])
             if not (SPEEDS[0] <= abs(speed) <= SPEEDS[1]) or not math.isfinite(speed):
