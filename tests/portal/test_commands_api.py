@@ -180,6 +180,40 @@ def test_handoff_between_operators(client, running):
     assert d["denied"] == "op3" and d["pending"] == []
 
 
+def test_bad_numbers_and_points_off_the_map_are_refused_and_change_nothing(client, running):
+    """NaN/Infinity (which JSON has not, but Python's parser takes), points outside the session's
+    area or out of range, speeds outside the UAV's envelope: 422 with a reason, nothing sent, the
+    picture stays valid JSON."""
+    sid, inst = running
+    base = f"/api/sessions/{sid}"
+    raw = {"headers": inst | {"Content-Type": "application/json"}}
+    for path, body in (
+        ("/uavs/3/route", '{"waypoints": [[NaN, 34.5]]}'),
+        ("/uavs/3/route", '{"waypoints": [[Infinity, 34.5]]}'),
+        ("/uavs/3/steer", '{"heading_deg": NaN}'),
+        ("/uavs/3/loiter", '{"lon_deg": 69.18, "lat_deg": NaN}'),
+        ("/uavs/3/payload", '{"look_at": [69.18, -Infinity]}'),
+        ("/inject", '{"kind": "wind", "east_mps": NaN}'),
+    ):
+        r = client.post(base + path, content=body, **raw)
+        assert r.status_code == 422, (path, body, r.status_code, r.text)
+        assert "finite number" in r.text, r.text  # and the NaN echoed back as a string
+    bad = (
+        ("/uavs/3/route", {"waypoints": [[500, 500]]}, "less than or equal to 180"),
+        ("/uavs/3/route", {"waypoints": [[69.17, 34.53], [60.0, 34.5]]}, "waypoint 2 is outside"),
+        ("/uavs/3/loiter", {"lon_deg": 60.0, "lat_deg": 34.5}, "loiter centre 1 is outside"),
+        ("/formation", {"waypoints": [[69.16, 34.53], [60, 34]]}, "formation waypoint 2 is out"),
+        ("/uavs/3/steer", {"speed_mps": 10}, "outside its limits"),
+    )
+    for path, body, reason in bad:
+        r = client.post(base + path, headers=inst, json=body)
+        assert r.status_code == 422 and reason in r.text, (path, r.text)
+    me = uav(client, sid, inst, 3)  # the picture still parses, with no route of those
+    assert all(abs(lon) <= 180 for lon, _lat in me.get("route", []))
+    r = client.post(base + "/uavs/3/steer", headers=inst, json={"speed_mps": 25})
+    assert r.status_code == 200 and r.json()[0]["result"] == "accepted"
+
+
 def test_commands_need_a_running_session(client):
     inst = h(client, "instructor")
     sid = client.post("/api/sessions", headers=inst, json={"scenario": "crossing"}).json()["id"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -11,7 +12,10 @@ from urllib.parse import urlsplit
 
 from argon2 import PasswordHasher
 from fastapi import Depends, FastAPI, HTTPException, status
-from pydantic import BaseModel, Field
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import HTTPConnection
 from starlette.websockets import WebSocket
@@ -19,6 +23,13 @@ from starlette.websockets import WebSocket
 from uastb.portal import security
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.roles import Perm, Role, explain, has_perm
+
+
+class ApiModel(BaseModel):
+    """Base of every API body and answer: NaN and ±Infinity are refused (JSON allows neither;
+    a NaN that got into a command would reach the picture every client parses)."""
+
+    model_config = ConfigDict(allow_inf_nan=False)
 
 
 class PortalSettings(BaseModel):
@@ -241,3 +252,24 @@ def install(app: FastAPI, settings: PortalSettings, db: Database) -> None:
     app.state.login_throttle = settings.throttle()
     app.include_router(auth.router)
     app.include_router(users.router)
+    app.add_exception_handler(RequestValidationError, invalid_request)
+
+
+def json_safe(value):
+    """``value`` with every non-finite float replaced by its name ("nan", "inf", "-inf"), so it
+    can be echoed as JSON (which has neither)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
+async def invalid_request(_request, exc: RequestValidationError) -> JSONResponse:
+    """422 with FastAPI's usual detail — also when the rejected input holds NaN or Infinity
+    (FastAPI's own handler would fail to encode it and answer 500)."""
+    return JSONResponse(
+        status_code=422, content={"detail": json_safe(jsonable_encoder(exc.errors()))}
+    )

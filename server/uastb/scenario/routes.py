@@ -395,6 +395,17 @@ def check_route(
     return [p.reason for p in route_problems(route, scenario, limits or RouteLimits())]
 
 
+def point_problems(
+    lonlat: np.ndarray, scenario: Scenario, what: str = "waypoint", obstacles: bool = True
+) -> list[str]:
+    """Points of a command given on the map (``(m, 2)`` lon/lat degrees) that lie outside the
+    search area or, with ``obstacles``, inside a scenario obstacle — the area and obstacle checks
+    of check_route for commands that are not an uploaded route (drawn routes, loiter centres)."""
+    geo = _Geometry.of(scenario, RouteLimits())
+    pts = geo.local(np.asarray(lonlat, dtype=float).reshape(-1, 2))
+    return [p.reason for p in _point_problems(pts, geo, "waypoints" if obstacles else "", what)]
+
+
 def route_problems(route: RouteDoc, scenario: Scenario, limits: RouteLimits) -> list[Problem]:
     """check_route with locations: area, obstacles, spacing, curvature, speed, loiters,
     formation (R_min = V²/(g·tan φ_max) of the least agile UAV, algorithms.md §6)."""

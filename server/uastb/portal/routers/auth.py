@@ -8,12 +8,13 @@ from typing import Annotated, Literal
 from argon2 import PasswordHasher
 from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 from fastapi.security import OAuth2PasswordRequestForm
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
 from uastb.portal import security
 from uastb.portal.db import Database, User, find_user
 from uastb.portal.deps import (
+    ApiModel,
     CurrentUser,
     PortalSettings,
     check_same_origin,
@@ -29,7 +30,7 @@ from uastb.portal.routers.users import UserOut
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
 
-class LoginIn(BaseModel):
+class LoginIn(ApiModel):
     """Cookie login body."""
 
     model_config = ConfigDict(extra="forbid")
@@ -37,7 +38,7 @@ class LoginIn(BaseModel):
     password: str = Field(max_length=security.MAX_PASSWORD_LEN)
 
 
-class TokenOut(BaseModel):
+class TokenOut(ApiModel):
     """OAuth2 token response."""
 
     access_token: str

@@ -14,14 +14,16 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
+import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Request
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from uastb.geo import bearing_deg_to_theta_rad
-from uastb.portal.deps import AuthUser, current_user, require
+from uastb.portal.deps import ApiModel, AuthUser, current_user, require
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.routers.sessions import ControlOut
 from uastb.portal.sessions import Position, SessionError, TrainingSession
+from uastb.scenario.routes import point_problems
 from uastb.sim.messages import (
     FLIGHT_MODE_AUTOPILOT,
     FLIGHT_MODE_LOITER,
@@ -36,32 +38,33 @@ from uastb.sim.messages import (
 )
 
 router = APIRouter(prefix="/api/sessions/{session_id}", tags=["commands"])
-LonLat = tuple[float, float]
+LonLat = tuple[Annotated[float, Field(ge=-180, le=180)], Annotated[float, Field(ge=-90, le=90)]]
+"""A point as [lon_deg, lat_deg]."""
 
 
-class Steer(BaseModel):
+class Steer(ApiModel):
     heading_deg: float | None = Field(None, ge=0, lt=360, description="bearing, clockwise from N")
     speed_mps: float | None = Field(None, gt=0, lt=100)
     altitude_m: float | None = Field(None, ge=0, le=20000)
 
 
-class Mode(BaseModel):
+class Mode(ApiModel):
     mode: Literal["waypoint", "loiter", "autopilot"]
 
 
-class Loiter(BaseModel):
+class Loiter(ApiModel):
     lon_deg: float = Field(..., ge=-180, le=180)
     lat_deg: float = Field(..., ge=-90, le=90)
     radius_m: float = Field(450.0, ge=100, le=5000)
     direction: Literal["ccw", "cw"] = "ccw"
 
 
-class Route(BaseModel):
+class Route(ApiModel):
     waypoints: list[LonLat] = Field(..., min_length=1, max_length=200)
     accept_radius_m: float = Field(100.0, ge=10, le=2000)
 
 
-class SwarmFormation(BaseModel):
+class SwarmFormation(ApiModel):
     waypoints: list[LonLat] = Field(..., min_length=2, max_length=200)
     formation: str | None = None
     speed_mps: float = Field(30.0, gt=5, lt=100)
@@ -70,30 +73,30 @@ class SwarmFormation(BaseModel):
     lead_in_m: float = Field(3000.0, ge=0, le=20000)
 
 
-class Handoff(BaseModel):
+class Handoff(ApiModel):
     action: Literal["request", "grant", "deny", "release"]
     to: str | None = Field(None, description="grant / deny: the requesting user")
     position: Literal["vehicle_operator", "sensor_operator"] = "vehicle_operator"
 
 
-class HandoffOut(BaseModel):
+class HandoffOut(ApiModel):
     granted: bool
     position: str | None = None
     previous: str | None = None
     holder: str | None = None
     denied: str | None = None
-    pending: list[str] = []
-    control: list[ControlOut] = []
+    pending: list[str] = Field(default_factory=list)
+    control: list[ControlOut] = Field(default_factory=list)
 
 
-class Payload(BaseModel):
+class Payload(ApiModel):
     azimuth_deg: float | None = Field(None, ge=-180, le=180, description="from the nose, cw +")
     elevation_deg: float | None = Field(None, ge=-90, le=0, description="-90 = straight down")
     hfov_deg: float | None = Field(None, ge=0.5, le=90, description="zoom as field of view")
     look_at: LonLat | None = Field(None, description="point the payload at [lon, lat]")
 
 
-class Answer(BaseModel):
+class Answer(ApiModel):
     """A UAV's answer to one command (its #17000), or why it was not sent."""
 
     uav: int
@@ -159,6 +162,24 @@ async def _send(sess: TrainingSession, uav_ids: list[int], make, user: AuthUser)
         raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
 
 
+def _on_the_map(sess: TrainingSession, lonlat, what: str, obstacles: bool = True) -> None:
+    """422 with the reasons when points lie outside the session's area (or in an obstacle)."""
+    problems = point_problems(np.asarray(lonlat, dtype=float), sess.scenario, what, obstacles)
+    if problems:
+        raise HTTPException(422, detail={"error": "invalid", "reason": "; ".join(problems)})
+
+
+def _speed_in_limits(sess: TrainingSession, uav_id: int, speed_mps: float | None) -> None:
+    """422 when a commanded speed is outside the UAV's flight envelope (it would be clamped)."""
+    spec = next((u for u in sess.scenario.uavs if u.id == uav_id), None)
+    if speed_mps is None or spec is None:
+        return
+    lo, hi = spec.limits.v_min_mps, spec.limits.v_max_mps
+    if not lo <= speed_mps <= hi:
+        reason = f"UAV {uav_id} flies {lo:g}–{hi:g} m/s; {speed_mps:g} m/s is outside its limits"
+        raise HTTPException(422, detail={"error": "invalid", "reason": reason})
+
+
 def _local(sess: TrainingSession, lon: float, lat: float) -> tuple[float, float]:
     x, y = sess.mission.sim.frame.to_local(lon, lat) if sess.mission else (0.0, 0.0)
     return float(x), float(y)
@@ -176,6 +197,7 @@ async def steer(
         None if body.heading_deg is None else float(bearing_deg_to_theta_rad(body.heading_deg))
     )
     sess = _session(request, session_id)
+    _speed_in_limits(sess, uav_id, body.speed_mps)
     return await _send(
         sess, [uav_id], lambda t: SteeringCommand(t, heading, body.speed_mps, body.altitude_m), user
     )
@@ -208,6 +230,7 @@ async def loiter(
     user: Annotated[AuthUser, Depends(vehicle_commander)],
 ):
     sess = _session(request, session_id)
+    _on_the_map(sess, [(body.lon_deg, body.lat_deg)], "loiter centre", obstacles=False)
     centre = _local(sess, body.lon_deg, body.lat_deg)
     direction = 1 if body.direction == "ccw" else -1
     return await _send(
@@ -224,6 +247,7 @@ async def execute_route(
     user: Annotated[AuthUser, Depends(vehicle_commander)],
 ):
     sess = _session(request, session_id)
+    _on_the_map(sess, body.waypoints, "waypoint")
     wps = tuple(_local(sess, lon, lat) for lon, lat in body.waypoints)
     return await _send(sess, [uav_id], lambda t: SearchCommand(t, wps, body.accept_radius_m), user)
 
@@ -253,7 +277,7 @@ async def steer_payload(
     )
 
 
-class Sensor(BaseModel):
+class Sensor(ApiModel):
     sensor: Literal["eo", "ir"] = Field(description="EO (day camera) or IR (thermal)")
     ir_polarity: Literal["white_hot", "black_hot"] = "white_hot"
 
@@ -292,6 +316,7 @@ async def formation(
         raise HTTPException(
             422, detail={"error": "invalid", "reason": f"unknown formation; have {sorted(forms)}"}
         )
+    _on_the_map(sess, body.waypoints, "formation waypoint")
     wps = tuple(_local(sess, lon, lat) for lon, lat in body.waypoints)
     if body.closed and len(wps) < 3:
         raise HTTPException(422, detail={"error": "invalid", "reason": "a loop needs 3 points"})
@@ -359,7 +384,7 @@ async def handoff(
     return out
 
 
-class InjectObstacle(BaseModel):
+class InjectObstacle(ApiModel):
     kind: Literal["obstacle"]
     lon_deg: float = Field(..., ge=-180, le=180)
     lat_deg: float = Field(..., ge=-90, le=90)
@@ -368,23 +393,23 @@ class InjectObstacle(BaseModel):
     velocity_north_mps: float = Field(0.0, ge=-100, le=100)
 
 
-class InjectTarget(BaseModel):
+class InjectTarget(ApiModel):
     kind: Literal["target"]
     lon_deg: float = Field(..., ge=-180, le=180)
     lat_deg: float = Field(..., ge=-90, le=90)
 
 
-class InjectLink(BaseModel):
+class InjectLink(ApiModel):
     kind: Literal["link_down", "link_up"]
     uavs: tuple[int, int] = Field(..., description="two UAV ids, or a UAV and 0 for the GCS link")
 
 
-class InjectUavLost(BaseModel):
+class InjectUavLost(ApiModel):
     kind: Literal["uav_lost"]
     uav: int
 
 
-class InjectWind(BaseModel):
+class InjectWind(ApiModel):
     kind: Literal["wind"]
     east_mps: float = Field(0.0, ge=-60, le=60, description="air moving towards the east")
     north_mps: float = Field(0.0, ge=-60, le=60, description="air moving towards the north")
@@ -396,7 +421,7 @@ InjectIn = Annotated[
 ]
 
 
-class InjectOut(BaseModel):
+class InjectOut(ApiModel):
     kind: str
     t_s: float
     id: str | None = None

@@ -40,14 +40,14 @@ from fastapi import (
     WebSocket,
     WebSocketDisconnect,
 )
-from pydantic import BaseModel, Field
+from pydantic import Field
 from sqlalchemy import func, select
 
 from uastb.comms import sdp
 from uastb.comms.chat import ChatError, ChatService, ChatSettings, Listener, xmpp_localpart
 from uastb.portal import channels as chan
 from uastb.portal.db import ChatMessage, Database, User
-from uastb.portal.deps import AuthUser, require, websocket_user
+from uastb.portal.deps import ApiModel, AuthUser, require, websocket_user
 from uastb.portal.roles import Perm
 
 log = logging.getLogger(__name__)
@@ -379,7 +379,7 @@ def install_comms(app: FastAPI, settings: CommsSettings | None = None) -> None:
 # -- REST -----------------------------------------------------------------------------------------
 
 
-class ChannelOut(BaseModel):
+class ChannelOut(ApiModel):
     id: str
     title: str
     uav_id: int | None
@@ -389,7 +389,7 @@ class ChannelOut(BaseModel):
     room: str = Field(description="the channel's XMPP MUC room JID")
 
 
-class MessageOut(BaseModel):
+class MessageOut(ApiModel):
     id: int
     session: int
     channel: str
@@ -399,15 +399,15 @@ class MessageOut(BaseModel):
     sent_at: str
 
 
-class PostIn(BaseModel):
+class PostIn(ApiModel):
     body: str = Field(min_length=1, max_length=4000)
 
 
-class ReadIn(BaseModel):
+class ReadIn(ApiModel):
     upto: int = Field(ge=0)
 
 
-class XmppStatus(BaseModel):
+class XmppStatus(ApiModel):
     available: bool
     reason: str
     domain: str
@@ -416,7 +416,7 @@ class XmppStatus(BaseModel):
     port: int | None
 
 
-class StatusOut(BaseModel):
+class StatusOut(ApiModel):
     xmpp: XmppStatus
     turn: bool = Field(description="a TURN server is configured")
     relay_only: bool

@@ -19,11 +19,11 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
 from fastapi.responses import HTMLResponse, PlainTextResponse
-from pydantic import BaseModel, Field
+from pydantic import Field
 from starlette.websockets import WebSocketDisconnect
 
 from uastb.portal import picture
-from uastb.portal.deps import AuthUser, require, websocket_user
+from uastb.portal.deps import ApiModel, AuthUser, require, websocket_user
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.record import aar
 from uastb.record.store import Recorder, Recording, RecordingError
@@ -33,7 +33,7 @@ SPEEDS = (0.25, 32.0)  # |speed| bounds of the replay clock
 TICK_S = 0.1  # the replay websocket sends a frame every 100 ms of wall time
 
 
-class EventOut(BaseModel):
+class EventOut(ApiModel):
     seq: int
     t_s: float
     wall: float
@@ -45,7 +45,7 @@ class EventOut(BaseModel):
     data: dict[str, Any]
 
 
-class RecordingOut(BaseModel):
+class RecordingOut(ApiModel):
     session: int
     name: str
     scenario: str
@@ -56,7 +56,7 @@ class RecordingOut(BaseModel):
     events: list[EventOut]
 
 
-class BookmarkIn(BaseModel):
+class BookmarkIn(ApiModel):
     t_s: float = Field(ge=0)
     label: str = Field(min_length=1, max_length=200)
 

@@ -19,10 +19,9 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
-from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from uastb.portal.deps import AuthUser, require
+from uastb.portal.deps import ApiModel, AuthUser, require
 from uastb.portal.roles import Perm
 from uastb.scenario.loader import ScenarioError, load_scenario
 from uastb.scenario.routes import MAX_BYTES, RouteDoc, RouteError, validate_route
@@ -40,7 +39,7 @@ Uploader = Annotated[AuthUser, Depends(require(Perm.UPLOAD_ROUTES))]
 Viewer = Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
 
 
-class LoiterOut(BaseModel):
+class LoiterOut(ApiModel):
     lon_deg: float
     lat_deg: float
     radius_m: float
@@ -48,7 +47,7 @@ class LoiterOut(BaseModel):
     duration_s: float | None
 
 
-class RouteOut(BaseModel):
+class RouteOut(ApiModel):
     """A stored route as the API shows it."""
 
     id: str

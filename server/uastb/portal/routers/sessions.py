@@ -20,10 +20,10 @@ from fastapi import (
     WebSocket,
     WebSocketDisconnect,
 )
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from uastb.portal import picture
-from uastb.portal.deps import AuthUser, current_user, require, websocket_user
+from uastb.portal.deps import ApiModel, AuthUser, current_user, require, websocket_user
 from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import SessionError, SessionManager, SessionParams, TrainingSession
@@ -31,7 +31,7 @@ from uastb.portal.sessions import SessionError, SessionManager, SessionParams, T
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
 
-class CreateSession(BaseModel):
+class CreateSession(ApiModel):
     scenario: str = "kabul"
     name: str = Field("", max_length=80)
     n_uavs: int | None = Field(None, ge=1, le=64)
@@ -45,7 +45,7 @@ class CreateSession(BaseModel):
     link_loss: float | None = Field(None, ge=0, lt=1)
 
 
-class SessionOut(BaseModel):
+class SessionOut(ApiModel):
     """A training session as listed (no secrets: positions name users, nothing more)."""
 
     id: int
@@ -65,7 +65,7 @@ class SessionOut(BaseModel):
     error: str | None = None
 
 
-class ControlOut(BaseModel):
+class ControlOut(ApiModel):
     """Where control of one UAV station went (STANAG #1 release/request, answered by #21)."""
 
     uav: int
@@ -74,13 +74,13 @@ class ControlOut(BaseModel):
     result: str = Field(description='"granted", "pending" (session not running), or why not')
 
 
-class JoinOut(BaseModel):
+class JoinOut(ApiModel):
     position: str
     session: SessionOut
-    control: list[ControlOut] = []
+    control: list[ControlOut] = Field(default_factory=list)
 
 
-class RecordOut(BaseModel):
+class RecordOut(ApiModel):
     id: int
     name: str
     scenario: str
@@ -92,11 +92,11 @@ class RecordOut(BaseModel):
     updated_at: str
 
 
-class TimeScale(BaseModel):
+class TimeScale(ApiModel):
     time_scale: float = Field(..., ge=0.1, le=1000)
 
 
-class Join(BaseModel):
+class Join(ApiModel):
     position: str
     uav_id: int | None = None
 
@@ -195,7 +195,7 @@ async def _control(request: Request, session_id: int, user: AuthUser, action) ->
     return sess.summary()
 
 
-class SceneObstacle(BaseModel):
+class SceneObstacle(ApiModel):
     id: str
     lon_deg: float
     lat_deg: float
@@ -204,25 +204,25 @@ class SceneObstacle(BaseModel):
     appears_at_s: float | None = None
 
 
-class SceneRoute(BaseModel):
+class SceneRoute(ApiModel):
     id: str
     name: str
     closed: bool
     waypoints: list[list[float]] = Field(description="[lon, lat] pairs")
 
 
-class SceneSlot(BaseModel):
+class SceneSlot(ApiModel):
     uav_id: int
     along_m: float
     cross_m: float
 
 
-class SceneFormation(BaseModel):
+class SceneFormation(ApiModel):
     id: str
     slots: list[SceneSlot]
 
 
-class SceneUav(BaseModel):
+class SceneUav(ApiModel):
     id: int
     name: str
     alt_m: float
@@ -233,7 +233,7 @@ class SceneUav(BaseModel):
     min_turn_radius_m: float
 
 
-class SceneOut(BaseModel):
+class SceneOut(ApiModel):
     """Static map layers of a session: area, obstacles as planned, routes, formations, UAVs."""
 
     name: str
@@ -323,7 +323,7 @@ async def join_session(
     return {"position": key, "session": sess.summary(), "control": mine}
 
 
-class Assign(BaseModel):
+class Assign(ApiModel):
     user: str
     position: str
     uav_id: int | None = None

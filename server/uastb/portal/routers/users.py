@@ -7,13 +7,13 @@ from typing import Annotated
 
 from argon2 import PasswordHasher
 from fastapi import APIRouter, Depends, HTTPException, Response, status
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from uastb.portal import security
 from uastb.portal.db import NAME_PATTERN, Database, User, enabled_instructor_count, find_user
-from uastb.portal.deps import AuthUser, get_db, get_hasher, require
+from uastb.portal.deps import ApiModel, AuthUser, get_db, get_hasher, require
 from uastb.portal.roles import Perm, Role
 
 router = APIRouter(prefix="/api/users", tags=["users"])
@@ -23,7 +23,7 @@ Password = Annotated[
 ]
 
 
-class UserOut(BaseModel):
+class UserOut(ApiModel):
     """A user as the API shows it (no credentials of any kind)."""
 
     model_config = ConfigDict(from_attributes=True)
@@ -39,7 +39,7 @@ class UserWithPassword(UserOut):
     generated_password: str | None = None
 
 
-class UserCreate(BaseModel):
+class UserCreate(ApiModel):
     """New account; without `password` the server generates one."""
 
     model_config = ConfigDict(extra="forbid")
@@ -48,7 +48,7 @@ class UserCreate(BaseModel):
     password: Password | None = None
 
 
-class UserPatch(BaseModel):
+class UserPatch(ApiModel):
     """Changes to an account: role, disabled, a new password or a generated one (reset)."""
 
     model_config = ConfigDict(extra="forbid")

@@ -31,10 +31,10 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Request, WebSocket
 from fastapi.responses import RedirectResponse, Response
-from pydantic import BaseModel, Field
+from pydantic import Field
 from starlette.concurrency import run_in_threadpool
 
-from uastb.portal.deps import AuthUser, current_user, user_from_websocket
+from uastb.portal.deps import ApiModel, AuthUser, current_user, user_from_websocket
 from uastb.portal.roles import PERMISSIONS, Perm, Role, position_perms
 from uastb.portal.sessions import SessionError, TrainingSession
 from uastb.record.store import Recording, RecordingError
@@ -298,7 +298,7 @@ async def _pump(websocket: WebSocket, upstream_url: str) -> None:
 
 
 # -- view state (the UAV a view follows; what the sensor camera shows) ----------------------------
-class Select(BaseModel):
+class Select(ApiModel):
     kind: Kind = "map"
     uav: int | None = Field(None, description="the UAV the view follows (sensor) or highlights")
     replay_t_s: float | None = Field(
@@ -306,7 +306,7 @@ class Select(BaseModel):
     )
 
 
-class SensorOut(BaseModel):
+class SensorOut(ApiModel):
     uav: int
     sensor: str
     polarity: str
@@ -320,7 +320,7 @@ class SensorOut(BaseModel):
     in_view: list[str] = Field(description="targets inside the field of view (labelled)")
 
 
-class ViewOut(BaseModel):
+class ViewOut(ApiModel):
     key: str
     session_id: int
     kind: str
