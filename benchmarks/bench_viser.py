@@ -4,14 +4,16 @@ Run: python benchmarks/bench_viser.py [--uavs 50] [--rate 10] [--clients 1 5 10]
 
 Setup. A View3DServer (uastb.viz.server) on a loopback port, fed by a synthetic source: a
 snapshot of ``--uavs`` UAVs that is new at every feeding pass (every UAV moved and turned, every
-payload steered, so every /uav/<id> frame, trail and frustum changes: the worst case). Scripted
+payload steered, so every glyph in /uavs, every label, trail and frustum changes: the worst
+case; the scene sends the batched /uavs, /trails, /frustums and the moved labels). Scripted
 viser clients (a child process; each sends the camera message a browser sends, then drains what
 it receives) connect with tickets, as the portal's proxy does. Measured (prints, no asserts):
 
 * scene build: ``scene.build_frame`` of one snapshot (pure numpy/python), median;
 * one feeding pass (``View3DServer.step``: build once, apply to every client, queue to viser)
-  for each client count: median, p95, per client, and the duty cycle at ``--rate`` (trails are
-  redrawn every 0.5 s and frustums every 0.2 s per client, UAV poses at every pass);
+  for each client count: median, p90, p95, per client, and the duty cycle at ``--rate`` (trails
+  are redrawn every 0.5 s and frustums every 0.2 s per client, UAV poses at every pass, each
+  label every 5th pass);
 * a Kabul ``Simulation`` stepping flat out on its own thread, alone and then beside the feeder
   at ``--rate`` for each client count: steps per second and their ratio (the GIL share the 3D
   view takes from a world; the GIL switch interval is the portal's 1 ms, see
@@ -238,9 +240,9 @@ def main() -> None:
             stop.set()
             proc.join(30)
             med = statistics.median(costs)
-            p95 = float(np.percentile(costs, 95))
+            p90, p95 = (float(np.percentile(costs, q)) for q in (90, 95))
             print(
-                f"{n:3d} client(s): pass median {ms(med)}, p95 {ms(p95)}, "
+                f"{n:3d} client(s): pass median {ms(med)}, p90 {ms(p90)}, p95 {ms(p95)}, "
                 f"{ms(med / n)} per client; duty at {args.rate:g} Hz {100 * med * args.rate:.1f} %"
                 f" of a core; received {sum(counts) / n / 1e3:.0f} kB/s per client;"
                 f" traced peak {peak / 2**20:.1f} MiB; simulation beside it {beside:.0f} steps/s"

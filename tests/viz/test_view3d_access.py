@@ -162,14 +162,18 @@ def test_each_seat_gets_its_own_scene(portal):
     }
     try:
         plan = view_of(portal, "plan-view-1")
-        obs = view_of(portal, "obs-view-1", want="/frustum/1")
+        obs = view_of(portal, "obs-view-1", want="/frustums")
         inst = view_of(portal, "inst-view-1", want="/target/T4")
         for v in (plan, obs, inst):
             view_of(portal, v.binding.key, want="/uav/6/label")  # the frame is fully built
             names = set(v.names())
-            assert {f"/uav/{i}" for i in range(1, 7)} <= names
+            assert {f"/uav/{i}" for i in range(1, 7)} <= names  # the labels
             assert {"/ground", "/graticule", "/area", "/search/progress", "/obstacle/0"} <= names
-        assert not [n for n in plan.names() if n.startswith("/frustum/")]  # planners: no sensor
+            assert "/uavs" in names and v.drawn == (1, 2, 3, 4, 5, 6)  # one batched glyph node
+            assert "/uav/1/body" not in names and not [n for n in names if "/trail/" in n]
+            assert v.nodes["/uavs"].batched_positions.shape == (6, 3)
+        assert not [n for n in plan.names() if n.startswith("/frustum")]  # planners: no sensor
+        assert obs.nodes["/frustums"].points.shape[0] % 8 == 0  # 8 segments per UAV
         assert not [n for n in obs.names() if n.startswith("/target/")] or all(
             n in inst.names() for n in obs.names() if n.startswith("/target/")
         )
@@ -190,11 +194,13 @@ def test_choosing_a_uav_or_a_session_switches_the_scene(portal):
     assert r.status_code == 200 and r.json()["uav"] == 2
     v = Viewer(ws_url(portal, sid, "sensor", "sop-cam-001", portal.token("sop")))
     try:
-        view = view_of(portal, "sop-cam-001", want="/uav/1")
+        view = view_of(portal, "sop-cam-001", want="/uavs")
         deadline = time.monotonic() + 5
-        while "/uav/2" in view.nodes and time.monotonic() < deadline:
+        while 2 in view.drawn and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert "/uav/2" not in view.nodes and "/uav/3" in view.nodes  # the camera sits in UAV 2
+        assert 2 not in view.drawn and 3 in view.drawn  # the camera sits in UAV 2
+        assert view.nodes["/uavs"].batched_positions.shape == (len(view.drawn), 3)
+        assert not [n for n in view.names() if n.startswith("/uav/")]  # no labels in a camera
         r = portal.api.put(
             f"/api/sessions/{sid}/view3d/sop-cam-001",
             headers=sop,
@@ -202,9 +208,9 @@ def test_choosing_a_uav_or_a_session_switches_the_scene(portal):
         )
         assert r.status_code == 200
         deadline = time.monotonic() + 5
-        while "/uav/3" in view.nodes and time.monotonic() < deadline:
+        while 3 in view.drawn and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert "/uav/3" not in view.nodes and "/uav/2" in view.nodes
+        assert 3 not in view.drawn and 2 in view.drawn
         state = portal.api.get(
             f"/api/sessions/{sid}/view3d/sop-cam-001?kind=sensor", headers=sop
         ).json()

@@ -40,11 +40,12 @@ def _wait_at(view, xy, timeout_s: float = 5.0, tol_m: float = 5.0) -> float:
     deadline = time.monotonic() + timeout_s
     err = math.inf
     while time.monotonic() < deadline:
-        handle = view.nodes.get("/uav/1")
-        if handle is not None:
-            x, y, _z = handle.position
-            err = math.hypot(x - xy[0], y - xy[1])
-            if err < tol_m:
+        glyph = view.uav_position(1)  # UAV 1's instance in the batched /uavs node
+        label = view.nodes.get("/uav/1")
+        if glyph is not None and label is not None:
+            err = math.hypot(glyph[0] - xy[0], glyph[1] - xy[1])
+            lx, ly, _lz = label.position  # the label follows (in its turn)
+            if max(err, math.hypot(lx - xy[0], ly - xy[1])) < tol_m:
                 return err
         time.sleep(0.1)
     raise AssertionError(f"UAV 1 is {err:.1f} m from its recorded position {xy}")

@@ -143,26 +143,27 @@ def settle(page, ms: int = 2500) -> None:
 def test_3d_view_shows_the_swarm(tabs, portal, artifacts):
     tab = tabs()
     page, key = open_view(tab, portal, "obs", "mountView3d", None)
-    uavs = {f"/uav/{i}" for i in range(1, 7)}
-    wait_nodes(portal, key, uavs | {"/ground", "/area", "/graticule", "/obstacle/0"})
+    labels = {f"/uav/{i}" for i in range(1, 7)}  # one label per UAV; the glyphs: one batch
+    wait_nodes(portal, key, labels | {"/uavs", "/ground", "/area", "/graticule", "/obstacle/0"})
     inst = portal.bearer("instructor")
     sid = portal.session_id
     portal.api.post(f"/api/sessions/{sid}/pause", headers=inst).raise_for_status()
     try:
         view = next(c for c in portal.app.state.view3d.clients() if c.binding.key == key)
         cam = view.client.camera  # zoom onto UAV 1 so its glyph fills part of the frame
-        x, y, z = view.nodes["/uav/1"].position
+        assert view.drawn == (1, 2, 3, 4, 5, 6)
+        x, y, z = view.uav_position(1)
         cam.position = (x - 900.0, y - 900.0, z + 1600.0)
         cam.look_at = (x, y, z)
         settle(page)
         with_uavs = shot(page, "#v3d-mountView3d iframe")
         page.screenshot(path=str(artifacts / "view3d-swarm.png"))
-        for name in uavs:
+        for name in labels | {"/uavs"}:
             view.nodes[name].visible = False
         settle(page)
         without = shot(page, "#v3d-mountView3d iframe")
         page.screenshot(path=str(artifacts / "view3d-swarm-hidden.png"))
-        for name in uavs:
+        for name in labels | {"/uavs"}:
             view.nodes[name].visible = True
     finally:
         portal.api.post(f"/api/sessions/{sid}/resume", headers=inst).raise_for_status()
@@ -208,7 +209,9 @@ def test_sensor_view_follows_the_payload(tabs, portal, artifacts):
     d = wait_hud(page, lambda d: "T4" in d["inView"].split(",") and float(d["hfov"]) < 21)
     assert float(d["elevation"]) > -89, d
     wait_nodes(portal, key, {"/target/T4", "/target/T4/label"})
-    assert "/uav/2" not in wait_nodes(portal, key, {"/ground"}), "own UAV hides the view"
+    wait_nodes(portal, key, {"/ground", "/uavs"})
+    view = next(c for c in portal.app.state.view3d.clients() if c.binding.key == key)
+    assert 2 not in view.drawn and 3 in view.drawn, "own UAV hides the view"
     settle(page)
     steered = shot(page, "#v3d-mountSensorCamera iframe")
     page.screenshot(path=str(artifacts / "view3d-sensor-eo-target.png"))

@@ -150,6 +150,98 @@ class Frame:
     search_progress: float
     coverage_fraction: float | None  # truth only
     frustums: dict[int, np.ndarray] = field(default_factory=dict)  # uid → (8, 2, 3)
+    fleet: Fleet = field(default_factory=lambda: fleet_of(()))  # the UAVs as arrays
+    frustum_segments: np.ndarray = field(  # all frustums (8k, 2, 3) float32, one node
+        default_factory=lambda: np.zeros((0, 2, 3), np.float32)
+    )
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """The UAVs of a frame as read-only arrays (row k is ``ids[k]``), drawn as one batched
+    glyph node: positions (n, 3) ENU m, body → ENU quaternions (n, 4), link lost (n,)."""
+
+    ids: tuple[int, ...]
+    positions: np.ndarray  # (n, 3) float32
+    wxyzs: np.ndarray  # (n, 4) float32
+    stale: np.ndarray  # (n,) bool
+
+    def without(self, uid: int | None) -> Fleet:
+        """The fleet less ``uid`` (the sensor camera's own UAV); itself if ``uid`` is absent."""
+        if uid not in self.ids:
+            return self
+        keep = np.array([i != uid for i in self.ids], dtype=bool)
+        ids = tuple(i for i in self.ids if i != uid)
+        return Fleet(ids, *(_ro(a[keep]) for a in (self.positions, self.wxyzs, self.stale)))
+
+    def position_of(self, uid: int) -> np.ndarray | None:
+        return self.positions[self.ids.index(uid)] if uid in self.ids else None
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def fleet_wxyz(theta_rad: np.ndarray, bank_rad: np.ndarray) -> np.ndarray:
+    """Body → ENU quaternions (n, 4) of ``camera.aircraft_wxyz`` for arrays of headings and
+    banks: q = q_z(θ) ⊗ q_x(−φ) = (cθ·cφ, −cθ·sφ, −sθ·sφ, sθ·cφ), c·/s· of the half angles."""
+    h = np.asarray(theta_rad, dtype=float) / 2
+    b = np.asarray(bank_rad, dtype=float) / 2
+    ch, sh, cb, sb = np.cos(h), np.sin(h), np.cos(b), np.sin(b)
+    return np.stack((ch * cb, -ch * sb, -sh * sb, sh * cb), axis=-1)
+
+
+def fleet_of(uavs) -> Fleet:
+    """The UAV nodes as one Fleet (float32 positions/quaternions, as viser sends them)."""
+    uavs = tuple(uavs)
+    th = np.array([u.theta_rad for u in uavs], dtype=float)
+    bank = np.array([u.bank_rad for u in uavs], dtype=float)
+    pos = np.array([u.position for u in uavs], dtype=np.float32).reshape(-1, 3)
+    return Fleet(
+        ids=tuple(u.uid for u in uavs),
+        positions=_ro(pos),
+        wxyzs=_ro(fleet_wxyz(th, bank).astype(np.float32).reshape(-1, 4)),
+        stale=_ro(np.array([u.stale for u in uavs], dtype=bool)),
+    )
+
+
+def fleet_colours(fleet: Fleet, pal: Palette, selected: int | None = None) -> np.ndarray:
+    """Per-instance glyph colours (n, 3) uint8: link lost grey (``pal.uav_stale``, before the
+    selection), the selected UAV ``pal.uav_selected``, the others ``pal.uav``."""
+    sel = np.array([i == selected for i in fleet.ids], dtype=bool)
+    out = np.where(sel[:, None], np.array(pal.uav_selected), np.array(pal.uav))
+    out = np.where(fleet.stale[:, None], np.array(pal.uav_stale), out)
+    return out.astype(np.uint8).reshape(-1, 3)
+
+
+def linear_rgb_u8(colours: np.ndarray) -> np.ndarray:
+    """sRGB colours (…, 3) 0–255 → linear-light RGB 0–255 (uint8), the form viser's batched
+    meshes take per-instance colours in (three.js ``Color.setRGB`` without a colour space), so a
+    batched glyph shows the palette colour a single mesh would: c_lin = c/12.92 for c ≤ 0.04045,
+    else ((c + 0.055)/1.055)^2.4 (IEC 61966-2-1), c = sRGB/255."""
+    c = np.asarray(colours, dtype=float) / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return np.rint(255.0 * lin).astype(np.uint8)
+
+
+def labels_due(
+    moved_m: np.ndarray,
+    tick: int,
+    every: int,
+    tol_m: float,
+    jump_m: float,
+    urgent: np.ndarray | None = None,
+) -> np.ndarray:
+    """Which UAV labels to move this pass (bool (n,)): label k in its turn (k + tick ≡ 0 mod
+    ``every``, so each label is refreshed every ``every`` passes, ~n/every per pass) if it moved
+    more than ``tol_m``; any label that moved more than ``jump_m``, or is ``urgent`` and moved."""
+    moved_m = np.asarray(moved_m, dtype=float).reshape(-1)
+    turn = (np.arange(len(moved_m)) + tick) % max(every, 1) == 0
+    due = (turn & (moved_m > tol_m)) | (moved_m > jump_m)
+    if urgent is not None:
+        due |= np.asarray(urgent, dtype=bool) & (moved_m > tol_m)
+    return due
 
 
 def uav_node(snap: Snapshot, uid: int, alt_m: float, extrapolate: bool = True) -> UavNode | None:
@@ -232,6 +324,8 @@ def build_frame(
         if task is not None:
             tasks[uid] = task
     frustums = frustums_of(snap, uavs) if view.sensor else {}
+    fseg = [frustums[u.uid] for u in uavs if u.uid in frustums]
+    frustum_segments = np.concatenate(fseg).astype(np.float32) if fseg else np.zeros((0, 2, 3))
     centres = np.asarray(snap.search_centres, dtype=float).reshape(-1, 2)
     visited = np.asarray(snap.search_visited, dtype=bool).reshape(-1)
     obstacles = np.asarray(snap.obstacles, dtype=float).reshape(-1, 5)
@@ -247,6 +341,8 @@ def build_frame(
         search_progress=float(visited.mean()) if len(visited) else 0.0,
         coverage_fraction=float(snap.coverage_fraction) if view.truth else None,
         frustums=frustums,
+        fleet=fleet_of(uavs),
+        frustum_segments=_ro(np.asarray(frustum_segments, dtype=np.float32)),
     )
 
 
@@ -328,6 +424,14 @@ class TrailBuffer:
 
     def segments(self, uid: int) -> np.ndarray:
         return polyline_segments(np.array(self._points.get(uid, ()), dtype=float))
+
+    def all_segments(self) -> np.ndarray:
+        """Every UAV's trail (in id order) as one (m, 2, 3) float32 array (one line node)."""
+        parts = [self.segments(uid) for uid in sorted(self._points)]
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return np.zeros((0, 2, 3), np.float32)
+        return np.concatenate(parts).astype(np.float32)
 
 
 @dataclass(frozen=True)

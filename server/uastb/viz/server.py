@@ -12,8 +12,13 @@ closed before any scene node is sent. A background thread reads the sessions' la
 client inside ``client.atomic()``, updating only nodes whose state changed.
 
 Nodes: ``/ground``, ``/graticule``, ``/area``, ``/search/centres``, ``/search/progress``,
-``/obstacle/<k>``, ``/target/<id>`` (+ ``/label``), ``/uav/<id>`` (+ ``/body``, ``/label``),
-``/trail/<id>``, ``/route/<id>``, ``/frustum/<id>``.
+``/obstacle/<k>``, ``/target/<id>`` (+ ``/label``), ``/route/<id>``, and, so that a pass costs a
+few messages per client whatever the number of UAVs: ``/uavs`` (every aircraft glyph in one
+batched mesh: per-instance position, attitude, colour; rebuilt when the set of UAVs changes),
+``/trails`` (every trail in one line-segments node), ``/frustums`` (every payload frustum in one
+line-segments node, views with sensor). Map views label each UAV with ``/uav/<id>`` (a frame at
+the UAV, moved in turns: each label every ``LABEL_EVERY`` passes, at once after a jump) holding
+``/uav/<id>/label``; the sensor camera has no labels and leaves its own UAV out of ``/uavs``.
 """
 
 from __future__ import annotations
@@ -50,6 +55,11 @@ FRUSTUM_PERIOD_S = 0.2
 RECHECK_S = 1.0
 REPLAY_JUMP_S = 30.0  # a replay view moving back or further than this starts its trails afresh
 UAV_SPAN_M = 250.0  # drawn large so the glyphs read at area scale (real span ~10 m)
+LABEL_EVERY = 5  # passes between two moves of one UAV label (at 10 Hz: 2 Hz, lag ≤ 0.5 s)
+LABEL_TOL_M = 0.5  # a label that moved less stays where it is
+LABEL_JUMP_M = 60.0  # a label that moved more (a seek, a new report after a gap) moves at once
+LABEL_LIFT_M = 60.0  # labels sit this far above their UAV
+AIRCRAFT = sc.aircraft_mesh(UAV_SPAN_M)
 
 
 @dataclass(frozen=True)
@@ -88,7 +98,11 @@ class ClientView:
         self.built: str | None = None  # what the static layers were built for
         self.updated: dict[str, float] = {}  # slow layer → monotonic time of its last update
         self.targets: set[str] = set()  # names of the /target/<id> nodes
-        self.pending: set[int] = set()  # UAVs whose trail grew since it was last drawn
+        self.trail_version: int | None = None  # the feed's trail version last drawn
+        self.drawn: tuple[int, ...] = ()  # the UAVs in /uavs, in instance order
+        self.labels: tuple[int, ...] = ()  # the UAVs with a /uav/<id> label, in order
+        self.label_at = np.zeros((0, 3), np.float32)  # where each label's frame was last sent
+        self.tick = 0  # feeding passes applied (schedules the label moves)
         self.checked = time.monotonic()
 
     # -- node helpers ---------------------------------------------------------------------------
@@ -115,7 +129,7 @@ class ClientView:
             if isinstance(value, np.ndarray):
                 if prev.shape == value.shape and (
                     np.array_equal(prev, value)
-                    if value.dtype == bool
+                    if value.dtype.kind in "biu"
                     else float(np.abs(prev - value).max(initial=0.0)) <= tol
                 ):
                     return False
@@ -138,9 +152,20 @@ class ClientView:
         self.updated.clear()
         self.targets = set()
         self.built = None
+        self.trail_version = None
+        self.drawn = ()
+        self.labels = ()
+        self.label_at = np.zeros((0, 3), np.float32)
 
     def names(self) -> list[str]:
         return sorted(self.nodes)
+
+    def uav_position(self, uid: int) -> np.ndarray | None:
+        """Where the glyph of ``uid`` was last sent (None if it is not drawn)."""
+        handle = self.nodes.get("/uavs")
+        if handle is None or uid not in self.drawn:
+            return None
+        return np.array(handle.batched_positions[self.drawn.index(uid)], dtype=float)
 
     # -- static layers --------------------------------------------------------------------------
     def build_static(self, static: sc.StaticScene, pal: sc.Palette, top_down: bool) -> None:
@@ -199,64 +224,99 @@ class ClientView:
             self.last.pop(f"/obstacle/{k}#r", None)
             k += 1
 
-    def apply_uavs(
-        self,
-        uavs: tuple[sc.UavNode, ...],
-        static: sc.StaticScene,
-        pal: sc.Palette,
-        selected: int | None,
-        hide: int | None = None,
-        labels: bool = True,
+    def apply_fleet(
+        self, fleet: sc.Fleet, pal: sc.Palette, selected: int | None, hide: int | None = None
     ) -> None:
-        s = self.client.scene
-        verts, faces = sc.aircraft_mesh(UAV_SPAN_M)
-        for u in uavs:
-            name = f"/uav/{u.uid}"
-            if u.uid == hide:
-                if name in self.nodes:
-                    self._remove(name)
-                continue
-            frame = self._add(name, lambda name=name: s.add_frame(name, show_axes=False))
-            body = self._add(
-                name + "/body",
-                lambda name=name: s.add_mesh_simple(
-                    name + "/body", verts, faces, color=pal.uav, side="double", flat_shading=True
-                ),
+        """Every aircraft glyph in the one batched node ``/uavs`` (less ``hide``): rebuilt when
+        the set of UAVs changes, else positions, attitudes, colours each one message when they
+        changed."""
+        fleet = fleet.without(hide)
+        colours = sc.linear_rgb_u8(sc.fleet_colours(fleet, pal, selected))
+        handle = self.nodes.get("/uavs")
+        if handle is None or fleet.ids != self.drawn:
+            self._remove("/uavs")
+            self.drawn = fleet.ids
+            if not fleet.ids:
+                return
+            verts, faces = AIRCRAFT
+            self.nodes["/uavs"] = self.client.scene.add_batched_meshes_simple(
+                "/uavs",
+                verts,
+                faces,
+                batched_wxyzs=fleet.wxyzs,
+                batched_positions=fleet.positions,
+                batched_colors=colours,
+                lod="off",
+                side="double",
+                flat_shading=True,
             )
-            if labels:
-                self._add(
-                    name + "/label",
-                    lambda name=name, u=u: s.add_label(
-                        name + "/label",
-                        static.names.get(u.uid, f"UAV-{u.uid}"),
-                        position=(0.0, 0.0, 60.0),
-                        anchor="bottom-center",
-                    ),
-                )
-            if self._changed(name, u.position, tol=0.05):
-                frame.position = u.position
-            if self._changed(name + "#q", u.wxyz, tol=1e-4):
-                frame.wxyz = u.wxyz
-            colour = (
-                pal.uav_stale if u.stale else pal.uav_selected if u.uid == selected else pal.uav
-            )
-            if self._changed(name + "#c", colour):
-                body.color = colour
+            self.last["/uavs"] = fleet.positions
+            self.last["/uavs#q"] = fleet.wxyzs
+            self.last["/uavs#c"] = colours
+            return
+        if self._changed("/uavs", fleet.positions, tol=0.05):
+            handle.batched_positions = fleet.positions
+        if self._changed("/uavs#q", fleet.wxyzs, tol=1e-4):
+            handle.batched_wxyzs = fleet.wxyzs
+        if self._changed("/uavs#c", colours):
+            handle.batched_colors = colours
 
-    def apply_trails(self, trails: sc.TrailBuffer, grown: set[int], pal: sc.Palette) -> None:
+    def apply_labels(
+        self, fleet: sc.Fleet, static: sc.StaticScene, selected: int | None = None
+    ) -> None:
+        """A ``/uav/<id>`` frame (holding ``/uav/<id>/label``) per UAV, moved in turns
+        (``sc.labels_due``); the selected UAV's label every pass."""
+        self.tick += 1
+        if fleet.ids != self.labels:
+            self._relabel(fleet, static)
+        if not self.labels:
+            return
+        moved = np.abs(fleet.positions - self.label_at).max(axis=1)
+        urgent = np.array([i == selected for i in fleet.ids], dtype=bool)
+        due = sc.labels_due(moved, self.tick, LABEL_EVERY, LABEL_TOL_M, LABEL_JUMP_M, urgent)
+        for k in np.flatnonzero(due):
+            self.nodes[f"/uav/{fleet.ids[k]}"].position = fleet.positions[k]
+            self.label_at[k] = fleet.positions[k]
+
+    def _relabel(self, fleet: sc.Fleet, static: sc.StaticScene) -> None:
+        """Labels for a changed set of UAVs: drop the gone, add the new (at their position)."""
         s = self.client.scene
-        for uid in grown:
-            seg = trails.segments(uid)
-            name = f"/trail/{uid}"
-            if not len(seg):
+        sent = dict(zip(self.labels, self.label_at, strict=True))
+        for uid in set(self.labels) - set(fleet.ids):
+            self._remove(f"/uav/{uid}")
+        at = np.zeros((len(fleet.ids), 3), np.float32)
+        for k, uid in enumerate(fleet.ids):
+            if uid in sent:
+                at[k] = sent[uid]
                 continue
-            handle = self.nodes.get(name)
-            if handle is None:
-                self.nodes[name] = s.add_line_segments(
-                    name, points=seg, colors=pal.trail, thickness=3.0, thickness_units="screen"
-                )
-            else:
-                handle.points = seg
+            name = f"/uav/{uid}"
+            at[k] = fleet.positions[k]
+            self.nodes[name] = s.add_frame(name, show_axes=False, position=fleet.positions[k])
+            self.nodes[name + "/label"] = s.add_label(
+                name + "/label",
+                static.names.get(uid, f"UAV-{uid}"),
+                position=(0.0, 0.0, LABEL_LIFT_M),
+                anchor="bottom-center",
+            )
+        self.labels = fleet.ids
+        self.label_at = at
+
+    def _lines(self, name: str, segments: np.ndarray, colour, thickness: float) -> None:
+        """One line-segments node ``name`` holding ``segments`` (removed while there are none)."""
+        handle = self.nodes.get(name)
+        if not len(segments):
+            self._remove(name)
+            return
+        if handle is None:
+            self.nodes[name] = self.client.scene.add_line_segments(
+                name, points=segments, colors=colour, thickness=thickness, thickness_units="screen"
+            )
+        else:
+            handle.points = segments
+
+    def apply_trails(self, segments: np.ndarray, pal: sc.Palette) -> None:
+        """Every UAV's trail in the one node ``/trails``."""
+        self._lines("/trails", segments, pal.trail, 3.0)
 
     def apply_tasks(self, tasks: dict[int, sc.TaskNode], uav_ids, pal: sc.Palette) -> None:
         s = self.client.scene
@@ -337,29 +397,22 @@ class ClientView:
         if frame.coverage_fraction is not None:
             text += f" · area covered {frame.coverage_fraction:.0%} (truth)"
         if self._changed("/search/progress", text):
-            self._remove("/search/progress")
-            self.last["/search/progress"] = text
+            handle = self.nodes.get("/search/progress")
+            if handle is not None:
+                handle.text = text
+                return
             self.nodes["/search/progress"] = s.add_label(
                 "/search/progress", text, position=tuple(self._corner), anchor="bottom-left"
             )
 
-    def apply_frustums(self, frustums: dict[int, np.ndarray], uav_ids, pal: sc.Palette) -> None:
-        s = self.client.scene
-        for uid in uav_ids:
-            name = f"/frustum/{uid}"
-            seg = frustums.get(uid)
-            if seg is None:
-                if name in self.nodes:
-                    self._remove(name)
-                continue
-            handle = self.nodes.get(name)
-            if handle is None:
-                self.nodes[name] = s.add_line_segments(
-                    name, points=seg, colors=pal.frustum, thickness=2.0, thickness_units="screen"
-                )
-                self.last[name] = seg
-            elif self._changed(name, seg, tol=0.5):
-                handle.points = seg
+    def apply_frustums(self, segments: np.ndarray, pal: sc.Palette) -> None:
+        """Every payload frustum in the one node ``/frustums`` (sent if one moved ≥ 0.5 m)."""
+        if len(segments) and "/frustums" in self.nodes:
+            if not self._changed("/frustums", segments, tol=0.5):
+                return
+        else:
+            self.last["/frustums"] = segments
+        self._lines("/frustums", segments, pal.frustum, 2.0)
 
     _corner = (0.0, 0.0, 0.0)
 
@@ -580,7 +633,7 @@ class View3DServer:
                 feed = self._feeds[sid] = _SessionFeed(sc.static_scene(scenario), self.trail_length)
             if snap is None:
                 continue
-            grown = feed.advance(snap)
+            feed.advance(snap)
             for v in group:
                 if now - v.checked >= RECHECK_S:
                     v.checked = now
@@ -588,7 +641,7 @@ class View3DServer:
                         self.close_client(v, 4403, "the seat no longer permits this view")
                         continue
                 state = self.state_of(v.binding.key)
-                self._apply(v, feed, snap, grown, state)
+                self._apply(v, feed, snap, state)
                 fed += 1
         return fed
 
@@ -614,13 +667,11 @@ class View3DServer:
             got = feed.at(state.replay_t_s)
             if got is None:
                 continue
-            snap, grown = got
-            if v.last.get("#epoch") != feed.epoch:  # a seek: the drawn trails are stale
+            snap, _grown = got
+            if v.last.get("#epoch") != feed.epoch:  # a seek: redraw the restarted trails now
                 v.last["#epoch"] = feed.epoch
-                for name in [n for n in v.nodes if n.startswith("/trail/")]:
-                    v._remove(name)
-                grown = set(feed.feed.trails._points)
-            self._apply(v, feed.feed, snap, grown, state)
+                v.updated.pop("trails", None)
+            self._apply(v, feed.feed, snap, state)
             fed += 1
         return fed
 
@@ -638,7 +689,7 @@ class View3DServer:
         )
         return feed
 
-    def _apply(self, v: ClientView, feed: _SessionFeed, snap: Snapshot, grown, state) -> None:
+    def _apply(self, v: ClientView, feed: _SessionFeed, snap: Snapshot, state) -> None:
         selected = state.uav if state is not None else None
         if v.binding.kind == "sensor":
             self._apply_sensor(v, feed, snap, selected)
@@ -651,20 +702,18 @@ class View3DServer:
                 x0, _x1, y0, _y1 = feed.static.bounds_m
                 v._corner = (x0 + 200.0, y0 + 200.0, 10.0)
                 v.built = "map"
-                grown = set(feed.trails._points)
-            uav_ids = snap.uav_ids
             now = time.monotonic()
             v.apply_obstacles(frame.obstacles, pal)
             v.apply_search(frame, pal)
             v.apply_targets(frame.targets, pal, radius_m=90.0)
-            v.apply_tasks(frame.tasks, uav_ids, pal)
-            v.pending |= grown
-            if v.due("trails", now, TRAIL_PERIOD_S):
-                v.apply_trails(feed.trails, v.pending, pal)
-                v.pending = set()
-            v.apply_uavs(frame.uavs, feed.static, pal, selected)
+            v.apply_tasks(frame.tasks, snap.uav_ids, pal)
+            if v.trail_version != feed.trail_version and v.due("trails", now, TRAIL_PERIOD_S):
+                v.apply_trails(feed.trail_segments(), pal)
+                v.trail_version = feed.trail_version
+            v.apply_fleet(frame.fleet, pal, selected)
+            v.apply_labels(frame.fleet, feed.static, selected)
             if v.binding.view.sensor and v.due("frustums", now, FRUSTUM_PERIOD_S):
-                v.apply_frustums(frame.frustums, uav_ids, pal)
+                v.apply_frustums(frame.frustum_segments, pal)
 
     def _apply_sensor(self, v: ClientView, feed: _SessionFeed, snap: Snapshot, selected) -> None:
         uid = selected if selected in snap.uav_ids else (snap.uav_ids[0] if snap.uav_ids else None)
@@ -687,7 +736,7 @@ class View3DServer:
                 v.build_static(feed.static, pal, top_down=False)
                 v.built = pal.name
             v.apply_obstacles(frame.obstacles, pal)
-            v.apply_uavs(frame.uavs, feed.static, pal, None, hide=uid, labels=False)
+            v.apply_fleet(frame.fleet, pal, None, hide=uid)
             v.apply_targets(spec.in_view, pal, radius_m=25.0)
             pose = spec.pose
             if v._changed("#camera", np.concatenate((pose.position, pose.forward)), tol=1e-3):
@@ -703,7 +752,10 @@ class _SessionFeed:
 
     def __init__(self, static: sc.StaticScene, trail_length: int) -> None:
         self.static = static
+        self.trail_length = trail_length
         self.trails = sc.TrailBuffer(trail_length)
+        self.trail_version = 0  # counts the changes of the trails (clients redraw on change)
+        self._trail_segments: tuple[int, np.ndarray] | None = None
         self.seq = -1
         self._frames: dict[sc.ViewFlags, sc.Frame] = {}
 
@@ -712,7 +764,24 @@ class _SessionFeed:
             return set()
         self.seq = snap.seq
         self._frames = {}
-        return self.trails.update(snap, self.static)
+        grown = self.trails.update(snap, self.static)
+        if grown:
+            self.trail_version += 1
+        return grown
+
+    def restart_trails(self) -> None:
+        """Forget the trails (a replay seek)."""
+        self.trails = sc.TrailBuffer(self.trail_length)
+        self.trail_version += 1
+
+    def trail_segments(self) -> np.ndarray:
+        """All trails as one (m, 2, 3) float32 array, built once per version for all clients."""
+        cached = self._trail_segments
+        if cached is None or cached[0] != self.trail_version:
+            seg = self.trails.all_segments()
+            seg.setflags(write=False)
+            cached = self._trail_segments = (self.trail_version, seg)
+        return cached[1]
 
     def frame(self, snap: Snapshot, view: sc.ViewFlags, extrapolate: bool) -> sc.Frame:
         f = self._frames.get(view)
@@ -751,7 +820,7 @@ class _ReplayFeed:
         if t == self.frame_t and self.snap is not None:
             return self.snap, set()
         if self.frame_t is not None and not 0.0 <= t - self.frame_t <= REPLAY_JUMP_S:
-            self.feed.trails = sc.TrailBuffer(self.trail_length)
+            self.feed.restart_trails()
             self.epoch += 1
         if len(self.memo) > 4096:
             self.memo.clear()
