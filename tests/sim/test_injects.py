@@ -27,6 +27,33 @@ def run(sim: Simulation, seconds: float, every=None) -> None:
             every(sim)
 
 
+KABUL = load_scenario(ROOT / "scenarios" / "kabul.xml")
+
+
+def test_in_a_strong_wind_the_search_goes_on_inside_the_area():
+    """15 m/s from 090° (half the cruise speed) from t = 100 s: a waypoint the wind blows the UAV
+    past is aimed at again (the follower's "arrived, fly straight" used to end the search and
+    send the UAVs out of the area at cruise speed)."""
+    sim = Simulation(KABUL)
+    run(sim, 100)
+    before = [a.tour_progress[0] for a in sim.agents]
+    injects.set_wind(sim, -15.0, 0.0)
+    poly = KABUL.area.lonlat_array()
+    x0, y0 = sim.frame.to_local(poly[:, 0].min(), poly[:, 1].min())
+    x1, y1 = sim.frame.to_local(poly[:, 0].max(), poly[:, 1].max())
+    worst = [0.0]
+
+    def outside(s: Simulation) -> None:
+        u = s.world.uav
+        off = np.maximum.reduce([x0 - u.x_m, u.x_m - x1, y0 - u.y_m, u.y_m - y1, 0 * u.x_m])
+        worst[0] = max(worst[0], float(off.max()))
+
+    run(sim, 400, every=outside)
+    after = [a.tour_progress[0] for a in sim.agents]
+    assert all(b - a >= 3 for a, b in zip(before, after, strict=True)), (before, after)
+    assert worst[0] < 1500.0, worst  # turns back over the edge, never flies away
+
+
 def test_a_pop_up_obstacle_ahead_is_sensed_and_avoided():
     sim = Simulation(CROSSING)
     run(sim, 20)

@@ -455,7 +455,12 @@ class UavAgent:
             self._loiter = None
             self._hold_here(t_s, x, y)
             return self._fly_loiter(t_s, x, y, theta)
-        return self._follow(t_s, (x, y, theta))
+        v1, v2 = self._follow(t_s, (x, y, theta))
+        if self.status == "arrived":
+            # the follower passed the waypoint (wind, a late plan) without coming within the
+            # accept radius, and would fly straight on: aim at it again (it turns back)
+            self._aim_next_waypoint()
+        return v1, v2
 
     @property
     def tour_progress(self) -> tuple[int, int]:
