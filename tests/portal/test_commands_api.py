@@ -219,6 +219,10 @@ def test_commands_need_a_running_session(client):
     sid = client.post("/api/sessions", headers=inst, json={"scenario": "crossing"}).json()["id"]
     r = client.post(f"/api/sessions/{sid}/uavs/1/steer", headers=inst, json={"speed_mps": 25})
     assert r.status_code == 409 and "start it first" in r.json()["detail"]["reason"]
+    assert client.post(f"/api/sessions/{sid}/stop", headers=inst).status_code == 200
+    r = client.post(f"/api/sessions/{sid}/uavs/1/steer", headers=inst, json={"speed_mps": 25})
+    reason = r.json()["detail"]["reason"]
+    assert r.status_code == 409 and "has ended" in reason and "start it first" not in reason
 
 
 def test_payload_steering_scoped_to_the_sensor_operator_and_hidden_from_planners(client, running):

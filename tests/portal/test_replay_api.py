@@ -142,6 +142,9 @@ def test_bookmarks_review_and_exports(recorded):
     assert c.get(f"/api/sessions/{sid}/recording/aar", headers=c.h["plan"]).status_code == 403
     page = c.get(f"/api/sessions/{sid}/recording/aar.html", headers=inst)
     assert page.status_code == 200 and "<img" in page.text and "op" in page.text
+    assert "None" not in page.text  # a missing figure says why (e.g. no formation flown)
+    if review["formation"]["final_rms_m"] is None:
+        assert "— (no formation flown)" in page.text
     csv = c.get(f"/api/sessions/{sid}/recording/tracks.csv", headers=inst).text.splitlines()
     frames = c.get(f"/api/sessions/{sid}/recording", headers=inst).json()["frames"]
     assert len(csv) - 1 == frames * len(review["planner_fallbacks"])

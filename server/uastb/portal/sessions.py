@@ -195,6 +195,17 @@ class TrainingSession:
             self.desk = ControlDesk.for_uavs(tuple(u.id for u in self.scenario.uavs))
 
     # -- life cycle ------------------------------------------------------------------------------
+    def _require_flying(self) -> None:
+        """SessionError, saying what to do, unless the world is running or paused."""
+        if self.mission is not None and self.state in (SessionState.RUNNING, SessionState.PAUSED):
+            return
+        if self.state in (SessionState.STOPPED, SessionState.FINISHED):
+            raise SessionError(
+                f"session {self.id} is {self.state}: it has ended (its recording can be replayed);"
+                " create a new session to fly again"
+            )
+        raise SessionError(f"session {self.id} is {self.state}; start it first")
+
     def _move(self, new: SessionState) -> None:
         if new not in TRANSITIONS[self.state]:
             raise SessionError(f"session {self.id} is {self.state}; cannot become {new}")
@@ -565,8 +576,7 @@ class TrainingSession:
         needs (vehicle or sensor operator), else from the GCS (instructors, mission commanders).
         A UAV whose control is held by another station is not sent to: its answer is "refused"
         with the holder's name (an instructor takes a UAV back by emptying the seat)."""
-        if self.mission is None or self.state not in (SessionState.RUNNING, SessionState.PAUSED):
-            raise SessionError(f"session {self.id} is {self.state}; start it first")
+        self._require_flying()
         known = set(self.mission.sim.uav_ids)
         if not set(uav_ids) <= known:
             raise SessionError(f"no UAV {sorted(set(uav_ids) - known)} in session {self.id}")
@@ -659,8 +669,7 @@ class TrainingSession:
     # -- instructor injects (ground truth changes; the GCS learns of them as in flight) -----------
     async def inject(self, kind: str, actor: str | None = None, **args) -> Inject:
         """Apply one inject (sim.injects) to the running world; the record is kept."""
-        if self.mission is None or self.state not in (SessionState.RUNNING, SessionState.PAUSED):
-            raise SessionError(f"session {self.id} is {self.state}; start it first")
+        self._require_flying()
         rec = await self._on_sim(self._inject_here(kind, args))
         self.note("inject", actor, inject=kind, args=args, id=rec.id, detail=rec.detail)
         return rec

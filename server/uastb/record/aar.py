@@ -314,6 +314,11 @@ def plots(aar: dict) -> dict[str, bytes]:
     return figs
 
 
+def _metres(value, missing: str) -> str:
+    """A distance for the review page: "12.3 m", or why there is none."""
+    return f"— ({missing})" if value is None else f"{value} m"
+
+
 def report_html(aar: dict) -> str:
     """A self-contained HTML hand-out (figures embedded)."""
     e = html.escape
@@ -330,17 +335,17 @@ def report_html(aar: dict) -> str:
         f"sim time {aar['span_s'][0]:.0f}–{aar['span_s'][1]:.0f} s, {aar['frames']} frames.</p>",
     ]
     if "coverage" in aar:
-        sep = aar["separation"]["overall_min_m"]
-        clr = aar["obstacle_clearance"]["overall_min_m"]
+        sep = _metres(aar["separation"]["overall_min_m"], "fewer than two UAVs")
+        clr = _metres(aar["obstacle_clearance"]["overall_min_m"], "no obstacles")
+        rms = _metres(aar["formation"]["final_rms_m"], "no formation flown")
         parts += [
             "<h2>Mission</h2><table>",
             f"<tr><th>Area covered</th><td>{aar['coverage']['final'] * 100:.1f} %</td></tr>",
-            f"<tr><th>Minimum separation</th><td>{sep} m</td></tr>",
-            f"<tr><th>Minimum obstacle clearance</th><td>{clr} m</td></tr>",
+            f"<tr><th>Minimum separation</th><td>{sep}</td></tr>",
+            f"<tr><th>Minimum obstacle clearance</th><td>{clr}</td></tr>",
             f"<tr><th>Obstacle incursions</th><td>"
             f"{len(aar['obstacle_clearance']['incursions'])}</td></tr>",
-            f"<tr><th>Final formation RMS error</th><td>{aar['formation']['final_rms_m']} m"
-            "</td></tr>",
+            f"<tr><th>Final formation RMS error</th><td>{rms}</td></tr>",
             f"<tr><th>Planner fallbacks</th><td>{sum(aar['planner_fallbacks'].values())}</td></tr>",
             "</table><h3>Targets</h3><table><tr><th>target</th><th>found at (s)</th>"
             "<th>after search start (s)</th></tr>",
