@@ -288,12 +288,27 @@ def test_throttle_policy_unit():
 def test_throttle_counts_per_ip_across_names():
     clock = FakeClock()
     th = security.LoginThrottle(clock=clock)
-    for i in range(10):
+    for i in range(100):  # guessing across accounts from one address
         th.attempt(f"user{i}", "9.9.9.9")
     assert th.check("fresh", "9.9.9.9").retry_after_s is not None
     assert th.check("fresh", "8.8.8.8") == security.ThrottleDecision()
-    th.succeeded("user9", "9.9.9.9")  # withdraws one IP failure only
+    th.succeeded("user99", "9.9.9.9")  # withdraws one IP failure only
     assert th.check("fresh", "9.9.9.9").delay_s == 5.0
+
+
+def test_one_trainee_locked_out_does_not_lock_the_classroom_address():
+    """A classroom behind one address: ten wrong passwords lock that account only; the
+    instructor at the same address logs in without delay; the address slows down only after
+    30 failures (spread over accounts)."""
+    clock = FakeClock()
+    th = security.LoginThrottle(clock=clock)
+    for _ in range(10):
+        th.attempt("vop2", "10.0.0.1")
+    assert th.check("vop2", "10.0.0.1").retry_after_s is not None
+    assert th.check("instructor", "10.0.0.1") == security.ThrottleDecision()
+    for i in range(20):
+        th.attempt(f"other{i}", "10.0.0.1")
+    assert th.check("instructor", "10.0.0.1").delay_s == 0.5  # 30 from the address: slowed
 
 
 # -- websockets -----------------------------------------------------------------------------

@@ -43,6 +43,8 @@ class PortalSettings(BaseModel):
     # login throttle (see uastb.portal.security)
     throttle_free_failures: int = 3
     throttle_lockout_failures: int = 10
+    throttle_ip_free_failures: int = 30
+    throttle_ip_lockout_failures: int = 100
     throttle_window_s: float = 600.0
     throttle_base_delay_s: float = 0.5
     throttle_max_delay_s: float = 5.0
@@ -67,6 +69,8 @@ class PortalSettings(BaseModel):
         return security.LoginThrottle(
             free_failures=self.throttle_free_failures,
             lockout_failures=self.throttle_lockout_failures,
+            ip_free_failures=self.throttle_ip_free_failures,
+            ip_lockout_failures=self.throttle_ip_lockout_failures,
             window_s=self.throttle_window_s,
             base_delay_s=self.throttle_base_delay_s,
             max_delay_s=self.throttle_max_delay_s,

@@ -1,13 +1,18 @@
 """Credentials: argon2 passwords, signed session cookies, hashed bearer tokens, login throttle.
 
 Login throttle (in memory, per portal process; it resets when the portal restarts). Failures are
-counted per account name (case-folded) and per client IP over a sliding window (10 min). For an
-attempt, n = the larger of the two counts:
+counted per account name (case-folded) and per client IP over a sliding window (10 min). Per
+name, with n its count:
 
 * n < 3: no delay;
 * 3 <= n < 10: the attempt is delayed by min(5 s, 0.5 s * 2**(n - 3)) before the password is
   checked (asyncio.sleep, so other requests go on);
 * n >= 10: refused at once with 429 and Retry-After = seconds until the window lets an attempt in.
+
+Per IP the same rule holds with higher thresholds (30 free, 100 to lock out): a classroom often
+reaches the portal from one address (a NAT, one lab machine), so one trainee's mistyped password
+must not lock the instructor out, while guessing across many accounts from one address is still
+slowed and stopped. The stricter of the two decisions applies.
 
 An admitted attempt counts as a failure at once (so concurrent guesses see each other); when it
 succeeds, the name's count is cleared and that one attempt is withdrawn from the IP's count (so
@@ -187,6 +192,8 @@ class LoginThrottle:
 
     free_failures: int = 3
     lockout_failures: int = 10
+    ip_free_failures: int = 30
+    ip_lockout_failures: int = 100
     window_s: float = 600.0
     base_delay_s: float = 0.5
     max_delay_s: float = 5.0
@@ -210,16 +217,28 @@ class LoginThrottle:
         return q
 
     def check(self, name: str, ip: str | None) -> ThrottleDecision:
-        """The decision for an attempt now (does not count it)."""
+        """The decision for an attempt now (does not count it): the stricter of the name's and
+        the IP's."""
         now = self.clock()
-        recents = [self._recent(k, now) for k in self._keys(name, ip)]
-        n = max(len(q) for q in recents)
-        if n >= self.lockout_failures:
-            q = max(recents, key=len)
-            frees_at = q[len(q) - self.lockout_failures] + self.window_s
+        limits = ((self.free_failures, self.lockout_failures),) + (
+            (self.ip_free_failures, self.ip_lockout_failures),
+        ) * (len(self._keys(name, ip)) - 1)
+        decisions = [
+            self._decide(self._recent(k, now), free, lockout, now)
+            for k, (free, lockout) in zip(self._keys(name, ip), limits, strict=True)
+        ]
+        refused = [d.retry_after_s for d in decisions if d.retry_after_s is not None]
+        if refused:
+            return ThrottleDecision(retry_after_s=max(refused))
+        return max(decisions, key=lambda d: d.delay_s)
+
+    def _decide(self, q: deque[float], free: int, lockout: int, now: float) -> ThrottleDecision:
+        n = len(q)
+        if n >= lockout:
+            frees_at = q[n - lockout] + self.window_s
             return ThrottleDecision(retry_after_s=max(1, math.ceil(frees_at - now)))
-        if n >= self.free_failures:
-            k = n - self.free_failures
+        if n >= free:
+            k = n - free
             return ThrottleDecision(delay_s=min(self.max_delay_s, self.base_delay_s * 2.0**k))
         return ThrottleDecision()
 
