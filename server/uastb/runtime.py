@@ -110,7 +110,7 @@ class WireMission:
         if self.capture is not None:
             writer = PcapWriter(stack.enter_context(Path(self.capture).open("wb")))
         alt = {u.id: u.alt_m for u in scenario.uavs}
-        stand_ins = {uid: RemoteAgent(uid) for uid in remote}
+        stand_ins = {uid: RemoteAgent(uid, alt.get(uid, 1000.0)) for uid in remote}
         factory = WireLinks.factory(
             adapter=WireAdapter(scenario.frame(), alt),
             transports=transports,

@@ -86,6 +86,18 @@ def test_steering_is_acknowledged_and_flown(client, running):
         time.sleep(0.2)
     assert u["mode"] == "manual" and min(u["bearing_deg"], 360 - u["bearing_deg"]) < 3
     assert abs(u["speed_mps"] - 25) < 0.5
+    # altitude: climbs at the climb rate (5 m/s) to what was steered, as reported in #4000
+    start = u["alt_m"]
+    r = client.post(f"/api/sessions/{sid}/uavs/1/steer", headers=inst, json={"altitude_m": 1100})
+    assert r.json()[0]["result"] == "accepted"
+    deadline = time.monotonic() + 15
+    seen = [start]
+    while time.monotonic() < deadline and seen[-1] < 1100:
+        u = uav(client, sid, inst, 1)
+        seen.append(u["alt_m"])
+        time.sleep(0.2)
+    assert seen[-1] == 1100 and start < 1100, seen
+    assert any(start < a < 1100 for a in seen)  # climbed through, did not jump
 
 
 def test_loiter_route_and_mode_commands(client, running):

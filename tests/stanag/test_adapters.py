@@ -49,9 +49,15 @@ def _roundtrip(src, dst, msg):
     st.floats(-0.5, 0.5),
     st.sampled_from(list(FlightMode)),
     st.integers(1, 200),
+    st.floats(50, 6000),
+    st.floats(-10, 10),
 )
-def test_state_report(ts, x, y, theta, v, w, mode, uid):
-    got = _roundtrip(uid, GCS_ID, StateReport(uid, ts, x, y, theta, v, w, mode))
+def test_state_report(ts, x, y, theta, v, w, mode, uid, alt, climb):
+    rep = StateReport(uid, ts, x, y, theta, v, w, mode, alt_m=alt, climb_mps=climb)
+    got = _roundtrip(uid, GCS_ID, rep)
+    assert got.alt_m == pytest.approx(alt, abs=0.02) and got.climb_mps == pytest.approx(
+        climb, abs=0.05
+    )
     assert got.t_s == pytest.approx(ts, abs=1e-3)
     assert math.hypot(got.x_m - x, got.y_m - y) < POS_TOL_M
     assert abs(math.remainder(got.theta_rad - theta, 2 * math.pi)) < 1e-4

@@ -40,8 +40,9 @@ STOP_TICK = 0
 class RemoteAgent:
     """Stands in, inside the simulator, for a UAV agent that runs in another process."""
 
-    def __init__(self, uav_id: int) -> None:
+    def __init__(self, uav_id: int, alt_m: float = 1000.0) -> None:
         self.uav_id = uav_id
+        self.alt_m = alt_m
         self.mode = FlightMode.IDLE
         self.formation: FormationTask | None = None
         self.fallbacks = 0
@@ -61,13 +62,14 @@ class RemoteAgent:
     def apply(self, done: AgentTickDone) -> None:
         self.command = (done.v1_mps, done.v2_rps)
         self.mode = done.mode
+        self.alt_m = done.alt_m
         self.fallbacks = done.fallbacks
 
     def control(self, t_s: float, x: float, y: float, theta: float) -> tuple[float, float]:
         return self.command
 
     def state_report(self, t_s, x, y, theta, v1, v2) -> StateReport:
-        return StateReport(self.uav_id, t_s, x, y, theta, v1, v2, self.mode)
+        return StateReport(self.uav_id, t_s, x, y, theta, v1, v2, self.mode, alt_m=self.alt_m)
 
 
 async def run_agent(
@@ -138,7 +140,9 @@ async def run_agent(
                 sent += 1
             agent.outbox.clear()
             stats["sent"] += sent
-            done = AgentTickDone(tick.t_s, tick.tick, v1, v2, agent.mode, sent, agent.fallbacks)
+            done = AgentTickDone(
+                tick.t_s, tick.tick, v1, v2, agent.mode, sent, agent.fallbacks, agent.alt_m
+            )
             transport.send(entity_name(ENV_ID), adapter.encode(uav_id, ENV_ID, done))
             stats["ticks"] += 1
     finally:

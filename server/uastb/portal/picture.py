@@ -100,7 +100,6 @@ def _uav(
     snap: Snapshot,
     frame: FastLocalMap,
     uid: int,
-    alt_m: float,
     view: View,
     names: dict[int, str],
     bingo_pct: dict[int, float],
@@ -108,6 +107,7 @@ def _uav(
     rep = snap.reports.get(uid)
     if rep is None:
         return None
+    alt_m = round(rep.alt_m, 1)  # as reported (the autopilot's altitude hold)
     lon, lat = frame.to_geodetic(rep.x_m, rep.y_m)
     age = snap.t_s - rep.t_s
     quality = snap.link_quality.get(uid, 0.0)
@@ -130,6 +130,7 @@ def _uav(
         "lon_deg": round(float(lon), 7),
         "lat_deg": round(float(lat), 7),
         "alt_m": alt_m,
+        "climb_mps": round(rep.climb_mps, 2),
         "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
         "speed_mps": round(rep.speed_mps, 2),
         "mode": rep.mode.value,
@@ -172,10 +173,9 @@ def build(
     out: dict = {"type": "picture", "session": summary}
     if snap is None or not view.map:
         return out
-    alt = {u.id: u.alt_m for u in scenario.uavs}
     names = names or {}
     bingo = {u.id: u.bingo_pct for u in scenario.uavs}
-    uavs = [_uav(snap, frame, uid, alt.get(uid, 0.0), view, names, bingo) for uid in snap.uav_ids]
+    uavs = [_uav(snap, frame, uid, view, names, bingo) for uid in snap.uav_ids]
     out["t_s"] = round(snap.t_s, 2)
     out["uavs"] = [u for u in uavs if u is not None]
     out["obstacles"] = [

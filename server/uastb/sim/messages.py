@@ -53,6 +53,8 @@ class StateReport:
     mode: FlightMode
     energy_pct: float = 100.0  # fuel or battery left (#3002 propulsion energy level)
     energy_rate_pctps: float = 0.0  # its use now (#3002 propulsion energy usage rate)
+    alt_m: float = 1000.0  # altitude above the frame's reference height (#4000 altitude)
+    climb_mps: float = 0.0  # vertical speed, up positive (#4000 W speed, down positive)
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,6 +287,7 @@ class AgentTickDone:
     mode: FlightMode
     sent: int
     fallbacks: int
+    alt_m: float = 1000.0  # the agent's altitude hold, for the state reports made for it
 
 
 Message = (

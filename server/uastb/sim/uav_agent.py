@@ -93,7 +93,9 @@ class AgentConfig:
     reflex_range_m: float = 700.0
     reflex_horizon_s: float = 12.0
     reflex_period_s: float = 0.5
-    altitude_m: float = 1000.0
+    altitude_m: float = 1000.0  # where it flies until an operator steers another altitude
+    climb_rate_mps: float = 5.0  # [PROP] altitude changes at most this fast, up or down
+    min_altitude_m: float = 100.0  # [PROP] steering below this is held at it
     payload_status_period_s: float = 1.0
     station_loi: dict[int, int] = field(default_factory=lambda: {GCS_ID: 5})
     override_stations: frozenset[int] = frozenset({GCS_ID})
@@ -144,6 +146,11 @@ class UavAgent:
         self._reflex_t = -math.inf
         self._evading = False
         self._last_fallback = False
+        # altitude hold: the autopilot's vertical channel, independent of the planar guidance
+        self.alt_m = config.altitude_m
+        self._alt_cmd_m = config.altitude_m
+        self._alt_t: float | None = None
+        self.climb_mps = 0.0
 
     # -- inbox ----------------------------------------------------------------------------------
     def receive(self, t_s: float, msg: Message, source: int = GCS_ID) -> None:
@@ -308,7 +315,7 @@ class UavAgent:
 
     def _payload_tick(self, t_s: float, x: float, y: float, theta: float) -> None:
         """Keep a look-at point in view and report where the payload looks (#302, 1 Hz)."""
-        alt = self.cfg.altitude_m
+        alt = self.alt_m
         nose = math.pi / 2 - theta  # bearing of the nose
         if self._look_at is not None:
             dx, dy = self._look_at[0] - x, self._look_at[1] - y
@@ -334,6 +341,8 @@ class UavAgent:
             self._manual[0] = cmd.heading_rad
         if cmd.speed_mps is not None:
             self._manual[1] = cmd.speed_mps
+        if cmd.altitude_m is not None:  # held from now on, also after manual steering ends
+            self._alt_cmd_m = max(self.cfg.min_altitude_m, float(cmd.altitude_m))
         self.mode = FlightMode.MANUAL
 
     def _set_flight_mode(self, cmd: ModeCommand) -> None:
@@ -357,6 +366,7 @@ class UavAgent:
         """Speed and turn-rate command for this tick (eq. 1 inputs), within the limits."""
         if self.mode is FlightMode.LOST:
             return 0.0, 0.0
+        self._hold_altitude(t_s)
         self._payload_tick(t_s, x, y, theta)
         if self.mode is FlightMode.SEARCH:
             v1, v2 = self._search(t_s, x, y, theta)
@@ -382,6 +392,15 @@ class UavAgent:
             self.reflex_count += 1
             return evasive
         return float(v1), float(v2)
+
+    def _hold_altitude(self, t_s: float) -> None:
+        """Move the altitude toward the commanded one at no more than the climb rate."""
+        dt = 0.0 if self._alt_t is None else max(0.0, t_s - self._alt_t)
+        self._alt_t = t_s
+        err = self._alt_cmd_m - self.alt_m
+        step = math.copysign(min(abs(err), self.cfg.climb_rate_mps * dt), err)
+        self.alt_m += step
+        self.climb_mps = step / dt if dt > 0 else 0.0
 
     def _collision_reflex(
         self, t_s: float, x: float, y: float, theta: float, v1: float, v2: float
@@ -426,7 +445,18 @@ class UavAgent:
         return float(cands[best, 0]), float(cands[best, 1])
 
     def state_report(self, t_s: float, x: float, y: float, theta: float, v1: float, v2: float):
-        return StateReport(self.uav_id, t_s, x, y, theta, v1, v2, self.mode)
+        return StateReport(
+            self.uav_id,
+            t_s,
+            x,
+            y,
+            theta,
+            v1,
+            v2,
+            self.mode,
+            alt_m=self.alt_m,
+            climb_mps=self.climb_mps,
+        )
 
     def _follow(self, t_s: float, state: tuple[float, float, float]) -> tuple[float, float]:
         cmd: GuidanceCommand = self.follower.update(t_s, state, self.obstacles_at(t_s))

@@ -177,11 +177,11 @@ class WireAdapter:
         inertial = {
             "time_stamp_s": ts,
             **self._latlon(m.x_m, m.y_m),
-            "altitude_m": self.altitude_m.get(m.uav_id, 1000.0),
+            "altitude_m": m.alt_m,
             "altitude_type": _WGS84,
             "u_speed_mps": m.speed_mps * math.sin(m.theta_rad),  # north
             "v_speed_mps": m.speed_mps * math.cos(m.theta_rad),  # east
-            "w_speed_mps": 0.0,
+            "w_speed_mps": -m.climb_mps,  # down positive
             "heading_rad": math.pi / 2 - m.theta_rad,  # bearing; BAM wraps it
             "turn_rate_radps": -m.turn_rate_rps,  # clockwise positive on the wire
         }
@@ -382,6 +382,9 @@ class WireAdapter:
                     "heading_command_type": 5,
                     "commanded_speed_mps": m.v1_mps,
                     "commanded_turn_rate_radps": -m.v2_rps,
+                    "altitude_command_type": 1,
+                    "commanded_altitude_m": m.alt_m,
+                    "altitude_type": _WGS84,
                 },
             ),
             (3002, {"time_stamp_s": ts, "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode)}),
@@ -493,6 +496,8 @@ class WireAdapter:
                 mode,
                 op.get("current_propulsion_energy_level_pct", 100.0),
                 op.get("current_propulsion_energy_usage_rate_pctps", 0.0),
+                v["altitude_m"],
+                -v["w_speed_mps"],
             )
         if kind == 50009:
             tracks = [self._track(e.values) for e in envs[1:] if e.number == 50004]
@@ -537,6 +542,7 @@ class WireAdapter:
                 _MODES[op["av_state"] - AV_STATE_MODE_BASE],
                 v["datagrams_sent"],
                 v["planner_fallbacks"],
+                steer.get("commanded_altitude_m", 1000.0),
             )
         if kind == 43:
             heading = None

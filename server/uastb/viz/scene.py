@@ -245,7 +245,8 @@ def labels_due(
 
 
 def uav_node(snap: Snapshot, uid: int, alt_m: float, extrapolate: bool = True) -> UavNode | None:
-    """The UAV from its last state report; bank from the reported turn rate (tan φ = vω/g)."""
+    """The UAV from its last state report (position, reported altitude); bank from the reported
+    turn rate (tan φ = vω/g). ``alt_m`` (the scenario's) is used when no altitude is known."""
     rep = snap.reports.get(uid)
     if rep is None:
         return None
@@ -257,7 +258,7 @@ def uav_node(snap: Snapshot, uid: int, alt_m: float, extrapolate: bool = True) -
     bank = camera.bank_rad(rep.speed_mps, rep.turn_rate_rps)
     return UavNode(
         uid=uid,
-        position=np.array((x, y, alt_m)),
+        position=np.array((x, y, rep.alt_m if math.isfinite(rep.alt_m) else alt_m)),
         theta_rad=th,
         bank_rad=bank,
         wxyz=camera.aircraft_wxyz(th, bank),
@@ -418,7 +419,7 @@ class TrailBuffer:
                 continue
             self._last_t[uid] = rep.t_s
             q = self._points.setdefault(uid, deque(maxlen=self.length))
-            q.append((rep.x_m, rep.y_m, static.alt_m.get(uid, 1000.0)))
+            q.append((rep.x_m, rep.y_m, rep.alt_m))
             grown.add(uid)
         return grown
 

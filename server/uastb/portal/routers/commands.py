@@ -45,7 +45,9 @@ LonLat = tuple[Annotated[float, Field(ge=-180, le=180)], Annotated[float, Field(
 class Steer(ApiModel):
     heading_deg: float | None = Field(None, ge=0, lt=360, description="bearing, clockwise from N")
     speed_mps: float | None = Field(None, gt=0, lt=100)
-    altitude_m: float | None = Field(None, ge=0, le=20000)
+    altitude_m: float | None = Field(
+        None, ge=100, le=10000, description="held by the autopilot; climbs at 5 m/s"
+    )
 
 
 class Mode(ApiModel):
