@@ -179,6 +179,17 @@ def test_schema_error_gives_the_attribute_line_and_column():
     assert "lat_deg" in err.reason and "north" in err.reason
 
 
+def test_a_route_without_its_namespace_is_told_what_the_root_must_be():
+    data = route_xml(GOOD).replace(b' xmlns="urn:uastb:route:1"', b"", 1)
+    assert b"xmlns" not in data
+    err = refused(data)
+    assert err.kind == "schema" and err.line is not None
+    assert 'must be <route xmlns="urn:uastb:route:1">' in err.reason
+    assert "no namespace" in err.reason
+    err = refused(b'<plan xmlns="urn:other"/>')
+    assert "not <plan> in namespace 'urn:other'" in err.reason
+
+
 def test_multi_line_start_tag_is_located_at_its_start():
     data = (
         b'<route xmlns="urn:uastb:route:1" name="t">\n  <waypoint lon_deg="69.1" lat_deg="34.5"/>\n'

@@ -186,6 +186,19 @@ def _parse(data: bytes | str, source: str) -> tuple[RouteDoc, _Where]:
     raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
     root = _parse_xml(raw, source)
     srcmap = _SourceMap(raw, root)
+    if root.tag != f"{{{NS}}}route":  # say what is expected, not the validator's root message
+        qname = etree.QName(root)
+        got = f"<{qname.localname}>" + (
+            f" in namespace {qname.namespace!r}" if qname.namespace else " with no namespace"
+        )
+        line, column = srcmap.element(root, None)
+        raise RouteError(
+            source,
+            line,
+            column,
+            f'schema: the document must be <route xmlns="{NS}">, not {got}',
+            "schema",
+        )
     schema = _xml_schema()
     with _SCHEMA_LOCK:  # one shared validator; its error_log is per object, not per call
         err = None if schema.validate(root) else schema.error_log[0]
