@@ -63,6 +63,17 @@ def open_hci(tab, portal, user: str, seat: str | None):
     return page
 
 
+SPY_SOCKETS = """window.__sockets = [];
+window.WebSocket = class extends window.WebSocket {
+  constructor(...args) { super(...args); window.__sockets.push(this); }
+};"""
+"""An init script that keeps the page's websockets (to hand one a message it did not get)."""
+
+
+def acks_text(page, console: str) -> str:
+    return " | ".join(page.locator(f"{console} ol.acklog li").all_text_contents())
+
+
 def icon_bearing(page, uav: int) -> float:
     """The rotation of the UAV's icon on the map (deg), from its SVG transform."""
     style = page.get_attribute(f'.uav-marker[data-uav-id="{uav}"] .uav-glyph', "style") or ""
@@ -122,6 +133,13 @@ def test_each_role_sees_its_view(tab, portal, artifacts, role):
 
 def test_vehicle_operator_heading_turns_the_icon(tab, portal):
     page = open_hci(tab, portal, "pilot", "vehicle_operator:1")
+    scene = portal.api.get(
+        f"/api/sessions/{portal.session_id}/scene", headers=portal.bearer("pilot")
+    ).json()
+    spec = next(u for u in scene["uavs"] if u["id"] == 1)
+    speed = page.get_by_label("Speed m/s")  # the speed envelope of UAV 1, from the scene
+    assert float(speed.get_attribute("min")) == spec["v_min_mps"]
+    assert float(speed.get_attribute("max")) == spec["v_max_mps"]
     page.wait_for_timeout(500)
     before = icon_bearing(page, 1)
     target = round(before + 120) % 360
@@ -141,6 +159,20 @@ def test_vehicle_operator_heading_turns_the_icon(tab, portal):
 
 def test_route_upload_is_drawn_and_executed(tab, portal, artifacts):
     page = open_hci(tab, portal, "pilot2", "vehicle_operator:3")
+    bad = {"name": "broken.xml", "mimeType": "application/xml", "buffer": b"<route><wp"}
+    page.set_input_files("input[name=route_file]", files=[bad])
+    page.get_by_role("button", name="Upload").click()
+    log = page.locator("#vehicle-console ol.acklog li")
+    log.first.wait_for()
+    assert log.first.get_attribute("data-result").startswith("refused"), log.first.text_content()
+    assert "broken.xml" in log.first.text_content()
+    assert page.eval_on_selector("input[name=route_file]", "f => f.files.length") == 0
+    page.get_by_role("button", name="Upload").click()  # nothing chosen: not sent again
+    page.wait_for_function(
+        "() => document.querySelectorAll('#vehicle-console ol.acklog li').length === 2"
+    )
+    assert "choose a route XML file" in log.first.text_content()
+    tab.errors = [e for e in tab.errors if "422" not in e and "400" not in e]
     page.set_input_files("input[name=route_file]", str(REPO / "xml_routes" / "kabul_route_a.xml"))
     page.get_by_role("button", name="Upload").click()
     item = page.locator('ul.routes li[data-route-id="kabul-route-a"]')
@@ -221,6 +253,45 @@ def test_instructor_page_manages_users_and_sessions(tab, portal, artifacts):
     assert row.get_attribute("data-state") == "running"
     assert row.get_by_role("button", name="pause").is_enabled()
     assert row.get_by_role("button", name="start").is_disabled()
+    # a time scale being typed survives the table's refresh (every 3 s)
+    typed = row.get_by_label(f"time scale of session {portal.session_id}")
+    typed.fill("7.5")
+    page.wait_for_timeout(3500)
+    assert typed.input_value() == "7.5"
+    assert typed.evaluate("e => e === document.activeElement")
+    # the new-session form is valid with its defaults and with common values, and submits
+    form = page.locator("form#create-session")
+    page.wait_for_function("() => document.querySelector('select[name=scenario]').options.length")
+    assert form.evaluate("f => f.checkValidity()")
+    for name, value in (
+        ("time_scale", "10"),
+        ("sensor_radius_m", "600"),
+        ("telemetry_rate_hz", "1"),
+    ):
+        form.locator(f"input[name={name}]").fill(value)
+        assert form.evaluate("f => f.checkValidity()"), (name, value)
+    form.locator("input[name=sensor_radius_m]").fill("")
+    form.locator("input[name=telemetry_rate_hz]").fill("")
+    form.locator("select[name=scenario]").select_option("kabul")
+    page.get_by_label("Name", exact=True).first.fill("ten times")
+    page.get_by_role("button", name="Create session").click()
+    made = page.locator("#session-rows tr", has_text="ten times")
+    made.wait_for()
+    new_id = int(made.get_attribute("data-session-id"))
+    made.and_(page.locator('[data-state="running"]')).wait_for()
+    s = portal.api.get(f"/api/sessions/{new_id}", headers=portal.bearer("instructor")).json()
+    assert s["time_scale"] == 10
+    # stop asks first: dismissed, the session runs on; accepted, it stops
+    asked = []
+    page.once("dialog", lambda d: (asked.append(d.message), d.dismiss()))
+    made.get_by_role("button", name="stop").click()
+    page.wait_for_timeout(300)
+    assert asked and "cannot be resumed" in asked[0]
+    assert made.get_attribute("data-state") == "running"
+    page.once("dialog", lambda d: d.accept())
+    made.get_by_role("button", name="stop").click()
+    made.and_(page.locator('[data-state="stopped"]')).wait_for()
+    assert typed.input_value() == "7.5"  # still not overwritten
     page.get_by_label("Name", exact=True).last.fill("trainee7")
     page.locator("select[name=new_user_role]").select_option("observer")
     page.get_by_role("button", name="Add user").click()
@@ -249,6 +320,21 @@ def test_login_refuses_a_wrong_password(tab, portal, artifacts):
     page.click("#login-form button[type=submit]")
     page.locator("#login-error").wait_for()
     assert "Wrong name or password" in page.text_content("#login-error")
+    # throttled: the page says how long to wait (the API's retry_after_s) and counts down
+    page.route(
+        "**/api/auth/login",
+        lambda route: route.fulfill(
+            status=429,
+            headers={"Retry-After": "75"},
+            json={"detail": {"error": "too_many_attempts", "reason": "later", "retry_after_s": 75}},
+        ),
+    )
+    page.click("#login-form button[type=submit]")
+    page.wait_for_function("() => document.querySelector('#login-error').dataset.retryAfterS")
+    assert "Try again in 1 min 15 s" in page.text_content("#login-error")
+    assert page.locator("#login-form button[type=submit]").is_disabled()
+    page.unroute("**/api/auth/login")
+    tab.errors = [e for e in tab.errors if "429" not in e]
     # the browser logs the 401s (HCI's /me before the redirect, the failed login) as errors
     tab.errors = [e for e in tab.errors if "401" not in e]
     tab.clean()
@@ -289,7 +375,25 @@ def test_injected_link_loss_shows_stale_data(tab, portal):
     )
     assert r.status_code == 200, r.text
     try:
+        tab.page.add_init_script(SPY_SOCKETS)
         page = open_hci(tab, portal, "instructor", None)
+        # a picture that cannot be read: the last good one stays, a banner says so, no error
+        for garbage in ('{"t_s": NaN}', '{"uavs": 5}'):
+            shown = page.evaluate(
+                """(data) => {
+                  const ws = window.__sockets.find((w) => w.url.includes('/live'));
+                  ws.onmessage({ data });
+                  const w = document.querySelector('#picture-warning');
+                  const link = document.querySelector('#link-status').dataset.status;
+                  const icons = document.querySelectorAll('.uav-marker[data-uav-id]').length;
+                  return [w.hidden, w.textContent, link, icons];
+                }""",
+                garbage,
+            )
+            assert shown[0] is False and "picture" in shown[1], shown
+            assert shown[2] == "unreadable" and shown[3] == 6, shown
+            page.locator("#picture-warning").wait_for(state="hidden")  # the next good picture
+            assert page.get_attribute("#link-status", "data-status") == "open"
         page.locator('.uav-marker.stale[data-uav-id="5"]').wait_for(timeout=15_000)
         assert page.locator("#stale-warning").is_visible()
         assert "link lost" in page.text_content("#stale-warning")
@@ -317,12 +421,49 @@ def test_instructor_assigns_a_seat_and_injects_wind_from_the_console(tab, portal
             break
         page.wait_for_timeout(200)
     assert seats["positions"].get("vehicle_operator:4") == "pilot2"
+    log = page.locator("#commander-console ol.acklog li")
+    done = page.locator("#commander-console ol.acklog li:not([data-result=pending])")
+    done.filter(has_text="assign pilot2").first.wait_for()
+    done_text = done.filter(has_text="assign pilot2").first.text_content()
+    assert done.filter(has_text="assign pilot2").first.get_attribute("data-result") == "ok", (
+        done_text
+    )
+    # the formation to the swarm: UAV 4's refusal says why (its vehicle is held by pilot2)
+    page.get_by_role("button", name="Send formation").click()
+    refused = log.filter(has_text="→ UAV 4 (#").first
+    refused.wait_for()
+    assert refused.get_attribute("data-result") == "refused"
+    assert "vehicle is held by pilot2" in refused.locator(".detail").text_content()
+    # a slow assignment shows its pending state, then the server's warning (not "ok")
+    release = "UAV 2 did not answer the release in 4 s"
+
+    held = []
+    page.route(
+        "**/assign", lambda route: held.append(route)
+    )  # answered below, once the pending state is seen
+    page.locator("select[name=assign_user]").select_option("sop")
+    page.locator("select[name=assign_position]").select_option("sensor_operator")
+    page.locator("select[name=assign_uav]").select_option("2")
+    page.get_by_role("button", name="Assign position").click()
+    busy = page.get_by_role("button", name="Assigning…")
+    busy.wait_for()
+    while not held:
+        page.wait_for_timeout(50)
+    assert busy.is_disabled()
+    assert log.first.get_attribute("data-result") == "pending"
+    control = [{"uav": 2, "station": 1, "holder": "sop", "result": release}]
+    held[0].fulfill(
+        status=200,
+        json={"position": "sensor_operator:2", "session": seats, "control": control},
+    )
+    page.get_by_role("button", name="Assign position").wait_for()
+    assert log.first.get_attribute("data-result") == "warning", log.first.text_content()
+    assert release in log.first.text_content()
+    page.unroute("**/assign")
     page.locator("select[name=inject_kind]").select_option("wind")
     page.get_by_label("Wind m/s").fill("12")
     page.get_by_label("From °").fill("90")
     page.get_by_role("button", name="Inject").click()
-    log = page.locator("#commander-console ol.acklog li").first
-    log.wait_for()
     page.wait_for_function(
         "() => [...document.querySelectorAll('#commander-console ol.acklog li')]"
         ".some(li => li.textContent.includes('from 090'))",
@@ -343,6 +484,13 @@ def test_instructor_assigns_a_seat_and_injects_wind_from_the_console(tab, portal
 
 def test_hci_opens_the_3d_view_and_the_sensor_camera(tab, portal, artifacts):
     page = open_hci(tab, portal, "obs", "observer")
+    two_d = [
+        ".leaflet-control-zoom",
+        ".leaflet-control-scale",
+        "label[for=follow-selected]",
+        "details.tiles",
+    ]
+    assert all(page.locator(c).is_visible() for c in two_d)
     page.get_by_role("button", name="3D view").click()
     pane = page.locator("#view3d-pane")
     assert pane.is_visible()
@@ -352,11 +500,65 @@ def test_hci_opens_the_3d_view_and_the_sensor_camera(tab, portal, artifacts):
         " ?? document.querySelector('#view3d-pane').dataset.state)",
         timeout=30_000,
     )
+    # the 3D view covers the whole map area; the 2D map's controls are hidden meanwhile
+    area = page.locator(".map-wrap").bounding_box()
+    frame = page.locator("#view3d-pane iframe.view3d-frame").bounding_box()
+    assert frame is not None and area is not None
+    for k in ("x", "y", "width", "height"):
+        assert abs(frame[k] - area[k]) <= 2, (k, frame, area)
+    assert not any(page.locator(c).is_visible() for c in two_d)
+    assert page.get_by_role("button", name="2D map").is_visible()
     page.get_by_role("button", name="2D map").click()
     assert not pane.is_visible()
+    assert all(page.locator(c).is_visible() for c in two_d)
     page.get_by_role("button", name="Open sensor camera").click()
     page.wait_for_selector(".sensor-camera [data-state]", timeout=30_000)
     page.wait_for_selector('.sensor-camera [data-state="open"]', timeout=45_000)
     page.wait_for_timeout(4000)  # software WebGL: let the first frames render for the picture
     page.screenshot(path=str(artifacts / "hci-observer-sensor-camera.png"))
+    tab.clean()
+
+
+def test_a_stopped_session_closes_the_consoles(tab, portal, artifacts):
+    """Stop asks first; then the HCI says the session has ended and its consoles are closed.
+    Before any picture, the session buttons follow the summary (a created session: Start)."""
+    inst = portal.bearer("instructor")
+    r = portal.api.post(
+        "/api/sessions", headers=inst, json={"scenario": "kabul", "name": "to be stopped"}
+    )
+    r.raise_for_status()
+    sid = r.json()["id"]
+    page = tab.page
+    tab.login("instructor", portal.passwords["instructor"])
+    page.goto(f"{portal.url}/hci/{sid}")
+    page.wait_for_selector("body[data-ready=true]")
+    session = page.locator("#commander-console fieldset").first
+    enabled = {
+        a: session.locator(f'button[data-action="{a}"]').is_enabled()
+        for a in ("start", "pause", "resume", "stop")
+    }
+    assert enabled == {"start": True, "pause": False, "resume": False, "stop": True}, enabled
+    inject = page.get_by_role("button", name="Inject")
+    assert inject.is_enabled() and page.locator("#ended-banner").is_hidden()
+    asked = []
+    page.once("dialog", lambda d: (asked.append(d.message), d.dismiss()))
+    session.get_by_role("button", name="Stop").click()
+    page.wait_for_timeout(300)
+    assert asked and portal.api.get(f"/api/sessions/{sid}", headers=inst).json()["state"] == (
+        "created"
+    )
+    page.once("dialog", lambda d: d.accept())
+    session.get_by_role("button", name="Stop").click()
+    page.locator("#ended-banner").wait_for()
+    assert "ended (stopped)" in page.text_content("#ended-banner")
+    assert page.get_attribute("#link-status", "data-status") in ("ended", "closed")
+    assert inject.is_disabled()
+    assert page.get_by_role("button", name="Send formation").is_disabled()
+    assert page.get_by_role("button", name="Assign position").is_disabled()
+    assert all(
+        not session.locator(f'button[data-action="{a}"]').is_enabled()
+        for a in ("start", "pause", "resume", "stop")
+    )
+    assert page.locator("input[name=show_truth]").is_enabled()  # a display toggle stays
+    page.screenshot(path=str(artifacts / "hci-session-stopped.png"))
     tab.clean()

@@ -20,6 +20,12 @@ UNLABELLED = """() => [...document.querySelectorAll('input, select, textarea, bu
     && !c.getAttribute('aria-label') && !(c.tagName === 'BUTTON' && c.textContent.trim()))
   .map(c => c.name || c.id || c.outerHTML.slice(0, 80))"""
 
+SPY_SOCKETS = """window.__sockets = [];
+window.WebSocket = class extends window.WebSocket {
+  constructor(...args) { super(...args); window.__sockets.push(this); }
+};"""
+"""An init script that keeps the page's websockets (to hand one a message it did not get)."""
+
 T_JS = "Number(document.querySelector('#replay-time').dataset.tS)"
 """The replay time the page shows (sim seconds), as a JS expression."""
 
@@ -214,6 +220,7 @@ def test_observer_jumps_to_bookmarks_but_cannot_add_or_review(tab, portal, recor
     sid, _rec = recorded
     tab.login("obs", portal.passwords["obs"])
     page = tab.page
+    page.add_init_script(SPY_SOCKETS)
     page.locator(f'[data-session-id="{sid}"] a[data-replay="{sid}"]').wait_for()
     page.screenshot(path=str(artifacts / "replay-lobby.png"), full_page=True)
     page = open_replay(tab, portal, None, sid)
@@ -223,11 +230,28 @@ def test_observer_jumps_to_bookmarks_but_cannot_add_or_review(tab, portal, recor
     mark = page.locator('#bookmarks li[data-label="briefing"]')
     mark.locator("button").click()
     wait_time(page, 20.0)
+    # a frame that cannot be read: no page error, the last good frame stays, a banner says so
+    shown = page.evaluate(
+        """() => {
+          const ws = window.__sockets.find((w) => w.url.includes('/replay'));
+          ws.onmessage({ data: '{"replay": {"t_s": NaN' });
+          const w = document.querySelector('#picture-warning');
+          return [w.hidden, w.textContent, document.querySelector('#link-status').dataset.status];
+        }"""
+    )
+    assert shown[0] is False and "frame unreadable" in shown[1] and shown[2] == "unreadable"
+    assert replay_time(page) == pytest.approx(20.0, abs=0.01)
+    seek(page, 21.0)  # the next good frame clears it
+    page.locator("#picture-warning").wait_for(state="hidden")
     assert page.evaluate(UNLABELLED) == []
     page.screenshot(path=str(artifacts / "replay-observer.png"))
     page.get_by_role("button", name="3D view").click()  # the 3D view on the replay clock
     page.wait_for_selector('#view3d-pane [data-state="open"]', timeout=45_000)
     assert page.get_attribute("#toggle-3d", "aria-pressed") == "true"
+    area = page.locator(".map-wrap").bounding_box()
+    frame = page.locator("#view3d-pane iframe.view3d-frame").bounding_box()
+    assert abs(frame["height"] - area["height"]) <= 2, (frame, area)
+    assert not page.locator(".leaflet-control-zoom").is_visible()
     tab.clean()
 
 

@@ -1,12 +1,26 @@
 // The portal's JSON API and live websocket, with the cookie session (POST /api/auth/login sets it).
 
 export class ApiError extends Error {
-  constructor(status, reason, detail) {
+  constructor(status, reason, detail, retryAfterS = null) {
     super(reason);
     this.status = status;
     this.reason = reason;
     this.detail = detail;
+    this.retryAfterS = retryAfterS; // seconds to wait (429: body retry_after_s or Retry-After)
   }
+}
+
+/** Seconds to wait before trying again: the body's retry_after_s, else the Retry-After header. */
+function retryAfter(body, res) {
+  const d = body && typeof body === "object" ? body.detail : null;
+  const fromBody = d && typeof d === "object" ? Number(d.retry_after_s) : NaN;
+  if (Number.isFinite(fromBody) && fromBody >= 0) return fromBody;
+  const header = res.headers.get("Retry-After");
+  if (!header) return null;
+  const s = Number(header);
+  if (Number.isFinite(s)) return Math.max(0, s);
+  const at = Date.parse(header); // an HTTP date
+  return Number.isNaN(at) ? null : Math.max(0, (at - Date.now()) / 1000);
 }
 
 /** A readable reason from a FastAPI error body ({detail: {reason}} | {detail: "..."} | 422 list). */
@@ -46,7 +60,7 @@ export async function api(method, path, body, { redirect = true, raw = null, con
   }
   if (!res.ok) {
     if (res.status === 401 && redirect) toLogin();
-    throw new ApiError(res.status, reasonOf(data, res.status), data);
+    throw new ApiError(res.status, reasonOf(data, res.status), data, retryAfter(data, res));
   }
   return data;
 }
@@ -67,7 +81,9 @@ export async function logout() {
 
 /**
  * Follow the session's live picture over the websocket; reconnects with back-off.
- * onPicture(picture) for every message, onStatus("open" | "closed" | "refused", reason).
+ * onPicture(picture) for every message, onStatus("open" | "closed" | "refused", reason), and
+ * onStatus("unreadable", reason) for a message that is not a picture (the last good one stays;
+ * the next good one says "open" again).
  */
 export function openLive(sessionId, rateHz, onPicture, onStatus) {
   let ws = null;
@@ -81,11 +97,27 @@ export function openLive(sessionId, rateHz, onPicture, onStatus) {
       delay = 500;
       onStatus("open");
     };
+    let bad = false;
     ws.onmessage = (ev) => {
+      let pic;
       try {
-        onPicture(JSON.parse(ev.data));
+        pic = JSON.parse(ev.data);
+        if (!pic || typeof pic !== "object" || Array.isArray(pic)) throw new Error("not a picture object");
       } catch (err) {
-        console.warn("bad picture", err);
+        console.warn("unreadable picture", err);
+        bad = true;
+        return onStatus("unreadable", `picture unreadable (${err.message})`);
+      }
+      try {
+        onPicture(pic);
+      } catch (err) {
+        console.warn("picture not shown", err);
+        bad = true;
+        return onStatus("unreadable", `picture not shown (${err.message})`);
+      }
+      if (bad) {
+        bad = false;
+        onStatus("open");
       }
     };
     ws.onclose = (ev) => {

@@ -2,16 +2,18 @@
 // the swarm, injected events, and ground truth beside the GCS picture.
 
 import { api, get, hasRoute, post } from "./api.js";
-import { AckLog, el, field } from "./ui.js";
+import { AckLog, el, field, reallyDo } from "./ui.js";
 import { label } from "./roles.js";
 
 const numberInput = (attrs) => el("input", { type: "number", inputmode: "decimal", ...attrs });
 
 function sessionControl(ctx, acks) {
-  const scale = numberInput({ name: "time_scale", min: 0.1, max: 1000, step: 0.5, value: "1" });
+  const scale = numberInput({ name: "time_scale", min: 0.1, max: 1000, step: "any", value: "1" });
   const buttons = {};
-  const act = (name) => el("button", { type: "button", dataset: { action: name }, onclick: () =>
-    acks.run(`session ${name}`, post(`/api/sessions/${ctx.sid}/${name}`)) }, name[0].toUpperCase() + name.slice(1));
+  const act = (name) => el("button", { type: "button", dataset: { action: name }, onclick: () => {
+    if (name === "stop" && !reallyDo(`Stop session ${ctx.sid}? A stopped session cannot be resumed.`)) return;
+    acks.run(`session ${name}`, post(`/api/sessions/${ctx.sid}/${name}`));
+  } }, name[0].toUpperCase() + name.slice(1));
   for (const a of ["start", "pause", "resume", "stop"]) buttons[a] = act(a);
   const setScale = () => acks.run(`time scale ${scale.value}×`, api("PUT", `/api/sessions/${ctx.sid}/time_scale`, { time_scale: Number(scale.value) }));
   let scaleShown = null;
@@ -19,13 +21,27 @@ function sessionControl(ctx, acks) {
     el("div.row", {}, Object.values(buttons)),
     el("div.row", {}, field("Time scale ×", scale), el("button", { type: "button", onclick: setScale }, "Set time scale")));
   const allowed = { created: ["start", "stop"], running: ["pause", "stop"], paused: ["resume", "stop"] };
-  return {
+  const control = {
     node,
     update(s) {
       for (const [a, b] of Object.entries(buttons)) b.disabled = !(allowed[s.state] || []).includes(a);
-      if (scaleShown !== s.time_scale && document.activeElement !== scale) { scale.value = s.time_scale; scaleShown = s.time_scale; }
+      if (s.time_scale !== undefined && scaleShown !== s.time_scale && document.activeElement !== scale) { scale.value = s.time_scale; scaleShown = s.time_scale; }
     },
   };
+  control.update(ctx.session ? ctx.session() : {}); // no button before the first picture says so
+  return control;
+}
+
+/** A warning when an assignment answered 200 but control did not follow (or the server said so). */
+function assignWarning(answer) {
+  if (!answer) return "";
+  const notes = [];
+  if (typeof answer.result === "string" && !["ok", "granted", "assigned", "pending"].includes(answer.result)) notes.push(answer.result);
+  for (const c of answer.control || []) {
+    if (["granted", "pending"].includes(c.result) || notes.includes(c.result)) continue;
+    notes.push(c.result);
+  }
+  return notes.join("; ");
 }
 
 function positionsPanel(ctx, acks) {
@@ -42,13 +58,25 @@ function positionsPanel(ctx, acks) {
       user.replaceChildren(el("option", { value: "" }, "(cannot list users)"));
     }
   };
-  const assign = () => {
+  const assignBtn = el("button", { type: "button", dataset: { busy: "false" }, onclick: () => assign() }, "Assign position");
+  const assign = async () => {
+    if (assignBtn.dataset.busy === "true") return;
     const per = ["vehicle_operator", "sensor_operator"].includes(position.value);
-    acks.run(`assign ${user.value} → ${label(position.value)}${per ? ` ${uav.value}` : ""}`,
-      post(`/api/sessions/${ctx.sid}/assign`, { user: user.value, position: position.value, uav_id: per ? Number(uav.value) : null }));
+    assignBtn.dataset.busy = "true";
+    assignBtn.disabled = true;
+    assignBtn.textContent = "Assigning…";
+    try {
+      await acks.run(`assign ${user.value} → ${label(position.value)}${per ? ` ${uav.value}` : ""}`,
+        post(`/api/sessions/${ctx.sid}/assign`, { user: user.value, position: position.value, uav_id: per ? Number(uav.value) : null }),
+        { pending: per ? "handing over control of the UAV…" : true, warn: assignWarning });
+    } finally {
+      assignBtn.dataset.busy = "false";
+      assignBtn.disabled = false;
+      assignBtn.textContent = "Assign position";
+    }
   };
   const assignForm = el("div", { hidden: true }, el("div.row", {}, field("User", user), field("Position", position), field("UAV", uav)),
-    el("button", { type: "button", onclick: assign }, "Assign position"));
+    assignBtn);
   const assignNote = el("p.hint", {}, "Reassign: release a seat here, then grant a trainee's request (Handoff) or let them join from the lobby.");
   hasRoute("/api/sessions/{session_id}/assign").then((ok) => {
     if (ok) {
@@ -90,7 +118,7 @@ function formationPanel(ctx, acks) {
   const source = el("select", { name: "formation_route" },
     ctx.scene.routes.map((r) => el("option", { value: r.id }, `route ${r.id}: ${r.name}`)),
     el("option", { value: "drawn" }, "drawn on the map"));
-  const speed = numberInput({ name: "formation_speed", min: 6, max: 99, value: "30" });
+  const speed = numberInput({ name: "formation_speed", min: 6, max: 99, step: "any", value: "30" });
   const laps = numberInput({ name: "formation_laps", min: 1, max: 100, value: "1" });
   const closed = el("input", { type: "checkbox", name: "formation_closed" });
   const drawn = [];
@@ -121,11 +149,11 @@ function injectPanel(ctx, acks) {
   const kind = el("select", { name: "inject_kind" },
     [["obstacle", "moving / pop-up obstacle"], ["target", "new target"], ["link_down", "comm link down"],
       ["link_up", "comm link up"], ["uav_lost", "UAV lost"], ["wind", "wind"]].map(([v, t]) => el("option", { value: v }, t)));
-  const lon = numberInput({ name: "inject_lon", step: 0.0001, placeholder: "lon °" });
-  const lat = numberInput({ name: "inject_lat", step: 0.0001, placeholder: "lat °" });
-  const radius = numberInput({ name: "inject_radius", min: 10, max: 5000, value: "600" });
-  const ve = numberInput({ name: "inject_ve", step: 1, value: "0" });
-  const vn = numberInput({ name: "inject_vn", step: 1, value: "0" });
+  const lon = numberInput({ name: "inject_lon", step: "any", placeholder: "lon °" });
+  const lat = numberInput({ name: "inject_lat", step: "any", placeholder: "lat °" });
+  const radius = numberInput({ name: "inject_radius", min: 10, max: 5000, step: "any", value: "600" });
+  const ve = numberInput({ name: "inject_ve", step: "any", value: "0" });
+  const vn = numberInput({ name: "inject_vn", step: "any", value: "0" });
   const uavOptions = () => ctx.scene.uavs.map((u) => el("option", { value: u.id }, u.name));
   const linkA = el("select", { name: "inject_link_a" }, uavOptions());
   const linkB = el("select", { name: "inject_link_b" }, el("option", { value: "0" }, "GCS"), uavOptions());
@@ -139,7 +167,7 @@ function injectPanel(ctx, acks) {
   const obstacle = el("div.row", {}, field("Radius m", radius), field("East m/s", ve), field("North m/s", vn));
   const link = el("div.row", {}, field("Link from", linkA), field("to", linkB));
   const lost = el("div.row", {}, field("UAV", lostUav));
-  const windSpeed = numberInput({ name: "inject_wind_speed", min: 0, max: 60, step: 1, value: "10" });
+  const windSpeed = numberInput({ name: "inject_wind_speed", min: 0, max: 60, step: "any", value: "10" });
   const windFrom = numberInput({ name: "inject_wind_from", min: 0, max: 359, step: 1, value: "270" });
   const wind = el("div.row", {}, field("Wind m/s", windSpeed), field("From °", windFrom, "0 m/s: calm"));
   const show = () => {
@@ -181,7 +209,7 @@ function injectPanel(ctx, acks) {
 }
 
 function truthPanel(ctx) {
-  const show = el("input", { type: "checkbox", name: "show_truth", checked: true });
+  const show = el("input", { type: "checkbox", name: "show_truth", checked: true, dataset: { keepEnabled: "true" } });
   show.addEventListener("change", () => {
     const layer = ctx.map.layers.truth;
     if (show.checked) layer.addTo(ctx.map.map); else layer.remove();
@@ -209,6 +237,8 @@ export function commanderConsole(root, ctx) {
   const acks = new AckLog(logRoot);
   const parts = [sessionControl(ctx, acks), positionsPanel(ctx, acks), formationPanel(ctx, acks), injectPanel(ctx, acks), truthPanel(ctx)];
   root.append(...parts.map((p) => p.node), logRoot);
+  const summary = ctx.session ? ctx.session() : null;
+  if (summary?.positions) parts[1].update(summary);
   return {
     update(pic) {
       for (const p of parts) {

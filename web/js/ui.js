@@ -44,6 +44,9 @@ export function clock(t_s) {
   return `${h ? `${h}:` : ""}${pad(m)}:${pad(s % 60)}`;
 }
 
+const OK = new Set(["accepted", "ok", "granted"]);
+const CLASS = { pending: "pending", warning: "warn" };
+
 /** The list of command outcomes (acknowledgements or refusals) shown under a console. */
 export class AckLog {
   constructor(root) {
@@ -51,31 +54,48 @@ export class AckLog {
     root.append(this.list);
   }
 
-  add(what, result, detail = "") {
-    const ok = result === "accepted" || result === "ok" || result === "granted";
-    const cls = ok ? "ok" : result === "pending" ? "pending" : "bad";
+  /** Log one outcome; returns its list item (give it back to `add` to replace it in place). */
+  add(what, result, detail = "", replace = null) {
+    const cls = OK.has(result) ? "ok" : CLASS[result] || "bad";
     const time = new Date().toLocaleTimeString([], { hour12: false });
     const item = el(`li.${cls}`, { dataset: { result } },
       el("span.time", {}, time), el("span.what", {}, what), el("span.result", {}, result),
       detail ? el("span.detail", {}, detail) : null);
-    this.list.prepend(item);
+    if (replace && replace.parentNode === this.list) replace.replaceWith(item);
+    else this.list.prepend(item);
     while (this.list.children.length > 30) this.list.lastChild.remove();
+    return item;
   }
 
-  /** Log the acks of one command (a list of {uav, message, result}) or its refusal (ApiError). */
-  async run(what, promise, { quiet = false } = {}) {
+  /**
+   * Log the acks of one command (a list of {uav, message, result, reason}) or its refusal
+   * (ApiError). `pending`: show "pending" while the request runs (replaced by the outcome);
+   * `warn(answer)`: a text when a 200 answer is not a plain success (logged as a warning).
+   */
+  async run(what, promise, { quiet = false, pending = false, warn = null } = {}) {
+    const wait = pending ? this.add(what, "pending", typeof pending === "string" ? pending : "") : null;
     try {
       const answer = await promise;
       if (Array.isArray(answer)) {
-        for (const a of answer) this.add(`${what} → UAV ${a.uav} (#${a.message})`, a.result);
-      } else if (!quiet) this.add(what, "ok");
+        if (wait) wait.remove();
+        for (const a of answer) {
+          this.add(`${what} → UAV ${a.uav} (#${a.message})`, a.result, OK.has(a.result) ? "" : a.reason || a.detail || "");
+        }
+      } else {
+        const warning = warn ? warn(answer) : "";
+        if (warning) this.add(what, "warning", warning, wait);
+        else if (!quiet || wait) this.add(what, "ok", "", wait);
+      }
       return answer;
     } catch (err) {
-      this.add(what, err.status ? `refused ${err.status}` : "error", err.reason || String(err));
+      this.add(what, err.status ? `refused ${err.status}` : "error", err.reason || String(err), wait);
       return null;
     }
   }
 }
+
+/** Ask before an action that cannot be undone (a confirm dialog). */
+export const reallyDo = (question) => window.confirm(question);
 
 export function userBadge(user, extra = "") {
   return el("span.user", {}, el("strong", {}, user.name), " · ", user.role.replaceAll("_", " "),

@@ -12,10 +12,23 @@ export function vehicleConsole(root, ctx) {
   const mode = el("select", { name: "mode" },
     ["waypoint", "loiter", "autopilot"].map((m) => el("option", { value: m }, m)));
   const heading = numberInput({ name: "heading_deg", min: 0, max: 359, step: 1, placeholder: "0–359" });
-  const altitude = numberInput({ name: "altitude_m", min: 0, max: 20000, step: 50, placeholder: "m" });
-  const speed = numberInput({ name: "speed_mps", min: 5, max: 99, step: 1, placeholder: "m/s" });
-  const accept = numberInput({ name: "accept_radius_m", min: 10, max: 2000, step: 10, value: "100" });
-  const radius = numberInput({ name: "loiter_radius_m", min: 100, max: 5000, step: 50, value: String(ctx.scene.loiter_radius_m || 450) });
+  const altitude = numberInput({ name: "altitude_m", min: 0, max: 20000, step: "any", placeholder: "m" });
+  const speed = numberInput({ name: "speed_mps", min: 5, max: 99, step: "any", placeholder: "m/s" });
+  const accept = numberInput({ name: "accept_radius_m", min: 10, max: 2000, step: "any", value: "100" });
+  const radius = numberInput({ name: "loiter_radius_m", min: 100, max: 5000, step: "any", value: String(ctx.scene.loiter_radius_m || 450) });
+  // the commanded UAV's speed envelope (scene: v_min_mps … v_max_mps)
+  let limitsOf = null;
+  const speedLimits = (id) => {
+    if (id === limitsOf) return;
+    limitsOf = id;
+    const spec = ctx.scene.uavs.find((u) => u.id === id);
+    const lo = Number.isFinite(spec?.v_min_mps) ? spec.v_min_mps : 5;
+    const hi = Number.isFinite(spec?.v_max_mps) ? spec.v_max_mps : 99;
+    speed.min = String(lo);
+    speed.max = String(hi);
+    speed.placeholder = `${Math.ceil(lo)}–${Math.floor(hi)}`;
+    speed.title = `speed ${lo}–${hi} m/s for this UAV`;
+  };
   const direction = el("select", { name: "loiter_direction" },
     el("option", { value: "ccw" }, "counter-clockwise"), el("option", { value: "cw" }, "clockwise"));
   const file = el("input", { type: "file", name: "route_file", accept: ".xml,application/xml,text/xml" });
@@ -64,20 +77,26 @@ export function vehicleConsole(root, ctx) {
     const body = {};
     if (heading.value !== "") body.heading_deg = Number(heading.value) % 360;
     if (altitude.value !== "") body.altitude_m = Number(altitude.value);
-    if (speed.value !== "") body.speed_mps = Number(speed.value);
+    if (speed.value !== "") {
+      const v = Number(speed.value);
+      if (v < Number(speed.min) || v > Number(speed.max)) {
+        return acks.add("steer", "refused", `speed ${speed.value} m/s is outside this UAV's ${speed.min}–${speed.max} m/s`);
+      }
+      body.speed_mps = v;
+    }
     if (!Object.keys(body).length) return acks.add("steer", "refused", "give a heading, altitude or speed");
     send(`steer ${JSON.stringify(body).replaceAll('"', "")}`, "/steer", body);
   };
   const upload = async () => {
     const f = file.files[0];
     if (!f) return acks.add("upload route", "refused", "choose a route XML file");
+    file.value = ""; // sent once: a failed file is not sent again by the next click
     try {
       const out = await api("POST", `/api/sessions/${ctx.sid}/routes`, undefined, { raw: await f.text(), contentType: "application/xml" });
       acks.add(`upload ${out.name}`, "ok", `${out.waypoint_count} waypoints`);
-      file.value = "";
       await listRoutes();
     } catch (err) {
-      acks.add(`upload ${f.name}`, `refused ${err.status || ""}`.trim(), err.reason);
+      acks.add(`upload ${f.name}`, `refused ${err.status || ""}`.trim(), err.reason || String(err));
     }
   };
   const listRoutes = async () => {
@@ -116,6 +135,7 @@ export function vehicleConsole(root, ctx) {
     update(pic) {
       const id = ctx.target();
       const u = (pic.uavs || []).find((x) => x.id === id);
+      if (id !== null) speedLimits(id);
       target.textContent = id === null ? "Select a UAV to command." : `Commanding ${ctx.name(id)}${u ? ` — ${u.mode}, ${Math.round(u.bearing_deg)}°, ${u.speed_mps.toFixed(1)} m/s` : ""}`;
       root.querySelectorAll("button, input, select").forEach((c) => { c.disabled = id === null; });
     },

@@ -15,6 +15,10 @@ import { $, clock, el, field, userBadge } from "../ui.js";
 import { vehicleConsole } from "../vehicle.js";
 
 const sid = Number(location.pathname.split("/").filter(Boolean)[1]);
+/** Session states after which no command is taken (SessionState; "interrupted"/"failed" too). */
+const ENDED = new Set(["stopped", "finished", "interrupted", "failed"]);
+/** Consoles whose controls close when the session has ended (display toggles stay). */
+const COMMAND_PANELS = "#commander-console, #vehicle-console, #sensor-console, #handoff-panel";
 
 /** The caller's position in the session: {kind, uav} from "vehicle_operator:3" → name. */
 function positionOf(positions, name) {
@@ -48,15 +52,18 @@ async function main() {
   map.onFollowChange = (on) => { follow.checked = on; };
   const tiles = el("input", { type: "url", id: "tile-url", placeholder: "https://tiles.example/{z}/{x}/{y}.png", value: tileUrl() });
   const saveTiles = el("button", { type: "button", onclick: () => { setTileUrl(tiles.value.trim()); map.applyTiles(); } }, "Apply");
-  // the 3D view: mounted on first use (its renderer is costly), over the map area
+  // the 3D view: mounted on first use (its renderer is costly), over the whole map area; the
+  // 2D map's own controls are hidden meanwhile (app.css)
   let v3d = null;
   const pane = $("#view3d-pane");
   const toggle3d = el("button#toggle-3d", { type: "button", "aria-pressed": "false", onclick: () => {
     const on = pane.hidden;
     pane.hidden = !on;
+    $(".map-wrap").dataset.view = on ? "3d" : "2d";
     toggle3d.setAttribute("aria-pressed", String(on));
     toggle3d.textContent = on ? "2D map" : "3D view";
     if (on && !v3d) v3d = mountView3d(pane, { sid, user, uav: selected });
+    if (!on) map.invalidate();
   } }, "3D view");
   $("#map-tools").append(
     toggle3d,
@@ -68,6 +75,7 @@ async function main() {
   const toolListeners = [];
   const ctx = {
     sid, user, scene, map, names,
+    session: () => latest.session,
     position: null,
     target: () => null,
     name: names,
@@ -164,6 +172,57 @@ async function main() {
     return { vehicle: session.positions[`vehicle_operator:${id}`], sensor: session.positions[`sensor_operator:${id}`] };
   }
 
+  /** A stopped (finished, …) session takes no commands: say so and close the consoles. */
+  let ended = false;
+  function showEnded(session) {
+    const now = ENDED.has(session.state);
+    if (now && !ended) ctx.tool(null);
+    ended = now;
+    document.body.dataset.ended = String(now);
+    const banner = $("#ended-banner");
+    banner.hidden = !now;
+    if (now) {
+      const recorded = session.sim_time_s > 0; // a session stopped before it ran has no recording
+      banner.replaceChildren(`This session has ${session.state === "finished" ? "finished" : `ended (${session.state})`}: commands are closed. `,
+        recorded ? el("a", { href: `/replay/${sid}` }, "Open its replay") : null, recorded ? " · " : null,
+        el("a", { href: "/lobby" }, "Lobby"));
+    }
+    for (const c of side.querySelectorAll(`:is(${COMMAND_PANELS}) :is(button, input, select, textarea)`)) {
+      if (c.dataset.keepEnabled) continue;
+      if (now) {
+        if (!c.disabled) c.dataset.closedByEnd = "true";
+        c.disabled = true;
+      } else if (c.dataset.closedByEnd) {
+        delete c.dataset.closedByEnd;
+        c.disabled = false;
+      }
+    }
+    showLink();
+  }
+
+  // the link status of the topbar, and a banner while the picture shown is not the latest
+  let link = { status: "connecting", reason: "" };
+  let goodAt = null; // wall time of the last good picture
+  function showLink() {
+    const node = $("#link-status");
+    const { status, reason } = link;
+    const over = ended && (status === "open" || status === "closed"); // no live picture to expect
+    node.dataset.status = over ? "ended" : status;
+    node.textContent = over ? "ended"
+      : status === "open" ? "live"
+        : status === "unreadable" ? "live · picture unreadable"
+          : status === "refused" ? `refused: ${reason}`
+            : status === "connecting" ? "connecting…" : "reconnecting…";
+    const warn = $("#picture-warning");
+    const stale = status === "unreadable" || (status === "closed" && goodAt !== null && !ended);
+    warn.hidden = !stale;
+    if (stale) {
+      const since = goodAt === null ? "" : ` from ${goodAt.toLocaleTimeString([], { hour12: false })}`;
+      const what = status === "unreadable" ? `⚠ ${reason || "picture unreadable"}` : "⚠ connection lost, reconnecting";
+      warn.textContent = `${what} — showing the last good picture${since} (t ${clock(latest.t_s)}), not the current one`;
+    }
+  }
+
   function onSession(session) {
     latest.session = session;
     build(session);
@@ -174,6 +233,7 @@ async function main() {
     $("#sim-time").textContent = clock(session.sim_time_s);
     $("#time-scale").textContent = `${session.time_scale}×`;
     if (handoff) handoff.update(session);
+    showEnded(session);
   }
 
   function redraw() {
@@ -183,10 +243,13 @@ async function main() {
     renderHealth(health, uavs.find((u) => u.id === selected), scene.uavs.find((u) => u.id === selected), holders(pic.session, selected));
     for (const c of consoles) c.update(pic);
     if (sensorView) sensorView.draw(pic, selected, names);
+    if (ended) showEnded(pic.session); // the consoles' updates re-enable their controls
   }
 
   function onPicture(pic) {
+    if (!pic.session) throw new Error("a picture without its session");
     latest = pic;
+    goodAt = new Date();
     onSession(pic.session);
     if (pic.t_s !== undefined) $("#sim-time").textContent = clock(pic.t_s);
     $("#phase").textContent = pic.phase || "–";
@@ -209,9 +272,8 @@ async function main() {
   const rate = Number(new URLSearchParams(location.search).get("rate_hz")) || 4;
   map.animDuration = 1000 / rate;
   openLive(sid, rate, onPicture, (status, reason) => {
-    const link = $("#link-status");
-    link.dataset.status = status;
-    link.textContent = status === "open" ? "live" : status === "refused" ? `refused: ${reason}` : "reconnecting…";
+    link = { status, reason: reason || "" };
+    showLink();
   });
   window.addEventListener("resize", () => map.invalidate());
   document.body.dataset.ready = "true";

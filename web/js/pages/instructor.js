@@ -3,7 +3,7 @@
 
 import { api, get, logout, me, post } from "../api.js";
 import { ROLES, has, label } from "../roles.js";
-import { $, AckLog, clock, el, field, userBadge } from "../ui.js";
+import { $, AckLog, clock, el, field, reallyDo, userBadge } from "../ui.js";
 
 let acks = null;
 const optNum = (input) => (input.value === "" ? null : Number(input.value));
@@ -13,13 +13,14 @@ function createForm() {
   get("/api/sessions/scenarios").then((names) => scenario.replaceChildren(...names.map((n) => el("option", { value: n }, n))));
   const name = el("input", { name: "name", maxlength: 80, placeholder: "e.g. Morning search drill" });
   const n = el("input", { type: "number", name: "n_uavs", min: 1, max: 64, placeholder: "all" });
-  const cruise = el("input", { type: "number", name: "cruise_mps", min: 6, max: 99, step: 1, placeholder: "scenario" });
-  const sensor = el("input", { type: "number", name: "sensor_radius_m", min: 11, max: 19999, step: 10, placeholder: "scenario" });
-  const scale = el("input", { type: "number", name: "time_scale", min: 0.1, max: 1000, step: 0.5, value: "1" });
+  // step "any": every value in [min, max] validates (a step counts from min: 0.1 + k·0.5 ≠ 1)
+  const cruise = el("input", { type: "number", name: "cruise_mps", min: 6, max: 99, step: "any", placeholder: "scenario" });
+  const sensor = el("input", { type: "number", name: "sensor_radius_m", min: 11, max: 19999, step: "any", placeholder: "scenario" });
+  const scale = el("input", { type: "number", name: "time_scale", min: 0.1, max: 1000, step: "any", value: "1" });
   const transport = el("select", { name: "transport" }, el("option", { value: "inproc" }, "in-process bus"), el("option", { value: "xmpp" }, "XMPP (Prosody)"));
-  const rate = el("input", { type: "number", name: "telemetry_rate_hz", min: 0.2, max: 20, step: 0.5, placeholder: "scenario" });
-  const latency = el("input", { type: "number", name: "link_latency_s", min: 0, max: 5, step: 0.05, placeholder: "scenario" });
-  const loss = el("input", { type: "number", name: "link_loss", min: 0, max: 0.99, step: 0.01, placeholder: "scenario" });
+  const rate = el("input", { type: "number", name: "telemetry_rate_hz", min: 0.2, max: 20, step: "any", placeholder: "scenario" });
+  const latency = el("input", { type: "number", name: "link_latency_s", min: 0, max: 5, step: "any", placeholder: "scenario" });
+  const loss = el("input", { type: "number", name: "link_loss", min: 0, max: 0.99, step: "any", placeholder: "scenario" });
   const practice = el("input", { type: "checkbox", name: "practice" });
   const startNow = el("input", { type: "checkbox", name: "start_now", checked: true });
   const submit = async (ev) => {
@@ -41,22 +42,52 @@ function createForm() {
     el("button.primary", { type: "submit" }, "Create session"));
 }
 
-function sessionRow(s) {
-  const scale = el("input", { type: "number", min: 0.1, max: 1000, step: 0.5, value: String(s.time_scale), "aria-label": `time scale of session ${s.id}` });
-  const act = (a, allowed) => el("button", { type: "button", disabled: !allowed.includes(s.state), onclick: async () => {
+const ACTIONS = { start: ["created"], pause: ["running"], resume: ["paused"], stop: ["created", "running", "paused"] };
+
+/** One session's row, updated in place (a time scale being typed survives the refresh). */
+function sessionRow(first) {
+  let s = first;
+  const scale = el("input", { type: "number", min: 0.1, max: 1000, step: "any", value: String(s.time_scale), "aria-label": `time scale of session ${s.id}` });
+  let shownScale = s.time_scale;
+  let edited = false; // typed but not yet set: the server's value does not overwrite it
+  const mark = (on) => { edited = on; scale.classList.toggle("unsaved", on); };
+  scale.addEventListener("input", () => mark(true));
+  const act = (a) => el("button", { type: "button", dataset: { action: a }, onclick: async () => {
+    if (a === "stop" && !reallyDo(`Stop session ${s.id} (${s.name})? A stopped session cannot be resumed.`)) return;
     await acks.run(`${a} session ${s.id}`, post(`/api/sessions/${s.id}/${a}`));
     refreshSessions();
   } }, a);
-  return el("tr", { dataset: { sessionId: s.id, state: s.state } },
+  const buttons = Object.keys(ACTIONS).map(act);
+  const replay = el("span");
+  const cells = { state: el("span.state"), time: el("td"), seats: el("td") };
+  const setScale = el("button", { type: "button", onclick: async () => {
+    const ok = await acks.run(`time scale ${scale.value}× for session ${s.id}`, api("PUT", `/api/sessions/${s.id}/time_scale`, { time_scale: Number(scale.value) }));
+    if (ok) mark(false);
+    refreshSessions();
+  } }, "Set");
+  scale.addEventListener("keydown", (ev) => { if (ev.key === "Enter") setScale.click(); });
+  const tr = el("tr", { dataset: { sessionId: s.id } },
     el("td", {}, s.id), el("td", {}, el("a", { href: `/hci/${s.id}` }, s.name)), el("td", {}, s.scenario),
-    el("td", {}, el("span.state", { dataset: { state: s.state } }, s.state)), el("td", {}, clock(s.sim_time_s)),
-    el("td", {}, Object.keys(s.positions).length),
-    el("td.actions", {}, act("start", ["created"]), act("pause", ["running"]), act("resume", ["paused"]),
-      act("stop", ["created", "running", "paused"]), replayLinks(s)),
-    el("td", {}, scale, el("button", { type: "button", onclick: async () => {
-      await acks.run(`time scale ${scale.value}× for session ${s.id}`, api("PUT", `/api/sessions/${s.id}/time_scale`, { time_scale: Number(scale.value) }));
-      refreshSessions();
-    } }, "Set")));
+    el("td", {}, cells.state), cells.time, cells.seats,
+    el("td.actions", {}, buttons, replay), el("td", {}, scale, setScale));
+  let replayShown = false;
+  const update = (next) => {
+    s = next;
+    tr.dataset.state = s.state;
+    cells.state.dataset.state = s.state;
+    cells.state.textContent = s.state;
+    cells.time.textContent = clock(s.sim_time_s);
+    cells.seats.textContent = String(Object.keys(s.positions).length);
+    for (const b of buttons) b.disabled = !ACTIONS[b.dataset.action].includes(s.state);
+    if ((s.state !== "created") !== replayShown) { // a started session records: link its replay
+      replayShown = s.state !== "created";
+      replay.replaceChildren(...[replayLinks(s)].filter(Boolean));
+    }
+    const typing = edited || document.activeElement === scale;
+    if (!typing && shownScale !== s.time_scale) { scale.value = String(s.time_scale); shownScale = s.time_scale; }
+  };
+  update(s);
+  return { tr, update };
 }
 
 /** Replay and review of a session that was started (every started session records). */
@@ -68,9 +99,22 @@ function replayLinks(s) {
       "aria-label": `After-action review of session ${s.id}` }, "Review"));
 }
 
+const rows = new Map(); // session id → {tr, update}
 async function refreshSessions() {
   const sessions = await get("/api/sessions");
-  $("#session-rows").replaceChildren(...sessions.map(sessionRow));
+  const body = $("#session-rows");
+  const seen = new Set();
+  for (const s of sessions) {
+    seen.add(s.id);
+    const row = rows.get(s.id);
+    if (row) row.update(s); else rows.set(s.id, sessionRow(s));
+  }
+  for (const id of [...rows.keys()]) if (!seen.has(id)) { rows.get(id).tr.remove(); rows.delete(id); }
+  // move rows only when the order changed (moving a row would take the focus from its input)
+  sessions.forEach((s, i) => {
+    const tr = rows.get(s.id).tr;
+    if (body.children[i] !== tr) body.insertBefore(tr, body.children[i] || null);
+  });
   refreshPast(sessions).catch(() => {});
 }
 

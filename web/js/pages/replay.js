@@ -16,7 +16,9 @@ const base = `/api/sessions/${sid}`;
 
 /**
  * The replay clock over the websocket: onPicture(picture) for every frame, onError(reason) for
- * refused commands, onStatus(status, reason). Reconnects where it was (time, speed, playing).
+ * refused commands, onStatus(status, reason) — "unreadable" for a frame that cannot be read or
+ * shown (the last good one stays; the next good one says "open" again). Reconnects where it
+ * was (time, speed, playing).
  */
 function openReplay(t_s, { onPicture, onError, onStatus }) {
   const state = { t_s, speed: 1, playing: false };
@@ -32,11 +34,32 @@ function openReplay(t_s, { onPicture, onError, onStatus }) {
       if (state.playing) queue.unshift({ cmd: "play" });
       while (queue.length) ws.send(JSON.stringify(queue.shift()));
     };
+    let bad = false;
+    const unreadable = (what, err) => {
+      console.warn(what, err);
+      bad = true;
+      onStatus("unreadable", `${what} (${err.message})`);
+    };
     ws.onmessage = (ev) => {
-      const msg = JSON.parse(ev.data);
+      let msg;
+      try {
+        msg = JSON.parse(ev.data);
+        if (!msg || typeof msg !== "object" || Array.isArray(msg)) throw new Error("not an object");
+        if (msg.type !== "error" && (!msg.replay || !Number.isFinite(msg.replay.t_s))) throw new Error("no replay clock");
+      } catch (err) {
+        return unreadable("frame unreadable", err);
+      }
       if (msg.type === "error") return onError(msg.reason);
-      if (msg.replay) Object.assign(state, { t_s: msg.replay.t_s, speed: msg.replay.speed ?? state.speed, playing: Boolean(msg.replay.playing) });
-      onPicture(msg);
+      Object.assign(state, { t_s: msg.replay.t_s, speed: msg.replay.speed ?? state.speed, playing: Boolean(msg.replay.playing) });
+      try {
+        onPicture(msg);
+      } catch (err) {
+        return unreadable("frame not shown", err);
+      }
+      if (bad) {
+        bad = false;
+        onStatus("open");
+      }
     };
     ws.onclose = (ev) => {
       if (ev.code === 4401) return location.assign(`/login?next=${encodeURIComponent(location.pathname)}`);
@@ -129,9 +152,11 @@ async function main() {
   const toggle3d = el("button#toggle-3d", { type: "button", "aria-pressed": "false", onclick: () => {
     const on = pane.hidden;
     pane.hidden = !on;
+    $(".map-wrap").dataset.view = on ? "3d" : "2d"; // the 2D map's controls hide (app.css)
     toggle3d.setAttribute("aria-pressed", String(on));
     toggle3d.textContent = on ? "2D map" : "3D view";
     if (on && !v3d) v3d = mountView3d(pane, { sid, user, uav: selected, replay: player?.state.t_s ?? rec.span_s[0] });
+    if (!on) map.invalidate();
   } }, "3D view");
   $("#map-tools").append(toggle3d, el("label.inline", { for: "follow-selected" }, follow, " Follow selected"));
 
@@ -164,6 +189,8 @@ async function main() {
     },
   };
   const bar = transportBar($("#transport"), actions);
+  const warn = el("p#picture-warning.picture-warning", { role: "alert", hidden: true });
+  $(".map-wrap").append(warn);
   let player = null; // the replay clock (opened below, once the first frame is known)
 
   // side panels: health, timeline, bookmarks, review
@@ -326,7 +353,11 @@ async function main() {
     onStatus: (status, reason) => {
       const link = $("#link-status");
       link.dataset.status = status;
-      link.textContent = status === "open" ? "replay clock" : status === "refused" ? `refused: ${reason}` : "reconnecting…";
+      link.textContent = status === "open" ? "replay clock" : status === "refused" ? `refused: ${reason}`
+        : status === "unreadable" ? "replay clock · frame unreadable" : "reconnecting…";
+      warn.hidden = status !== "unreadable";
+      const at = latest?.replay ? ` (t ${clockTenths(latest.replay.t_s)})` : "";
+      warn.textContent = warn.hidden ? "" : `⚠ ${reason || "frame unreadable"} — showing the last good frame${at}`;
     },
   });
 
