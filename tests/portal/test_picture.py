@@ -96,3 +96,13 @@ def test_scene_has_the_static_layers():
     assert [u["id"] for u in s["uavs"]] == [1, 2, 3, 4, 5, 6]
     assert all(u["min_turn_radius_m"] > 0 for u in s["uavs"])
     json.dumps(s)  # serialisable as is
+
+
+def test_picture_json_never_carries_nan_or_infinity():
+    """Browsers refuse a whole picture with a NaN in it; a non-finite number goes out as null."""
+    pic = {"uavs": [{"id": 1, "lon_deg": float("nan"), "route": [[1.0, float("inf")]]}]}
+    text = picture.to_json(pic)
+    assert json.loads(text) == {"uavs": [{"id": 1, "lon_deg": None, "route": [[1.0, None]]}]}
+    assert "NaN" not in text and "Infinity" not in text
+    plain = {"session": {"name": "NaN drill"}, "t_s": 1.5}  # only a string says NaN
+    assert json.loads(picture.to_json(plain)) == plain

@@ -9,6 +9,7 @@ out (no simulation object is touched, so any thread may build it).
 from __future__ import annotations
 
 import functools
+import json
 import math
 from dataclasses import dataclass
 
@@ -299,6 +300,26 @@ def scene(scenario: Scenario) -> dict:
         "loiter_radius_m": scenario.control.loiter_radius_m,
         "duration_s": scenario.sim.duration_s,
     }
+
+
+def to_json(pic: dict) -> str:
+    """The picture as compact JSON. JSON has no NaN or Infinity (browsers refuse the whole
+    picture), so a non-finite number — which validated input never makes, but a numerical
+    corner might — goes out as null."""
+    text = json.dumps(pic, separators=(",", ":"))
+    if "NaN" in text or "Infinity" in text:  # rare: then look properly (strings may hold these)
+        text = json.dumps(_finite(pic), separators=(",", ":"), allow_nan=False)
+    return text
+
+
+def _finite(value):
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
 
 
 def tailor(full: dict, view: View) -> dict:

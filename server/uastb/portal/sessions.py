@@ -18,7 +18,6 @@ import contextlib
 import dataclasses
 import enum
 import itertools
-import json
 import logging
 import math
 import time
@@ -769,7 +768,7 @@ class TrainingSession:
         key = (snap.seq if snap is not None else -1, self.state.value, view)
         cached = self._picture_cache.get(key)
         if cached is None:
-            cached = json.dumps(self.picture(role), separators=(",", ":"))
+            cached = picture.to_json(self.picture(role))
             cache = {k: v for k, v in self._picture_cache.items() if k[:2] == key[:2]}
             cache[key] = cached  # only the latest snapshot is kept, one entry per view
             self._picture_cache = cache
