@@ -200,8 +200,11 @@ class XmppTransport:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(client.disconnect(wait=1.0), 2.0)
         client.abort()
-        if client._run_out_filters is not None:
-            client._run_out_filters.cancel()
+        task = client._run_out_filters  # slixmpp's outgoing-filter task outlives abort()
+        if task is not None and not task.done():
+            task.cancel()
+            with contextlib.suppress(Exception):  # let it finish cancelling, or it is "destroyed
+                await asyncio.wait({task}, timeout=1.0)  # but pending" when its loop ends
 
     # -- sending ------------------------------------------------------------------------------
 
