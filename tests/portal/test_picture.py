@@ -106,3 +106,13 @@ def test_picture_json_never_carries_nan_or_infinity():
     assert "NaN" not in text and "Infinity" not in text
     plain = {"session": {"name": "NaN drill"}, "t_s": 1.5}  # only a string says NaN
     assert json.loads(picture.to_json(plain)) == plain
+
+
+def test_every_flight_mode_has_an_operator_label(flown):
+    from uastb.sim.messages import FlightMode
+
+    assert set(picture.MODE_LABELS) == {m.value for m in FlightMode}
+    pic = picture.build(
+        take(flown, 3, {}), KABUL, FastLocalMap(flown.frame), {}, picture.View.of(Role.OBSERVER)
+    )
+    assert all(u["mode_label"] == picture.MODE_LABELS[u["mode"]] for u in pic["uavs"])

@@ -9,7 +9,7 @@ const COLUMNS = [
   ["Alt m", (u) => num(u.alt_m, 0)],
   ["Brg °", (u) => num(u.bearing_deg, 0).padStart(3, "0")],
   ["Spd m/s", (u) => num(u.speed_mps, 1)],
-  ["Mode", (u) => u.mode],
+  ["Mode", (u) => u.mode_label || u.mode],
   ["Link s", (u) => num(u.link_age_s, 1)],
 ];
 
@@ -84,7 +84,7 @@ export function renderHealth(root, u, sceneUav, holders) {
     rows.push(["Min turn radius", `${sceneUav.min_turn_radius_m} m`]);
   }
   root.append(
-    el("h3", {}, sceneUav?.name || `UAV ${u.id}`, " ", el("span.badge", {}, u.mode)),
+    el("h3", {}, sceneUav?.name || `UAV ${u.id}`, " ", el("span.badge", { title: `reported mode: ${u.mode}` }, u.mode_label || u.mode)),
     el("dl.kv", {}, rows.map(([k, v]) => [el("dt", {}, k), el("dd", {}, v)])),
     el("div.warnings", { dataset: { count: warnings.length } },
       warnings.length ? warnings.map((w) => el("span.warn", {}, `⚠ ${w}`)) : el("span.muted", {}, "no warnings")),

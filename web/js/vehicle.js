@@ -136,7 +136,7 @@ export function vehicleConsole(root, ctx) {
       const id = ctx.target();
       const u = (pic.uavs || []).find((x) => x.id === id);
       if (id !== null) speedLimits(id);
-      target.textContent = id === null ? "Select a UAV to command." : `Commanding ${ctx.name(id)}${u ? ` — ${u.mode}, ${Math.round(u.bearing_deg)}°, ${u.speed_mps.toFixed(1)} m/s` : ""}`;
+      target.textContent = id === null ? "Select a UAV to command." : `Commanding ${ctx.name(id)}${u ? ` — ${u.mode_label || u.mode}, ${Math.round(u.bearing_deg)}°, ${u.speed_mps.toFixed(1)} m/s` : ""}`;
       root.querySelectorAll("button, input, select").forEach((c) => { c.disabled = id === null; });
     },
   };

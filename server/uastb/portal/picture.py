@@ -24,6 +24,19 @@ from uastb.sim.snapshot import Snapshot
 LINK_LOST_S = 3.0
 """A UAV whose last report is older than this is shown as "link lost"."""
 
+MODE_LABELS = {
+    "idle": "holding (loiter here)",
+    "search": "flying waypoints",
+    "transit": "transit to loiter",
+    "loiter": "loiter",
+    "formation_join": "joining formation",
+    "formation": "formation",
+    "avoid": "avoiding obstacle",
+    "lost": "lost",
+    "manual": "manual steering",
+}
+"""What an operator reads for each reported flight mode (the wire value stays in ``mode``)."""
+
 
 @dataclass(frozen=True)
 class View:
@@ -135,6 +148,7 @@ def _uav(
         "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
         "speed_mps": round(rep.speed_mps, 2),
         "mode": rep.mode.value,
+        "mode_label": MODE_LABELS.get(rep.mode.value, rep.mode.value),
         "link_age_s": round(age, 2),
         "controlled_by_gcs": snap.in_control.get(uid, False),
         "vehicle_station": snap.controller(uid, 0),
