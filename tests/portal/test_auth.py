@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from datetime import timedelta
 
@@ -12,8 +13,8 @@ from sqlalchemy import select, update
 
 from uastb.portal import security
 from uastb.portal.db import SCHEMA_VERSION, Database, SchemaMismatch, SchemaVersion, Token, User
-from uastb.portal.deps import PortalSettings, install, user_from_websocket
-from uastb.portal.roles import PERMISSIONS, Role
+from uastb.portal.deps import PortalSettings, install, user_from_websocket, websocket_user
+from uastb.portal.roles import PERMISSIONS, Perm, Role
 
 PASSWORD = "correct-horse-battery"  # the default of the make_user fixture (conftest)
 
@@ -369,3 +370,46 @@ def test_cookie_requests_from_another_site_are_refused(client, make_user):
     assert client.get("/api/users", headers=cross).status_code == 200  # reads are harmless
     r = client.post("/api/users", json=body | {"role": "observer"}, headers=same)
     assert r.status_code == 201  # … while the portal's own pages may
+
+
+@pytest.mark.timeout(30)  # a socket left open would block receive_json for ever
+@pytest.mark.parametrize(
+    "change",
+    [{"disabled": True}, {"role": "planner"}, {"reset_password": True}, None],
+    ids=["disabled", "demoted", "new-password", "deleted"],
+)
+def test_an_account_change_ends_its_open_websockets(app, make_user, instructor, change):
+    """A stream keeps the role it was opened with, so changing the account ends it (4401)."""
+    from starlette.websockets import WebSocketDisconnect
+
+    @app.websocket("/ws/stream")
+    async def stream(websocket: WebSocket):
+        user = await websocket_user(websocket, Perm.VIEW_MAP, "view the map")
+        if user is None:
+            return
+        await websocket.accept()
+        await websocket.send_json({"name": user.name})
+        with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+            while True:
+                await websocket.receive_text()
+
+    make_user("watch", Role.OBSERVER)
+    make_user("other", Role.OBSERVER)
+    with TestClient(app) as c:
+        token = c.post("/api/auth/token", data={"username": "watch", "password": PASSWORD})
+        other = c.post("/api/auth/token", data={"username": "other", "password": PASSWORD})
+        with (
+            c.websocket_connect(f"/ws/stream?token={token.json()['access_token']}") as ws,
+            c.websocket_connect(f"/ws/stream?token={other.json()['access_token']}") as ws2,
+        ):
+            assert ws.receive_json() == {"name": "watch"} and ws2.receive_json()["name"] == "other"
+            if change is None:
+                r = c.delete("/api/users/watch", headers=instructor)
+            else:
+                r = c.patch("/api/users/watch", headers=instructor, json=change)
+            assert r.status_code in (200, 204), r.text
+            with pytest.raises(WebSocketDisconnect) as closed:
+                ws.receive_json()
+            assert closed.value.code == 4401 and "account" in closed.value.reason
+            ws2.send_text("still here")  # another account's stream goes on
+            assert app.state.open_sockets.of("other")

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -18,7 +20,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import HTTPConnection
-from starlette.websockets import WebSocket
+from starlette.websockets import WebSocket, WebSocketState
 
 from uastb.portal import security
 from uastb.portal.db import DB_FILENAME, Database
@@ -196,14 +198,50 @@ def current_user(
     return authenticate(conn, settings, db)
 
 
+class OpenSockets:
+    """The authenticated websockets of each account, so that disabling, deleting, demoting or
+    re-passwording it ends them too (a stream keeps the role it was opened with)."""
+
+    def __init__(self) -> None:
+        self._by_user: dict[str, weakref.WeakSet] = {}
+
+    def add(self, name: str, ws: WebSocket) -> None:
+        self._by_user.setdefault(name, weakref.WeakSet()).add(ws)
+
+    def of(self, name: str) -> list[WebSocket]:
+        return list(self._by_user.get(name, ()))
+
+    async def close_user(self, name: str, reason: str, code: int = 4401) -> int:
+        """Close the account's open websockets; how many were closed."""
+        closed = 0
+        for ws in self.of(name):
+            if ws.application_state is not WebSocketState.CONNECTED:
+                continue  # not accepted yet or already closing: its handler ends it
+            with contextlib.suppress(Exception):
+                await ws.close(code=code, reason=reason[:120])
+                closed += 1
+        self._by_user.pop(name, None)
+        return closed
+
+
+def open_sockets(app: FastAPI) -> OpenSockets:
+    registry = getattr(app.state, "open_sockets", None)
+    if registry is None:
+        registry = app.state.open_sockets = OpenSockets()
+    return registry
+
+
 async def user_from_websocket(ws: WebSocket) -> AuthUser | None:
-    """The user of a websocket before accept(): cookie, bearer header or `?token=`; else None."""
+    """The user of a websocket before accept(): cookie, bearer header or `?token=`; else None.
+    The socket is remembered for the account (OpenSockets)."""
     try:
-        return await run_in_threadpool(
+        user = await run_in_threadpool(
             authenticate, ws, get_settings(ws), get_db(ws), query_token=True
         )
     except HTTPException:
         return None
+    open_sockets(ws.app).add(user.name, ws)
+    return user
 
 
 async def websocket_user(ws: WebSocket, perm: Perm, doing: str) -> AuthUser | None:

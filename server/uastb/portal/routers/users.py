@@ -6,14 +6,15 @@ from datetime import datetime
 from typing import Annotated
 
 from argon2 import PasswordHasher
-from fastapi import APIRouter, Depends, HTTPException, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 from pydantic import ConfigDict, Field, model_validator
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from uastb.portal import security
 from uastb.portal.db import NAME_PATTERN, Database, User, enabled_instructor_count, find_user
-from uastb.portal.deps import ApiModel, AuthUser, get_db, get_hasher, require
+from uastb.portal.deps import ApiModel, AuthUser, get_db, get_hasher, open_sockets, require
 from uastb.portal.roles import Perm, Role
 
 router = APIRouter(prefix="/api/users", tags=["users"])
@@ -116,10 +117,17 @@ def create_user(body: UserCreate, _: ManageUsers, db: Db, hasher: Hasher) -> Use
 
 
 @router.patch("/{name}", response_model=UserWithPassword)
-def update_user(
-    name: str, body: UserPatch, _: ManageUsers, db: Db, hasher: Hasher
+async def update_user(
+    name: str, body: UserPatch, request: Request, _: ManageUsers, db: Db, hasher: Hasher
 ) -> UserWithPassword:
-    """Change role / disabled / password; a password change or disabling revokes all logins."""
+    """Change role / disabled / password; a password change or disabling revokes all logins,
+    and any change ends the account's open websockets (they reconnect with the new role)."""
+    out = await run_in_threadpool(_update_user, name, body, db, hasher)
+    await open_sockets(request.app).close_user(out.name, "your account was changed; sign in again")
+    return out
+
+
+def _update_user(name: str, body: UserPatch, db: Database, hasher) -> UserWithPassword:
     generated = security.new_password() if body.reset_password else None
     new_pw = body.password or generated
     pw_hash = security.hash_password(new_pw, hasher) if new_pw else None
@@ -142,10 +150,17 @@ def update_user(
 
 
 @router.delete("/{name}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_user(name: str, _: ManageUsers, db: Db) -> Response:
-    """Delete an account and its tokens."""
+async def delete_user(name: str, request: Request, _: ManageUsers, db: Db) -> Response:
+    """Delete an account, its tokens and its open websockets."""
+    real = await run_in_threadpool(_delete_user, name, db)
+    await open_sockets(request.app).close_user(real, "your account was deleted")
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+def _delete_user(name: str, db: Database) -> str:
     with db.session() as s:
         user = _get(s, name)
         _guard_last_instructor(s, user, "delete")
+        real = user.name
         s.delete(user)
-    return Response(status_code=status.HTTP_204_NO_CONTENT)
+    return real
