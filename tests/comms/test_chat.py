@@ -523,7 +523,20 @@ def test_without_prosody_chat_stays_in_the_portal(tmp_path):
                 ws.send_text(junk)
                 err = ws.receive_json()
                 assert err["type"] == "error" and err["reason"], (junk, err)
+            for junk in (
+                '{"type": "read", "channel": "instructors", "upto": 1e30}',
+                '{"type": "read", "channel": "instructors", "upto": 100000000000000000000000}',
+                '{"type": "send", "channel": "instructors", "body": "   "}',
+            ):
+                ws.send_text(junk)
+                err = ws.receive_json()
+                assert err["type"] == "error" and err["status"] == 422, (junk, err)
             ws.send_json({"type": "ping"})
             assert ws.receive_json()["type"] == "pong"
+        base = f"/api/comms/{sid}/channels/instructors"
+        assert c.post(f"{base}/read", headers=h, json={"upto": 10**30}).status_code == 422
+        assert c.get(f"{base}/messages?after_id={10**30}", headers=h).status_code == 422
+        assert c.post(f"{base}/messages", headers=h, json={"body": "  "}).status_code == 422
+        assert c.get(f"/api/comms/{sid}/channels", headers=h).status_code == 200  # unharmed
         hist = c.get(f"/api/comms/{sid}/channels/instructors/messages", headers=h).json()
         assert [m["body"] for m in hist] == ["note"]

@@ -55,6 +55,12 @@ def recorded(tmp_path_factory):
             c.post(
                 f"/api/sessions/{sid}/uavs/1/steer", headers=c.h["op"], json={"speed_mps": speed}
             )
+        r = c.post(
+            f"/api/sessions/{sid}/inject",
+            headers=inst,
+            json={"kind": "target", "lon_deg": 69.18, "lat_deg": 34.54},
+        )
+        assert r.status_code == 200, r.text
         deadline = time.monotonic() + 20
         while c.get(f"/api/sessions/{sid}", headers=inst).json()["sim_time_s"] < 60:
             assert time.monotonic() < deadline
@@ -72,6 +78,9 @@ def test_timeline_and_frames_tailored_by_role(recorded):
     assert meta["scenario"] == "crossing" and not meta["live"]
     assert meta["span_s"][0] == 0.0 and meta["span_s"][1] >= 60 and meta["frames"] >= 120
     assert {"state", "join", "command"} <= {e["kind"] for e in meta["events"]}
+    assert "inject" not in {e["kind"] for e in meta["events"]}  # ground truth: not for planners
+    inst = c.get(f"/api/sessions/{sid}/recording", headers=c.h["instructor"]).json()
+    assert "inject" in {e["kind"] for e in inst["events"]}
     url = f"/api/sessions/{sid}/recording/frame"
     inst = c.get(url, headers=c.h["instructor"], params={"t_s": 30.2}).json()
     watch = c.get(url, headers=c.h["watch"], params={"t_s": 30.2}).json()
@@ -125,6 +134,9 @@ def test_bookmarks_review_and_exports(recorded):
     inst = c.h["instructor"]
     r = c.post(f"/api/sessions/{sid}/bookmarks", headers=inst, json={"t_s": 33, "label": "turn"})
     assert r.status_code == 201 and r.json()["kind"] == "bookmark"
+    far = {"t_s": 1e308, "label": "far"}
+    r = c.post(f"/api/sessions/{sid}/bookmarks", headers=inst, json=far)
+    assert r.status_code == 422 and "outside the recording" in r.text
     assert (
         c.post(
             f"/api/sessions/{sid}/bookmarks", headers=c.h["watch"], json={"t_s": 1, "label": "x"}

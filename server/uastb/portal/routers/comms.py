@@ -346,7 +346,7 @@ class Comms:
 
     def mark_read(self, sid: int, user: str, channel: str, upto: int) -> None:
         key = (sid, user, channel)
-        self.read[key] = max(self.read.get(key, 0), int(upto))
+        self.read[key] = min(MAX_ID, max(self.read.get(key, 0), int(upto)))
 
 
 def install_comms(app: FastAPI, settings: CommsSettings | None = None) -> None:
@@ -399,12 +399,16 @@ class MessageOut(ApiModel):
     sent_at: str
 
 
+MAX_ID = 2**62
+"""Message ids and read marks above this cannot be SQLite integers: refused (422)."""
+
+
 class PostIn(ApiModel):
-    body: str = Field(min_length=1, max_length=4000)
+    body: str = Field(min_length=1, max_length=4000, pattern=r"\S")  # not blank
 
 
 class ReadIn(ApiModel):
-    upto: int = Field(ge=0)
+    upto: int = Field(ge=0, le=MAX_ID)
 
 
 class XmppStatus(ApiModel):
@@ -506,7 +510,7 @@ async def channel_history(
     request: Request,
     user: Chatter,
     comms: CommsDep,
-    after_id: Annotated[int, Query(ge=0)] = 0,
+    after_id: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
     limit: Annotated[int, Query(ge=1, le=2000)] = 500,
 ):
     """The channel's messages since the session started (needs the listen right)."""
@@ -656,7 +660,11 @@ async def _handle(comms: Comms, sess: Any, conn: Conn, msg: dict) -> None:
             conn.tasks.add(task)
             task.add_done_callback(conn.tasks.discard)
         elif kind == "read":
-            comms.mark_read(sess.id, conn.user, channel, int(msg.get("upto") or 0))
+            upto = msg.get("upto") or 0
+            if isinstance(upto, bool) or not isinstance(upto, int) or not 0 <= upto <= MAX_ID:
+                _error(conn, msg, 422, f"upto must be a message id (an integer 0…{MAX_ID})")
+                return
+            comms.mark_read(sess.id, conn.user, channel, upto)
         else:
             comms.voice.join(conn, channel, talk)
     elif kind == "voice_leave":
@@ -675,6 +683,9 @@ async def _handle(comms: Comms, sess: Any, conn: Conn, msg: dict) -> None:
 
 async def _send(comms: Comms, sess: Any, conn: Conn, channel: str, msg: dict) -> None:
     body = str(msg.get("body", ""))[:4000]
+    if not body.strip():
+        _error(conn, msg, 422, "an empty message is not sent")
+        return
     try:
         stored = await comms.chat.post(sess, conn.user, channel, body)
     except ChatError as exc:

@@ -84,8 +84,12 @@ def _live(request, session_id: int) -> bool:
 
 
 def _may_see(role: Role, kind: str, data: dict) -> bool:
-    """Chat on the recording: the "all" channel for everyone; the other channels (crews,
-    operations, instructors) for instructors and mission commanders only."""
+    """Events of the recording a role may read. Chat: the "all" channel for everyone, the other
+    channels (crews, operations, instructors) for instructors and mission commanders only.
+    Injects are ground truth (where a pop-up target really is, that a UAV was lost rather than
+    out of touch): for roles with VIEW_TRUTH only."""
+    if kind == "inject":
+        return has_perm(role, Perm.VIEW_TRUTH)
     if kind != "chat":
         return True
     return data.get("channel") == "all" or has_perm(role, Perm.VIEW_TRUTH)
@@ -145,6 +149,11 @@ def add_bookmark(
 ):
     """An instructor's bookmark on the recording's timeline (replay can jump to it)."""
     path = _path(request, session_id)
+    with Recording(path) as rec:
+        t0, t1 = rec.span()
+    if not t0 - 1.0 <= body.t_s <= t1 + 1.0:
+        reason = f"t_s {body.t_s:g} is outside the recording ({t0:g}–{t1:g} s of sim time)"
+        raise HTTPException(422, detail={"error": "invalid", "reason": reason})
     wall = time.time()
     writer = Recorder(path, {})
     try:
