@@ -192,6 +192,42 @@ def test_handoff_between_operators(client, running):
     assert d["denied"] == "op3" and d["pending"] == []
 
 
+def test_a_requester_seated_by_one_grant_cannot_be_granted_another_seat(client, running):
+    """op3 queued for UAV 1 and UAV 2; both holders grant at once: the first seats op3 and
+    withdraws the other request, so the second is refused and UAV 2 keeps its operator."""
+    sid, _inst = running
+    ops = {n: h(client, n) for n in ("op1", "op2", "op3")}
+    base = f"/api/sessions/{sid}/uavs"
+    for n, uav_id in (("op1", 1), ("op2", 2)):
+        r = client.post(f"{base}/{uav_id}/handoff", headers=ops[n], json={"action": "request"})
+        assert r.json()["granted"]
+    for uav_id in (1, 2):
+        r = client.post(f"{base}/{uav_id}/handoff", headers=ops["op3"], json={"action": "request"})
+        assert r.json()["pending"] == ["op3"]
+    grant = {"action": "grant", "to": "op3"}
+    assert client.post(f"{base}/1/handoff", headers=ops["op1"], json=grant).json()["granted"]
+    late = client.post(f"{base}/2/handoff", headers=ops["op2"], json=grant)
+    assert late.status_code == 409 and "has not requested" in late.text
+    positions = client.get(f"/api/sessions/{sid}", headers=ops["op1"]).json()["positions"]
+    assert positions["vehicle_operator:1"] == "op3" and positions["vehicle_operator:2"] == "op2"
+
+
+def test_a_disabled_or_demoted_account_leaves_its_seats(client, running):
+    sid, inst = running
+    base = f"/api/sessions/{sid}"
+    for n, uav_id in (("op1", 1), ("op2", 2)):
+        body = {"position": "vehicle_operator", "uav_id": uav_id}
+        assert client.post(f"{base}/join", headers=h(client, n), json=body).status_code == 200
+    assert client.patch("/api/users/op1", headers=inst, json={"disabled": True}).status_code == 200
+    assert client.patch("/api/users/op2", headers=inst, json={"role": "planner"}).status_code == 200
+    positions = client.get(base, headers=inst).json()["positions"]
+    assert "vehicle_operator:1" not in positions and "vehicle_operator:2" not in positions
+    u1 = uav(client, sid, inst, 1)
+    assert u1["vehicle_holder"] != "op1"
+    r = client.post(f"{base}/uavs/1/steer", headers=inst, json={"speed_mps": 25})
+    assert r.json()[0]["result"] == "accepted"  # the instructor has the UAV again
+
+
 def test_bad_numbers_and_points_off_the_map_are_refused_and_change_nothing(client, running):
     """NaN/Infinity (which JSON has not, but Python's parser takes), points outside the session's
     area or out of range, speeds outside the UAV's envelope: 422 with a reason, nothing sent, the

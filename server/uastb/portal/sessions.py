@@ -451,8 +451,27 @@ class TrainingSession:
         for k in [k for k, v in self.positions.items() if v == user]:
             del self.positions[k]  # one position per trainee
         self.positions[key] = user
+        self._drop_requests(user)  # seated now: a later grant elsewhere would empty this seat
         self.note("join", user, position=key)
         return key
+
+    def _drop_requests(self, user: str) -> None:
+        """Withdraw ``user``'s pending handoff requests (they hold a seat now, or none at all)."""
+        for queue in self.handoff_requests.values():
+            while user in queue:
+                queue.remove(user)
+
+    def remove_user(self, user: str, keep=lambda position: False) -> list[str]:
+        """An account was disabled, deleted or given another role: it leaves every seat for
+        which ``keep(position)`` is false, and its handoff requests are withdrawn; the seats it
+        left (call ``sync_control`` to hand their UAVs back to the GCS)."""
+        left = [k for k, v in self.positions.items() if v == user and not keep(k.split(":")[0])]
+        for k in left:
+            del self.positions[k]
+        self._drop_requests(user)
+        if left:
+            self.note("leave", user, positions=left, reason="account changed")
+        return left
 
     def assign(
         self, user: str, role: Role, position: str, uav_id: int | None = None, by: str | None = None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from datetime import datetime
 from typing import Annotated
 
@@ -15,7 +16,7 @@ from starlette.concurrency import run_in_threadpool
 from uastb.portal import security
 from uastb.portal.db import NAME_PATTERN, Database, User, enabled_instructor_count, find_user
 from uastb.portal.deps import ApiModel, AuthUser, get_db, get_hasher, open_sockets, require
-from uastb.portal.roles import Perm, Role
+from uastb.portal.roles import Perm, Role, can_take
 
 router = APIRouter(prefix="/api/users", tags=["users"])
 
@@ -124,7 +125,21 @@ async def update_user(
     and any change ends the account's open websockets (they reconnect with the new role)."""
     out = await run_in_threadpool(_update_user, name, body, db, hasher)
     await open_sockets(request.app).close_user(out.name, "your account was changed; sign in again")
+    if out.disabled:
+        await _unseat(request.app, out.name)
+    elif body.role is not None:
+        await _unseat(request.app, out.name, lambda position: can_take(out.role, position))
     return out
+
+
+async def _unseat(app, name: str, keep=lambda position: False) -> None:
+    """The account leaves the session seats it may no longer hold (all of them when disabled
+    or deleted); their UAVs go back to the GCS."""
+    manager = getattr(app.state, "sessions", None)
+    if manager is None:
+        return
+    left = [sess for sess in list(manager.sessions.values()) if sess.remove_user(name, keep)]
+    await asyncio.gather(*(sess.sync_control() for sess in left), return_exceptions=True)
 
 
 def _update_user(name: str, body: UserPatch, db: Database, hasher) -> UserWithPassword:
@@ -154,6 +169,7 @@ async def delete_user(name: str, request: Request, _: ManageUsers, db: Db) -> Re
     """Delete an account, its tokens and its open websockets."""
     real = await run_in_threadpool(_delete_user, name, db)
     await open_sockets(request.app).close_user(real, "your account was deleted")
+    await _unseat(request.app, real)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
