@@ -192,6 +192,21 @@ def test_handoff_between_operators(client, running):
     assert d["denied"] == "op3" and d["pending"] == []
 
 
+def test_unanswered_commands_say_why(client, running):
+    """A lost UAV does not answer: "no_answer" with a reason; while paused: "pending" (it is
+    answered on resume)."""
+    sid, inst = running
+    base = f"/api/sessions/{sid}"
+    r = client.post(f"{base}/inject", headers=inst, json={"kind": "uav_lost", "uav": 4})
+    assert r.status_code == 200, r.text
+    (lost,) = client.post(f"{base}/uavs/4/steer", headers=inst, json={"speed_mps": 25}).json()
+    assert lost["result"] == "no_answer" and "did not answer" in lost["reason"]
+    assert client.post(f"{base}/pause", headers=inst).status_code == 200
+    (held,) = client.post(f"{base}/uavs/1/steer", headers=inst, json={"speed_mps": 25}).json()
+    assert held["result"] == "pending" and "paused" in held["reason"]
+    assert client.post(f"{base}/resume", headers=inst).status_code == 200
+
+
 def test_a_requester_seated_by_one_grant_cannot_be_granted_another_seat(client, running):
     """op3 queued for UAV 1 and UAV 2; both holders grant at once: the first seats op3 and
     withdraws the other request, so the second is refused and UAV 2 keeps its operator."""
@@ -252,6 +267,9 @@ def test_bad_numbers_and_points_off_the_map_are_refused_and_change_nothing(clien
         ("/uavs/3/loiter", {"lon_deg": 60.0, "lat_deg": 34.5}, "loiter centre 1 is outside"),
         ("/formation", {"waypoints": [[69.16, 34.53], [60, 34]]}, "formation waypoint 2 is out"),
         ("/uavs/3/steer", {"speed_mps": 10}, "outside its limits"),
+        ("/inject", {"kind": "target", "lon_deg": 10, "lat_deg": 10}, "km outside the search"),
+        ("/inject", {"kind": "obstacle", "lon_deg": -170, "lat_deg": 80}, "km outside"),
+        ("/uavs/3/payload", {"look_at": [180, 89.9]}, "look-at point is"),
     )
     for path, body, reason in bad:
         r = client.post(base + path, headers=inst, json=body)

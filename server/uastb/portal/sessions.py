@@ -644,6 +644,9 @@ class TrainingSession:
                     answers[uid] = {"result": ACK_NAMES.get(ack.result, str(ack.result))}
                     answered_wall[uid] = time.monotonic()
         self._publish()
+        for uid in sent:
+            if uid not in answers:
+                answers[uid] = self._unanswered(uid, timeout_s)
         self.note(
             "command",
             user,
@@ -666,6 +669,15 @@ class TrainingSession:
             | ({"station": self._name(sent[uid])} if uid in sent else {})
             for uid in uav_ids
         ]
+
+    def _unanswered(self, uid: int, timeout_s: float) -> dict:
+        """The outcome of a command the UAV has not acknowledged in time."""
+        if self.state is SessionState.PAUSED:
+            return {"result": "pending", "reason": "session paused: the UAV answers on resume"}
+        return {
+            "result": "no_answer",
+            "reason": f"UAV {uid} did not answer in {timeout_s:g} s (link or UAV lost?)",
+        }
 
     @staticmethod
     def _ack_for(sim, source, uid, number, t, gcs_start, inbox_start):

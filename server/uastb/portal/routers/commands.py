@@ -4,7 +4,8 @@ Every command becomes a STANAG message (#43 steering, #42 flight mode, #800/#802
 and routes, #200 payload steering, #201 EO/IR selection, #50001 formation) — from the operator's
 own control station when they hold the UAV's seat, else from the GCS — and the answer is the
 UAV's #17000 acknowledgement (accepted, or rejected with the reason), "refused" with the holder's
-name when another station holds the UAV, or "pending" while the session is paused. A vehicle
+name when another station holds the UAV, "pending" while the session is paused (answered on
+resume), or "no_answer" when none came in time (link or UAV lost). A vehicle
 operator commands only the UAV whose position they hold; instructors and mission commanders
 command any UAV and the swarm.
 """
@@ -104,7 +105,11 @@ class Answer(ApiModel):
     uav: int
     message: int = Field(description="STANAG message number sent")
     t_s: float
-    result: str = Field(description="accepted / rejected / not_authorised / pending / refused")
+    result: str = Field(
+        description="accepted / rejected / not_authorised / refused (another station holds the"
+        " UAV) / pending (session paused: answered on resume) / no_answer (none in time: link"
+        " or UAV lost?)"
+    )
     reason: str | None = None
     station: str | None = Field(None, description='sent from: "gcs" or the operator')
 
@@ -169,6 +174,22 @@ def _on_the_map(sess: TrainingSession, lonlat, what: str, obstacles: bool = True
     problems = point_problems(np.asarray(lonlat, dtype=float), sess.scenario, what, obstacles)
     if problems:
         raise HTTPException(422, detail={"error": "invalid", "reason": "; ".join(problems)})
+
+
+NEAR_THE_MAP_M = 20_000.0
+"""Injects and look-at points may lie outside the search area, but not farther than this."""
+
+
+def _near_the_map(sess: TrainingSession, lon: float, lat: float, what: str) -> None:
+    """422 when a point lies more than NEAR_THE_MAP_M outside the session area's bounds."""
+    poly = sess.scenario.area.lonlat_array()
+    frame = sess.scenario.frame()
+    px, py = frame.to_local(poly[:, 0], poly[:, 1])
+    x, y = frame.to_local(lon, lat)
+    off = max(px.min() - x, x - px.max(), py.min() - y, y - py.max(), 0.0)
+    if off > NEAR_THE_MAP_M:
+        reason = f"{what} is {off / 1000:.0f} km outside the search area (at most 20 km)"
+        raise HTTPException(422, detail={"error": "invalid", "reason": reason})
 
 
 def _speed_in_limits(sess: TrainingSession, uav_id: int, speed_mps: float | None) -> None:
@@ -264,6 +285,8 @@ async def steer_payload(
 ):
     """Payload steering and zoom (#200), or look at a ground point."""
     sess = _session(request, session_id)
+    if body.look_at is not None:
+        _near_the_map(sess, *body.look_at, "the look-at point")
     look = _local(sess, *body.look_at) if body.look_at is not None else None
 
     def rad(d: float | None) -> float | None:
@@ -441,6 +464,8 @@ async def inject(
     (between two UAVs — an S(t) override — or a UAV and the GCS), a UAV lost, wind."""
     sess = _session(request, session_id)
     args = body.model_dump(exclude={"kind"})
+    if body.kind in ("obstacle", "target"):
+        _near_the_map(sess, body.lon_deg, body.lat_deg, f"the {body.kind}")
     try:
         rec = await sess.inject(body.kind, user.name, **args)
     except SessionError as exc:
