@@ -181,7 +181,11 @@ class _Client(ClientXMPP):
             self.connect(host, port)
             await asyncio.wait_for(ready, timeout_s)
         except TimeoutError:
+            await self.close()
             raise ChatError(f"{self.boundjid.bare}: no XMPP session within {timeout_s} s") from None
+        except ChatError:
+            await self.close()  # refused (e.g. a disabled account): leave no task behind
+            raise
         finally:
             for name, fn in handlers:
                 self.del_event_handler(name, fn)
@@ -218,9 +222,18 @@ class _Client(ClientXMPP):
         self.joined.add(room)
 
     async def close(self) -> None:
+        """Disconnect and stop every task of the stream (slixmpp's outgoing-filter task outlives
+        a disconnect; left pending it is "destroyed but pending" when the loop ends)."""
         with contextlib.suppress(Exception):
+            self.cancel_connection_attempt()
             self.disconnect()
             await asyncio.sleep(0)
+            self.abort()
+        task = getattr(self, "_run_out_filters", None)
+        if task is not None and not task.done():
+            task.cancel()
+            with contextlib.suppress(Exception):
+                await asyncio.wait({task}, timeout=1.0)
 
 
 class Puppet(_Client):
