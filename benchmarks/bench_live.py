@@ -316,6 +316,9 @@ async def _serve_and_measure(args: argparse.Namespace, data_dir: Path) -> Run:
             r.raise_for_status()
             sid = r.json()["id"]
             (await http.post(f"/api/sessions/{sid}/start", headers=h)).raise_for_status()
+            seat = {"position": "observer"}  # trainees watch a session from a seat in it
+            oh = {"Authorization": f"Bearer {obs}"}
+            (await http.post(f"/api/sessions/{sid}/join", headers=oh, json=seat)).raise_for_status()
             reached = _hook_reached(app.state.sessions.get(sid).mission.sim)
             published = _hook_published(app.state.sessions.get(sid))
             await asyncio.sleep(1.0)  # let the start (planning, first replans) settle

@@ -329,6 +329,7 @@ def test_payload_steering_scoped_to_the_sensor_operator_and_hidden_from_planners
         f"/api/sessions/{sid}/uavs/2/payload", headers=eye, json={"look_at": [69.184, 34.5376]}
     )
     assert look.json()[0]["result"] == "accepted"
+    client.post(f"/api/sessions/{sid}/join", headers=plan, json={"position": "planner"})
     assert "payload" not in uav(client, sid, plan, 2)  # a planner gets no sensor data
     ir = client.post(f"/api/sessions/{sid}/uavs/2/sensor", headers=eye, json={"sensor": "ir"})
     assert ir.status_code == 200 and ir.json()[0]["message"] == 201

@@ -273,6 +273,10 @@ def test_clients_of_one_session_share_a_hub_tailored_by_role_and_leave_it(client
     ).json()["id"]
     assert client.post(f"/api/sessions/{sid}/start", headers=h).status_code == 200
     url = f"/api/sessions/{sid}/live?rate_hz=10&token="
+    for name in ("planner", "observer"):  # trainees watch from a seat
+        seat = {"position": name}
+        bearer = {"Authorization": f"Bearer {token(client, name)}"}
+        assert client.post(f"/api/sessions/{sid}/join", headers=bearer, json=seat).is_success
     with (
         client.websocket_connect(url + inst) as wi,
         client.websocket_connect(url + token(client, "planner")) as wp,

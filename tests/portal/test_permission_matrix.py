@@ -57,7 +57,8 @@ MATRIX: dict[str, tuple[int, ...]] = {
     "join_sensor_operator":       (1,   1,  0,  1,  0,  0),
     "join_observer":              (1,   1,  1,  1,  1,  0),
     "join_planner":               (1,   1,  1,  1,  1,  1),
-    "live_websocket":             (1,   1,  1,  1,  1,  1),
+    "live_websocket_seated":      (1,   1,  1,  1,  1,  1),
+    "live_websocket_unseated":    (1,   1,  0,  0,  0,  0),
     "list_users":                 (1,   1,  0,  0,  0,  0),
     "create_user":                (1,   1,  0,  0,  0,  0),
     "patch_user":                 (1,   1,  0,  0,  0,  0),
@@ -293,9 +294,33 @@ def act_join_planner(p: Portal, who: str) -> Outcome:
     return _join(p, who, "planner")
 
 
-def act_live_websocket(p: Portal, who: str) -> Outcome:
+SEAT_OF = {
+    "vehicle_operator": "vehicle_operator",
+    "sensor_operator": "sensor_operator",
+    "observer": "observer",
+    "planner": "planner",
+}
+"""The seat each trainee role takes before watching (commanders watch without one)."""
+
+
+def act_live_websocket_seated(p: Portal, who: str) -> Outcome:
+    """A trainee in a seat of the session (commanders without one) watches it."""
+    return _watch(p, who, seated=True)
+
+
+def act_live_websocket_unseated(p: Portal, who: str) -> Outcome:
+    """Without a seat: commanders still watch; trainees are refused (4403)."""
+    return _watch(p, who, seated=False)
+
+
+def _watch(p: Portal, who: str, seated: bool) -> Outcome:
     """Websocket close codes 4401/4403 stand for the HTTP statuses; accepted counts as 200."""
     sid = p.new_session()
+    if seated and who in SEAT_OF:
+        position = SEAT_OF[who]
+        body = {"position": position, "uav_id": 1 if position.endswith("_operator") else None}
+        r = p.client.post(f"/api/sessions/{sid}/join", headers=p.headers[who], json=body)
+        assert r.status_code == 200, r.text
     token = f"token={p.tokens[who]}&" if who in p.tokens else ""
     url = f"/api/sessions/{sid}/live?{token}rate_hz=5"
     try:

@@ -168,7 +168,13 @@ def test_live_picture_is_tailored_by_role_and_needs_credentials(client):
         assert all(0 < u["health"]["link_quality"] <= 1 for u in pic["uavs"])
         assert all("route" in u or "loiter" in u for u in pic["uavs"])  # what the GCS assigned
         assert "truth" in pic  # instructors see ground truth beside the GCS picture
-    ptoken = auth(client, "planner")["Authorization"].split()[1]
+    planner = auth(client, "planner")
+    ptoken = planner["Authorization"].split()[1]
+    with pytest.raises(WebSocketDisconnect) as refused:  # a trainee watches from a seat
+        with client.websocket_connect(f"/api/sessions/{sid}/live?token={ptoken}") as ws:
+            ws.receive_json()
+    assert refused.value.code == 4403 and "join it first" in refused.value.reason
+    client.post(f"/api/sessions/{sid}/join", headers=planner, json={"position": "planner"})
     with client.websocket_connect(f"/api/sessions/{sid}/live?token={ptoken}") as ws:
         pic = ws.receive_json()
         assert "truth" not in pic
@@ -326,6 +332,7 @@ def test_cross_site_websocket_with_the_cookie_is_refused(client):
         "/api/auth/login", json={"name": "observer", "password": client.passwords["observer"]}
     )
     assert r.status_code == 200  # the client now holds the session cookie
+    assert client.post(f"/api/sessions/{sid}/join", json={"position": "observer"}).is_success
     with pytest.raises(WebSocketDisconnect) as refused:
         with client.websocket_connect(
             f"/api/sessions/{sid}/live", headers={"Origin": "http://evil.example"}

@@ -23,6 +23,7 @@ from fastapi import (
 from pydantic import Field
 
 from uastb.portal import picture
+from uastb.portal.channels import COMMAND_ROLES
 from uastb.portal.deps import ApiModel, AuthUser, current_user, require, websocket_user
 from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
 from uastb.portal.roles import Perm, Role, has_perm
@@ -414,7 +415,8 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
     """Stream the session's picture for the caller's role (cookie or ?token= bearer).
 
     The client subscribes to the session's hub (portal.livehub), which sends each fresh picture
-    of the caller's view at ``rate_hz``; a late joiner gets the full current picture first."""
+    of the caller's view at ``rate_hz``; a late joiner gets the full current picture first.
+    Instructors and mission commanders watch any session; everyone else needs a seat in it."""
     user = await websocket_user(websocket, Perm.VIEW_MAP, "view the map")
     if user is None:
         return
@@ -423,6 +425,11 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
         sess = manager_of(websocket).get(session_id)
     except SessionError as exc:
         await websocket.close(code=4404, reason=str(exc))
+        return
+    if role not in COMMAND_ROLES and user.name not in sess.positions.values():
+        # trainees watch the sessions they sit in (as the 3D view), not every session
+        reason = f"{user.name} holds no seat in session {sess.id}; join it first"
+        await websocket.close(code=4403, reason=reason)
         return
     await websocket.accept()
     hub = _live_hub(websocket, sess)
