@@ -46,17 +46,27 @@ PANELS = {
 
 
 def open_hci(tab, portal, user: str, seat: str | None):
-    """Log in, take `seat` through the lobby's join buttons (commanders open directly)."""
+    """Log in, take `seat` through the lobby's join buttons (commanders open directly); a seat
+    held already is opened, and giving up another seat for it is confirmed."""
     page = tab.page
     tab.login(user, portal.passwords[user])
     card = page.locator(f'[data-session-id="{portal.session_id}"]')
+
+    def accept(dialog):
+        dialog.accept()
+
+    page.on("dialog", accept)
+    held = card.locator(f'[data-held="{seat}"]')
     if seat is None:
         card.get_by_role("link", name="Open mission command").click()
+    elif held.count():
+        held.click()
     elif ":" in seat:
         card.locator(f'[data-position="{seat}"] button').click()
     else:
         card.get_by_role("button", name=f"Join as {seat}").click()
     page.wait_for_url(f"**/hci/{portal.session_id}")
+    page.remove_listener("dialog", accept)
     page.wait_for_selector("body[data-ready=true]")
     page.wait_for_selector('.uav-marker[data-uav-id="6"]', timeout=10_000)
     page.wait_for_selector('#link-status[data-status="open"]')
@@ -86,12 +96,38 @@ def off(a: float, b: float) -> float:
     return abs((a - b + 180) % 360 - 180)
 
 
+IN_VIEW = """(id) => {
+  const m = document.querySelector(`.uav-marker[data-uav-id="${id}"]`).getBoundingClientRect();
+  const b = document.querySelector('#map').getBoundingClientRect();
+  const x = m.left + m.width / 2, y = m.top + m.height / 2;
+  return x > b.left && x < b.right && y > b.top && y < b.bottom;
+}"""
+"""True when the UAV's icon is inside the map's box (on screen)."""
+
+
 @pytest.mark.parametrize("role", list(ROLE_SEATS))
 def test_each_role_sees_its_view(tab, portal, artifacts, role):
     user, seat = ROLE_SEATS[role]
     page = open_hci(tab, portal, user, seat)
     assert page.locator(".uav-marker[data-uav-id]").count() == 6
     assert page.locator("table.states tr[data-uav-id]").count() == 6
+    operator = role in ("vehicle_operator", "sensor_operator")
+    assert page.is_checked("#follow-selected") == operator  # operators follow their own UAV
+    if operator:
+        assert page.evaluate(IN_VIEW, 2), "the operator's UAV is not on the map"
+    # the sim clock says what it is and the time scale (the session runs at 4×)
+    assert re.fullmatch(r"sim [\d:]+ ×4", page.text_content("#sim-clock").strip())
+    assert "1 s of wall time is 4 s of sim time" in page.get_attribute("#sim-clock", "title")
+    # the legend: collapsed at first; ground-truth symbols only for who sees ground truth
+    legend = page.locator("#map-legend")
+    assert legend.get_attribute("open") is None
+    legend.locator("summary").click()
+    assert legend.locator("li[data-legend]").count() >= 14
+    truth_role = role in ("instructor", "mission_commander")
+    assert (legend.locator('[data-legend="target-truth"]').count() == 1) == truth_role
+    assert "link lost" in legend.text_content() and "loiter zone" in legend.text_content()
+    if role != "instructor":  # the instructor's screenshot shows it open
+        legend.locator("summary").click()
     for panel, roles in PANELS.items():
         assert (page.locator(panel).count() == 1) == (role in roles), f"{panel} for {role}"
     # commanders' vehicle and payload panels start collapsed
@@ -131,7 +167,7 @@ def test_each_role_sees_its_view(tab, portal, artifacts, role):
     tab.clean()
 
 
-def test_vehicle_operator_heading_turns_the_icon(tab, portal):
+def test_vehicle_operator_heading_turns_the_icon(tab, portal, artifacts):
     page = open_hci(tab, portal, "pilot", "vehicle_operator:1")
     scene = portal.api.get(
         f"/api/sessions/{portal.session_id}/scene", headers=portal.bearer("pilot")
@@ -154,6 +190,25 @@ def test_vehicle_operator_heading_turns_the_icon(tab, portal):
     assert off(icon_bearing(page, 1), target) <= 10, (before, target, icon_bearing(page, 1))
     row = page.locator('table.states tr[data-uav-id="1"]')
     assert "manual" in row.text_content()
+    # the operator's UAV stays on the map (followed); dragged off, an arrow at the edge shows
+    # where it is and brings it back
+    assert page.is_checked("#follow-selected")
+    assert page.evaluate(IN_VIEW, 1)
+    box = page.locator("#map").bounding_box()
+    y = box["y"] + box["height"] * 0.5
+    page.mouse.move(box["x"] + box["width"] - 20, y)
+    page.mouse.down()
+    page.mouse.move(box["x"] + 20, y, steps=8)
+    page.mouse.up()
+    assert not page.is_checked("#follow-selected")  # a drag stops following
+    edge = page.locator('.edge-marker[data-uav-id="1"]')
+    edge.wait_for()
+    assert not page.evaluate(IN_VIEW, 1)
+    assert "UAV-1" in edge.text_content() and "km" in edge.text_content()
+    page.screenshot(path=str(artifacts / "hci-edge-marker.png"))
+    edge.click()
+    page.wait_for_function(f"({IN_VIEW})(1)")
+    edge.wait_for(state="hidden")
     tab.clean()
 
 
@@ -218,6 +273,11 @@ def test_sensor_operator_looks_at_a_point_and_selects_ir(tab, portal):
     ack.wait_for()
     assert ack.get_attribute("data-result") == "accepted", ack.text_content()
     assert page.locator("#sensor-canvas").is_visible()
+    # the payload readout in whole degrees (a look-at gives fractional angles)
+    page.wait_for_function(
+        "() => /— az -?\\d+°, el -?\\d+°, fov \\d+°$/"
+        ".test(document.querySelector('#sensor-console p.target').textContent)"
+    )
     imager = page.locator("select[name=sensor]")
     if not imager.is_visible():
         pytest.skip("server has no EO/IR sensor selection (POST …/uavs/{id}/sensor)")
@@ -302,6 +362,36 @@ def test_instructor_page_manages_users_and_sessions(tab, portal, artifacts):
         "() => [...document.querySelectorAll('#acks li')].some(l => l.textContent.includes("
         "'trainee7 becomes planner'))"
     )
+    assert page.locator(".generated").is_hidden()  # the next action clears the password shown
+
+    def signs_in(pw: str) -> bool:
+        r = portal.api.post("/api/auth/token", data={"username": "trainee7", "password": pw})
+        return r.status_code == 200
+
+    # reset: generated (shown once) or typed; disable / enable
+    user_row = page.locator('#user-rows tr[data-user="trainee7"]')
+    user_row.locator("summary", has_text="Reset password").click()
+    page.once("dialog", lambda d: d.accept())
+    user_row.get_by_role("button", name="Generate new").click()
+    page.wait_for_function(
+        "() => document.querySelector('.generated').textContent.includes('New password for "
+        "trainee7')"
+    )
+    generated = page.text_content(".generated").rsplit(": ", 1)[1].strip()
+    assert signs_in(generated)
+    user_row.get_by_label("new password for trainee7").fill("typed-pw-987")
+    page.once("dialog", lambda d: d.accept())
+    user_row.get_by_role("button", name="Set typed").click()
+    page.locator("#acks li", has_text="password of trainee7").first.wait_for()
+    assert page.locator(".generated").is_hidden()
+    assert signs_in("typed-pw-987") and not signs_in(generated)
+    page.once("dialog", lambda d: d.accept())
+    user_row.get_by_role("button", name="Disable").click()
+    page.locator('#user-rows tr[data-user="trainee7"][data-disabled="true"]').wait_for()
+    assert not signs_in("typed-pw-987")
+    user_row.get_by_role("button", name="Enable").click()
+    page.locator('#user-rows tr[data-user="trainee7"][data-disabled="false"]').wait_for()
+    assert signs_in("typed-pw-987")
     page.screenshot(path=str(artifacts / "instructor-page.png"))
     page.once("dialog", lambda d: d.accept())
     page.locator('#user-rows tr[data-user="trainee7"]').get_by_role("button", name="Delete").click()
@@ -340,7 +430,7 @@ def test_login_refuses_a_wrong_password(tab, portal, artifacts):
     tab.clean()
 
 
-def test_handoff_request_granted_by_holder(tabs, portal):
+def test_handoff_request_granted_by_holder(tabs, portal, artifacts):
     summary = portal.api.get(
         f"/api/sessions/{portal.session_id}", headers=portal.bearer("instructor")
     ).json()
@@ -363,6 +453,12 @@ def test_handoff_request_granted_by_holder(tabs, portal):
         "() => !document.getElementById('position').textContent.includes('UAV-6')",
         timeout=10_000,
     )
+    # the holder's console was rebuilt at once: the confirmation survives it
+    hp.locator("#handoff-panel ol.acklog li", has_text="handed UAV 6 to pilot2").wait_for()
+    assert "Handed UAV 6 to pilot2" in hp.text_content("#toasts")
+    assert "You now hold the vehicle seat of UAV 6" in ap.text_content("#toasts")
+    assert "null" not in hp.text_content("#handoff-panel")
+    hp.screenshot(path=str(artifacts / "hci-handoff-granted.png"))
     holder.clean()
     asker.clean()
 
@@ -460,7 +556,22 @@ def test_instructor_assigns_a_seat_and_injects_wind_from_the_console(tab, portal
     assert log.first.get_attribute("data-result") == "warning", log.first.text_content()
     assert release in log.first.text_content()
     page.unroute("**/assign")
+    # out-of-range values are told in the operator's words: typed (the input's bounds) and the
+    # server's 422 (its wind components are limited to ±60 m/s)
+    page.locator("select[name=inject_kind]").select_option("obstacle")
+    radius = page.locator("input[name=inject_radius]")
+    assert radius.get_attribute("max") == "20000"  # InjectObstacle.radius_m ≤ 20000
     page.locator("select[name=inject_kind]").select_option("wind")
+    page.get_by_label("Wind m/s").fill("70")
+    page.get_by_role("button", name="Inject").click()
+    assert "wind speed must be 0–60 m/s" in log.first.text_content()
+    page.get_by_label("Wind m/s").evaluate("i => { i.max = '100'; }")  # past the browser's check
+    page.get_by_role("button", name="Inject").click()
+    said = log.filter(has_text="(the server takes at most").first
+    said.wait_for()
+    assert "wind speed must be ≤ 60 m/s" in said.text_content()
+    assert said.get_attribute("data-result") == "refused 422"
+    tab.errors = [e for e in tab.errors if "422" not in e]
     page.get_by_label("Wind m/s").fill("12")
     page.get_by_label("From °").fill("90")
     page.get_by_role("button", name="Inject").click()
@@ -561,4 +672,43 @@ def test_a_stopped_session_closes_the_consoles(tab, portal, artifacts):
     )
     assert page.locator("input[name=show_truth]").is_enabled()  # a display toggle stays
     page.screenshot(path=str(artifacts / "hci-session-stopped.png"))
+    tab.clean()
+
+
+def test_lobby_joining_another_seat_gives_up_the_one_held(tab, portal):
+    """A seat held is opened ("Open"), not joined again; taking another asks first."""
+    sid = portal.session_id
+    pilot = portal.bearer("pilot")
+    r = portal.api.post(f"/api/sessions/{sid}/join", headers=pilot, json={"position": "observer"})
+    assert r.status_code == 200, r.text
+    page = tab.page
+    tab.login("pilot", portal.passwords["pilot"])
+    card = page.locator(f'[data-session-id="{sid}"]')
+    opened = card.locator('[data-held="observer"]')
+    assert opened.text_content() == "Open" and opened.get_attribute("href") == f"/hci/{sid}"
+    assert card.get_by_role("button", name="Join as observer").count() == 0
+    free = card.locator("td.free button").first
+    seat = free.locator("xpath=..").get_attribute("data-position")
+    asked = []
+    page.once("dialog", lambda d: (asked.append(d.message), d.dismiss()))
+    free.click()
+    page.wait_for_timeout(300)
+    assert asked and "You hold the observer seat" in asked[0] and "gives it up" in asked[0]
+    positions = portal.api.get(f"/api/sessions/{sid}", headers=pilot).json()["positions"]
+    assert positions.get("observer:pilot") == "pilot"  # dismissed: nothing changed
+    page.once("dialog", lambda d: d.accept())
+    free.click()
+    page.wait_for_url(f"**/hci/{sid}")
+    page.wait_for_selector("body[data-ready=true]")
+    positions = portal.api.get(f"/api/sessions/{sid}", headers=pilot).json()["positions"]
+    assert positions.get(seat) == "pilot" and "observer:pilot" not in positions
+    page.goto(f"{portal.url}/lobby")
+    page.wait_for_selector("body[data-ready=true]")
+    mine = card.locator(f'td.mine[data-position="{seat}"] a[data-held="{seat}"]')
+    assert mine.text_content() == "Open"
+    portal.api.post(
+        f"/api/sessions/{sid}/uavs/{seat.split(':')[1]}/handoff",
+        headers=pilot,
+        json={"action": "release", "position": seat.split(":")[0]},
+    )
     tab.clean()

@@ -32,8 +32,9 @@ T_JS = "Number(document.querySelector('#replay-time').dataset.tS)"
 
 @pytest.fixture(scope="module")
 def recorded(portal):
-    """A crossing session at 40×: a steering command and a wind inject, ~60 s sim, stopped;
-    one instructor bookmark at 20 s. Returns (session id, the recording's events)."""
+    """A crossing session at 40×: pilot takes the vehicle seat of UAV 2, a steering command to
+    UAV 1 and a wind inject, ~60 s sim, stopped; one instructor bookmark at 20 s.
+    Returns (session id, the recording's events)."""
     api, inst = portal.api, portal.bearer("instructor")
     sid = api.post(
         "/api/sessions",
@@ -49,6 +50,12 @@ def recorded(portal):
             time.sleep(0.05)
 
     wait_sim(5)
+    joined = api.post(
+        f"/api/sessions/{sid}/join",
+        headers=portal.bearer("pilot"),
+        json={"position": "vehicle_operator", "uav_id": 2},
+    )
+    assert joined.status_code == 200, joined.text
     steer = api.post(f"/api/sessions/{sid}/uavs/1/steer", headers=inst, json={"speed_mps": 25})
     assert steer.status_code == 200 and steer.json()[0]["result"] == "accepted", steer.text
     wind = api.post(
@@ -104,7 +111,7 @@ def states_match_frame(page, frame: dict) -> None:
         assert cells[3] == f"{u['alt_m']:.0f}"
         assert cells[4] == f"{u['bearing_deg']:.0f}".zfill(3)
         assert cells[5] == f"{u['speed_mps']:.1f}"
-        assert cells[6] == u["mode"]
+        assert cells[6] == (u.get("mode_label") or u["mode"])
 
 
 def test_instructor_replays_seeks_plays_and_bookmarks(tab, portal, recorded, artifacts):
@@ -161,12 +168,14 @@ def test_instructor_replays_seeks_plays_and_bookmarks(tab, portal, recorded, art
     page.select_option("#speed", "1")
 
     # the timeline lists the command (with its result) and the inject; clicking seeks there
+    # in words: who did what ("pilot took the vehicle seat of UAV 2", not "joined …:2")
     command = page.locator('#timeline-list li[data-kind="command"]')
     assert command.count() == 1
-    assert "SteeringCommand" in command.text_content()
-    assert "accepted" in command.text_content()
+    assert "instructor sent steer (speed 25.0 m/s) → UAV 1 accepted" in command.text_content()
     inject = page.locator('#timeline-list li[data-kind="inject"]')
-    assert inject.count() == 1 and "wind" in inject.text_content()
+    assert inject.count() == 1 and "instructor injected wind" in inject.text_content()
+    join = page.locator('#timeline-list li[data-kind="join"]')
+    assert join.locator(".text").text_content() == "pilot took the vehicle seat of UAV 2"
     echo = page.locator('#timeline-list li[data-kind="sim"]', has_text="inject")
     assert echo.count() == 0  # the world's echo of the inject is not listed twice
     assert page.locator('.seek-marker[data-kind="command"]').count() == 1
@@ -227,6 +236,9 @@ def test_observer_jumps_to_bookmarks_but_cannot_add_or_review(tab, portal, recor
     assert page.locator("#bookmark-add, #bookmark-label").count() == 0
     assert page.locator("#review-panel, #review-link, #export-csv, #export-kml").count() == 0
     assert page.locator("[data-truth-uav-id]").count() == 0
+    legend = page.locator("#map-legend")  # the map's legend, without ground-truth symbols
+    assert legend.locator('[data-legend="footprint"]').count() == 1
+    assert legend.locator('[data-legend="target-truth"], [data-legend="ghost"]').count() == 0
     mark = page.locator('#bookmarks li[data-label="briefing"]')
     mark.locator("button").click()
     wait_time(page, 20.0)
@@ -318,3 +330,60 @@ def test_replay_of_a_session_from_before_a_restart(browser, tmp_path, artifacts)
             assert tab.errors == [] and tab.foreign == [], (tab.errors, tab.foreign)
         finally:
             context.close()
+
+
+DESCRIBE = """async () => {
+  const { describe } = await import('/static/js/timeline.js');
+  const ev = (kind, actor, data) => describe({ seq: 1, t_s: 1, kind, actor, data }).text;
+  return {
+    join: ev('join', 'pilot1', { position: 'vehicle_operator:1' }),
+    observer: ev('join', 'obs', { position: 'observer:obs' }),
+    leave: ev('leave', 'pilot1', { positions: ['sensor_operator:3'] }),
+    assign: ev('assign', 'instructor', { user: 'pilot2', position: 'vehicle_operator:4',
+      previous: 'pilot1' }),
+    asked: ev('handoff_request', 'pilot2', { seat: 'vehicle_operator:6', granted: false,
+      holder: 'vop' }),
+    free: ev('handoff_request', 'pilot2', { seat: 'vehicle_operator:6', granted: true }),
+    grant: ev('handoff_grant', 'vop', { seat: 'vehicle_operator:6', to: 'pilot2',
+      previous: 'vop' }),
+    deny: ev('handoff_deny', 'vop', { seat: 'sensor_operator:6', to: 'pilot2' }),
+    release: ev('handoff_release', 'vop', { seat: 'vehicle_operator:6', previous: 'vop' }),
+    emptied: ev('handoff_release', 'instructor', { seat: 'vehicle_operator:6', previous: 'vop' }),
+    control: ev('control', null, { moves: [{ uav: 4, station: 0, holder: 'pilot2',
+      result: 'granted' }] }),
+    state: ev('state', null, { state: 'paused' }),
+    scale: ev('time_scale', null, { time_scale: 10 }),
+    mode: ev('command', 'pilot1', { type: 'ModeCommand', fields: { mode: 12 },
+      answers: { 1: { result: 'accepted' } } }),
+    heading: ev('command', 'pilot1', { type: 'SteeringCommand',
+      fields: { heading_rad: 0, speed_mps: null, altitude_m: null },
+      answers: { 1: { result: 'accepted' } } }),
+    chat: ev('chat', 'mc', { channel: 'all', text: 'go' }),
+  };
+}"""
+
+
+def test_timeline_describes_every_recorded_kind_in_words(tab, portal):
+    """Each kind the server records (sessions.py note(...), sim events) reads as a sentence."""
+    page = tab.page
+    page.goto(f"{portal.url}/login")
+    said = page.evaluate(DESCRIBE)
+    assert said == {
+        "join": "pilot1 took the vehicle seat of UAV 1",
+        "observer": "obs took an observer seat",
+        "leave": "pilot1 left the sensor seat of UAV 3",
+        "assign": "instructor put pilot2 in the vehicle seat of UAV 4 (pilot1 lost it)",
+        "asked": "pilot2 asked for the vehicle seat of UAV 6 (held by vop)",
+        "free": "pilot2 asked for the vehicle seat of UAV 6 and took it (it was free)",
+        "grant": "vop handed the vehicle seat of UAV 6 to pilot2",
+        "deny": "vop refused pilot2 the sensor seat of UAV 6",
+        "release": "vop released the vehicle seat of UAV 6",
+        "emptied": "instructor emptied the vehicle seat of UAV 6 (vop lost it)",
+        "control": "control of UAV 4's vehicle went to pilot2",
+        "state": "session paused",
+        "scale": "time scale set to ×10 (sim seconds per wall second)",
+        "mode": "pilot1 sent mode: loiter here → UAV 1 accepted",
+        "heading": "pilot1 sent steer (heading 090°) → UAV 1 accepted",
+        "chat": "[all] mc: go",
+    }
+    tab.clean()

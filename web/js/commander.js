@@ -2,7 +2,7 @@
 // the swarm, injected events, and ground truth beside the GCS picture.
 
 import { api, get, hasRoute, post } from "./api.js";
-import { AckLog, el, field, reallyDo } from "./ui.js";
+import { AckLog, clock, el, field, reallyDo } from "./ui.js";
 import { label } from "./roles.js";
 
 const numberInput = (attrs) => el("input", { type: "number", inputmode: "decimal", ...attrs });
@@ -145,15 +145,43 @@ function formationPanel(ctx, acks) {
   };
 }
 
+/** The server's limits of each inject field (routers/commands.py Inject* models): name → what
+ * the operator is told, from the 422's bound (pydantic's ctx: ge/gt/le/lt). */
+const INJECT_FIELDS = {
+  east_mps: (b) => `wind speed must be ≤ ${b} m/s (the server takes at most ${b} m/s towards the east or north)`,
+  north_mps: (b) => `wind speed must be ≤ ${b} m/s (the server takes at most ${b} m/s towards the east or north)`,
+  radius_m: (b, e) => (e.type === "greater_than" ? "obstacle radius must be more than 0 m" : `obstacle radius must be ≤ ${b} m`),
+  velocity_east_mps: (b) => `obstacle speed towards the east must be within ±${b} m/s`,
+  velocity_north_mps: (b) => `obstacle speed towards the north must be within ±${b} m/s`,
+  lon_deg: () => "the point's longitude must be within −180…180° (pick the point on the map)",
+  lat_deg: () => "the point's latitude must be within −90…90° (pick the point on the map)",
+};
+
+/** A 422 of the inject endpoint in the operator's words ("wind speed must be ≤ 60 m/s"); other
+ * refusals keep the server's reason. */
+export function injectReason(err) {
+  const list = err && err.status === 422 && Array.isArray(err.detail?.detail) ? err.detail.detail : null;
+  if (!list) return err?.reason || String(err);
+  const said = list.map((e) => {
+    const name = (e.loc || []).at(-1);
+    const c = e.ctx || {};
+    const bound = Math.abs(Number(c.le ?? c.lt ?? c.ge ?? c.gt));
+    const say = INJECT_FIELDS[name];
+    return say ? say(Number.isFinite(bound) ? bound : "?", e) : `${(e.loc || []).slice(2).join(".") || name}: ${e.msg}`;
+  });
+  return [...new Set(said)].join("; ");
+}
+
 function injectPanel(ctx, acks) {
   const kind = el("select", { name: "inject_kind" },
     [["obstacle", "moving / pop-up obstacle"], ["target", "new target"], ["link_down", "comm link down"],
       ["link_up", "comm link up"], ["uav_lost", "UAV lost"], ["wind", "wind"]].map(([v, t]) => el("option", { value: v }, t)));
   const lon = numberInput({ name: "inject_lon", step: "any", placeholder: "lon °" });
   const lat = numberInput({ name: "inject_lat", step: "any", placeholder: "lat °" });
-  const radius = numberInput({ name: "inject_radius", min: 10, max: 5000, step: "any", value: "600" });
-  const ve = numberInput({ name: "inject_ve", step: "any", value: "0" });
-  const vn = numberInput({ name: "inject_vn", step: "any", value: "0" });
+  // the server's bounds (InjectObstacle): 0 < radius ≤ 20000 m, velocities within ±100 m/s
+  const radius = numberInput({ name: "inject_radius", min: 1, max: 20000, step: "any", value: "600" });
+  const ve = numberInput({ name: "inject_ve", min: -100, max: 100, step: "any", value: "0" });
+  const vn = numberInput({ name: "inject_vn", min: -100, max: 100, step: "any", value: "0" });
   const uavOptions = () => ctx.scene.uavs.map((u) => el("option", { value: u.id }, u.name));
   const linkA = el("select", { name: "inject_link_a" }, uavOptions());
   const linkB = el("select", { name: "inject_link_b" }, el("option", { value: "0" }, "GCS"), uavOptions());
@@ -180,16 +208,37 @@ function injectPanel(ctx, acks) {
   };
   kind.addEventListener("change", show);
   show();
+  /** The first value outside its input's min/max, said as the operator typed it, or "". */
+  const outOfRange = (checks) => {
+    for (const [input, say] of checks) {
+      const v = Number(input.value);
+      if (input.value !== "" && (!Number.isFinite(v) || v < Number(input.min) || v > Number(input.max))) return say(input);
+    }
+    return "";
+  };
   const inject = () => {
     const k = kind.value;
     let body = { kind: k };
     if (k === "obstacle" || k === "target") {
       if (lon.value === "" || lat.value === "") return acks.add(`inject ${k}`, "refused", "pick a point on the map");
       body = { ...body, lon_deg: Number(lon.value), lat_deg: Number(lat.value) };
-      if (k === "obstacle") Object.assign(body, { radius_m: Number(radius.value) || 600, velocity_east_mps: Number(ve.value) || 0, velocity_north_mps: Number(vn.value) || 0 });
+      if (k === "obstacle") {
+        const bad = outOfRange([
+          [radius, (i) => `obstacle radius must be more than 0 and ≤ ${i.max} m`],
+          [ve, (i) => `obstacle speed towards the east must be within ±${i.max} m/s`],
+          [vn, (i) => `obstacle speed towards the north must be within ±${i.max} m/s`],
+        ]);
+        if (bad) return acks.add(`inject ${k}`, "refused", bad);
+        Object.assign(body, { radius_m: Number(radius.value) || 600, velocity_east_mps: Number(ve.value) || 0, velocity_north_mps: Number(vn.value) || 0 });
+      }
     } else if (k === "uav_lost") {
       body.uav = Number(lostUav.value);
     } else if (k === "wind") {
+      const bad = outOfRange([
+        [windSpeed, (i) => `wind speed must be ${i.min}–${i.max} m/s`],
+        [windFrom, () => "wind direction (from) must be 0–359°"],
+      ]);
+      if (bad) return acks.add("inject wind", "refused", bad);
       // the air moves towards (from + 180°): east and north components of that motion
       const v = Number(windSpeed.value) || 0;
       const to = ((Number(windFrom.value) || 0) + 180) * Math.PI / 180;
@@ -198,8 +247,12 @@ function injectPanel(ctx, acks) {
       if (linkA.value === linkB.value) return acks.add(`inject ${k}`, "refused", "a link joins two different ends");
       body.uavs = [Number(linkA.value), Number(linkB.value)];
     }
-    acks.run(`inject ${k}`, post(`/api/sessions/${ctx.sid}/inject`, body), { quiet: true }).then((r) => {
-      if (r && !Array.isArray(r)) acks.add(`inject ${r.kind} at t=${Math.round(r.t_s ?? 0)} s`, "accepted", r.detail || r.id || "");
+    const sent = post(`/api/sessions/${ctx.sid}/inject`, body).catch((err) => {
+      err.reason = injectReason(err);
+      throw err;
+    });
+    acks.run(`inject ${k}`, sent, { quiet: true }).then((r) => {
+      if (r && !Array.isArray(r)) acks.add(`inject ${r.kind} at sim ${clock(r.t_s ?? 0)}`, "accepted", r.detail || r.id || "");
     });
   };
   return {

@@ -9,26 +9,32 @@ export function handoffPanel(root, ctx) {
   const position = ctx.position?.kind === "sensor_operator" || ctx.user.role === "sensor_operator" ? "sensor_operator" : "vehicle_operator";
   const uav = el("select", { name: "handoff_uav" }, ctx.scene.uavs.map((u) => el("option", { value: u.id }, u.name)));
   const pending = el("ul.pending", { "aria-label": "pending handoff requests" });
-  const logRoot = el("div");
-  const acks = new AckLog(logRoot);
-  const call = (uid, body, what) => acks.run(what, post(`/api/sessions/${ctx.sid}/uavs/${uid}/handoff`, { position, ...body }), { quiet: body.action === "request" })
+  // the page's log when it keeps one (it survives the rebuild a grant causes), else our own
+  const logRoot = ctx.handoffLog ? ctx.handoffLog.root : el("div");
+  const acks = ctx.handoffLog ? ctx.handoffLog.acks : new AckLog(logRoot);
+  const call = (uid, body, what) => acks.run(what, post(`/api/sessions/${ctx.sid}/uavs/${uid}/handoff`, { position, ...body }), { quiet: ["request", "grant"].includes(body.action) })
     .then((r) => {
       if (!r) return r;
       if (body.action === "request") acks.add(`UAV ${uid}`, r.granted ? "granted" : "pending", r.granted ? `you hold ${r.position}` : `held by ${r.holder}; queue: ${r.pending.join(", ")}`);
+      if (body.action === "grant") {
+        const seat = `${label(body.position || position)} of UAV ${uid}`;
+        acks.add(`handed UAV ${uid} to ${body.to}`, "ok", `${body.to} now holds ${seat}`);
+        if (ctx.toast) ctx.toast(`Handed UAV ${uid} to ${body.to} (${seat}).`);
+      }
       ctx.refresh();
       return r;
     });
   const canRequest = has(ctx.user.role, "request_handoff");
   const canGrant = has(ctx.user.role, "grant_handoff");
   const mine = ctx.position && ctx.position.uav !== null ? ctx.position : null;
-  root.append(
+  root.append(...[
     mine ? el("div.row", {}, el("span", {}, `You hold ${label(mine.kind)} of UAV ${mine.uav}.`),
       el("button", { type: "button", onclick: () => call(mine.uav, { action: "release", position: mine.kind }, `release UAV ${mine.uav}`) }, "Release")) : null,
     canRequest ? el("div.row", {}, field("UAV", uav),
       el("button", { type: "button", onclick: () => call(Number(uav.value), { action: "request" }, `request control of UAV ${uav.value}`) }, "Request control")) : null,
     canGrant ? el("div", {}, el("h4", {}, "Requests to you"), pending) : null,
     logRoot,
-  );
+  ].filter(Boolean)); // (append would write "null" for a part not shown)
   let sig = "";
   return {
     update(session) {

@@ -92,6 +92,8 @@ export class MissionMap {
     this.map.on("moveend zoomend", () => this.drawGraticule());
     this.map.on("click", (ev) => this.clickTool && this.clickTool(ev.latlng.lng, ev.latlng.lat));
     this.map.on("dragstart", () => this.follow && this.setFollow(false, true));
+    this.edge = this.edgeMarker(container);
+    this.map.on("move zoom resize", () => this.placeEdge());
     this.drawGraticule();
     requestAnimationFrame(() => this.animate());
   }
@@ -127,11 +129,12 @@ export class MissionMap {
         icon: L.divIcon({ className: "route-tag", html: `<span>${r.id}</span>`, iconSize: [20, 14] }),
       }).addTo(g);
     }
+    this.staticObstacles = scene.obstacles.filter((o) => o.appears_at_s === null && !o.moving);
     for (const o of scene.obstacles) {
       if (o.appears_at_s === null && !o.moving) continue; // static ones come with the picture
       L.circle([o.lat_deg, o.lon_deg], {
         radius: o.radius_m, color: "#fc8181", weight: 1, dashArray: "3 5", fill: false, interactive: false,
-      }).bindTooltip(`${o.id}: ${o.moving ? "moving" : "pop-up"} obstacle${o.appears_at_s !== null ? ` at t=${o.appears_at_s}s` : ""}`)
+      }).bindTooltip(`${o.id}: ${o.moving ? "moving" : "pop-up"} obstacle${o.appears_at_s !== null ? ` (appears at sim ${o.appears_at_s} s)` : ""}`)
         .addTo(g);
     }
     this.sensorRadius = Math.max(...scene.uavs.map((u) => u.sensor_radius_m), 0);
@@ -140,6 +143,66 @@ export class MissionMap {
   fitArea() {
     this.map.invalidateSize();
     if (this.areaBounds) this.map.fitBounds(this.areaBounds, { padding: [24, 24] });
+  }
+
+  /** Show the area and UAV `id` together (an operator finding their UAV); false before its
+   * first position is known. */
+  focusUav(id) {
+    const v = this.uavs.get(id);
+    if (!v) return false;
+    this.map.invalidateSize();
+    const box = L.latLngBounds([v.to.latlng, v.to.latlng]);
+    if (this.areaBounds) box.extend(this.areaBounds);
+    this.map.fitBounds(box.pad(0.05), { padding: [24, 24], animate: false });
+    this.placeEdge();
+    return true;
+  }
+
+  // ---- an arrow at the map's edge towards the selected UAV when it is off-screen -----------
+  edgeMarker(container) {
+    const node = L.DomUtil.create("button", "edge-marker", container);
+    node.type = "button";
+    node.hidden = true;
+    node.innerHTML = '<span class="edge-arrow" aria-hidden="true">➤</span><span class="edge-text"></span>';
+    L.DomEvent.disableClickPropagation(node);
+    L.DomEvent.on(node, "click", (ev) => {
+      L.DomEvent.stop(ev);
+      this.centreOnSelected();
+    });
+    return node;
+  }
+
+  /** Put the edge arrow on the ray from the map's centre to the selected UAV, wholly inside
+   * the map (hidden while the UAV is in view): pixel geometry of the container, 6 px margin. */
+  placeEdge() {
+    const node = this.edge;
+    const v = this.selected === null ? null : this.uavs.get(this.selected);
+    const size = this.map.getSize();
+    if (!v || !size.x || !size.y) {
+      node.hidden = true;
+      return;
+    }
+    const at = this.current(v, performance.now()).latlng;
+    const p = this.map.latLngToContainerPoint(at);
+    const inside = p.x >= 0 && p.y >= 0 && p.x <= size.x && p.y <= size.y;
+    node.hidden = inside;
+    if (inside) return;
+    const name = this.sceneUavs.get(this.selected)?.name || `UAV-${this.selected}`;
+    const km = this.map.distance(this.map.getCenter(), at) / 1000;
+    node.querySelector(".edge-text").textContent = `${name} ${km < 10 ? km.toFixed(1) : Math.round(km)} km`;
+    node.title = `${name} is off the map: click to pan to it`;
+    node.setAttribute("aria-label", `${name} is off the map, ${km.toFixed(1)} km away: pan to it`);
+    node.dataset.uavId = String(this.selected);
+    const cx = size.x / 2;
+    const cy = size.y / 2;
+    const dx = p.x - cx;
+    const dy = p.y - cy;
+    const hx = Math.max(0, cx - node.offsetWidth / 2 - 6); // how far the marker's centre may go
+    const hy = Math.max(0, cy - node.offsetHeight / 2 - 6);
+    const k = Math.min(hx / Math.max(Math.abs(dx), 1e-9), hy / Math.max(Math.abs(dy), 1e-9));
+    node.style.left = `${cx + dx * k}px`;
+    node.style.top = `${cy + dy * k}px`;
+    node.querySelector(".edge-arrow").style.transform = `rotate(${Math.atan2(dy, dx)}rad)`;
   }
 
   drawGraticule() {
@@ -192,6 +255,7 @@ export class MissionMap {
       const v = this.uavs.get(this.selected);
       if (v) this.map.panTo(v.to.latlng, { animate: true, duration: 0.4 });
     }
+    this.placeEdge();
   }
 
   updateUav(u) {
@@ -258,6 +322,7 @@ export class MissionMap {
       const c = this.current(v, now);
       this.setGlyph(v, c.latlng, c.bearing);
     }
+    if (!this.edge.hidden) this.placeEdge();
     requestAnimationFrame(() => this.animate());
   }
 
@@ -315,12 +380,23 @@ export class MissionMap {
     }
   }
 
+  /** True when a picture obstacle is one of the scenario's fixed ones (same place and size,
+   * within 5 m); the others move, popped up or were injected. */
+  isStatic(o) {
+    return (this.staticObstacles || []).some((s) => Math.abs(s.radius_m - o.radius_m) < 1
+      && this.map.distance([s.lat_deg, s.lon_deg], [o.lat_deg, o.lon_deg]) < 5);
+  }
+
   drawObstacles(obstacles) {
     const g = this.layers.obstacles;
     g.clearLayers();
     for (const o of obstacles) {
-      L.circle([o.lat_deg, o.lon_deg], { radius: o.radius_m, color: "#f56565", weight: 1.5, fillColor: "#f56565", fillOpacity: 0.22, interactive: false, className: "obstacle" })
-        .addTo(g);
+      const fixed = this.isStatic(o);
+      const colour = fixed ? "#f56565" : "#ed8936";
+      L.circle([o.lat_deg, o.lon_deg], {
+        radius: o.radius_m, color: colour, weight: 1.5, dashArray: fixed ? null : "6 3", fillColor: colour, fillOpacity: 0.22,
+        interactive: false, className: fixed ? "obstacle static" : "obstacle dynamic",
+      }).addTo(g);
     }
   }
 
@@ -347,7 +423,7 @@ export class MissionMap {
     g.clearLayers();
     for (const t of found) {
       L.marker([t.lat_deg, t.lon_deg], { icon: targetIcon(t.id, true), keyboard: false })
-        .bindTooltip(`target ${t.id} found at t=${Math.round(t.found_t_s)} s by UAV ${t.reporter}`).addTo(g);
+        .bindTooltip(`target ${t.id} found at sim ${Math.round(t.found_t_s)} s by UAV ${t.reporter}`).addTo(g);
     }
     if (truth) {
       for (const t of truth.targets.filter((x) => !x.found)) {
@@ -416,6 +492,7 @@ export class MissionMap {
       v.marker.setZIndexOffset(uid === id ? 1000 : 0);
     }
     if (this.follow) this.centreOnSelected();
+    this.placeEdge();
   }
 
   centreOnSelected() {

@@ -2,7 +2,7 @@
 // EO/IR selection, for the UAV whose payload the operator holds.
 
 import { hasRoute, post } from "./api.js";
-import { AckLog, el, field } from "./ui.js";
+import { AckLog, deg, el, field } from "./ui.js";
 
 const numberInput = (attrs) => el("input", { type: "number", inputmode: "decimal", ...attrs });
 
@@ -56,7 +56,7 @@ export function sensorConsole(root, ctx, view) {
     update(pic) {
       const id = ctx.target();
       const p = (pic.uavs || []).find((x) => x.id === id)?.payload;
-      target.textContent = id === null ? "Select a UAV." : `Payload of ${ctx.name(id)}${p ? ` — az ${p.azimuth_deg}°, el ${p.elevation_deg}°, fov ${p.hfov_deg}°` : ""}`;
+      target.textContent = id === null ? "Select a UAV." : `Payload of ${ctx.name(id)}${p ? ` — az ${deg(p.azimuth_deg)}, el ${deg(p.elevation_deg)}, fov ${deg(p.hfov_deg)}` : ""}`;
       root.querySelectorAll("button, input, select").forEach((c) => { c.disabled = id === null; });
     },
   };

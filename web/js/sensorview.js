@@ -2,6 +2,7 @@
 // the selected UAV's payload footprint (targets, obstacles, UAVs), north up.
 
 import { enu } from "./geo.js";
+import { deg } from "./ui.js";
 
 export class SensorView {
   constructor(canvas, origin = null) {
@@ -87,7 +88,7 @@ export class SensorView {
     c.stroke();
     const p = u.payload;
     c.fillStyle = ir ? "#ddd" : "#c6f6d5";
-    c.fillText(`${names(uavId)}  ${ir ? (blackHot ? "IR black-hot" : "IR white-hot") : "EO"}  az ${p.azimuth_deg}°  el ${p.elevation_deg}°  fov ${p.hfov_deg}°`, 8, 16);
+    c.fillText(`${names(uavId)}  ${ir ? (blackHot ? "IR black-hot" : "IR white-hot") : "EO"}  az ${deg(p.azimuth_deg)}  el ${deg(p.elevation_deg)}  fov ${deg(p.hfov_deg)}`, 8, 16);
     c.fillText(`footprint ⌀ ${Math.round(2 * r)} m  ·  N↑`, 8, h - 8);
     this.canvas.dataset.objects = String(objects);
   }

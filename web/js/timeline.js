@@ -50,39 +50,96 @@ function commandOk(answers) {
   return results.some((r) => r === "pending") ? "pending" : "bad";
 }
 
+/** "vehicle_operator:3" → "the vehicle seat of UAV 3"; "observer:obs" → "an observer seat". */
+export function seatPhrase(key) {
+  const [kind, rest] = String(key || "").split(":");
+  if (kind === "vehicle_operator") return `the vehicle seat of UAV ${rest}`;
+  if (kind === "sensor_operator") return `the sensor seat of UAV ${rest}`;
+  if (kind === "observer") return "an observer seat";
+  if (kind === "planner") return "a planner seat";
+  return key || "a seat";
+}
+
 const seatText = {
-  join: (d) => `joined ${d.position}`,
-  leave: (d) => `left ${(d.positions || []).join(", ")}`,
-  assign: (d) => `assigned ${d.user} to ${d.position}${d.previous ? ` (was ${d.previous})` : ""}`,
-  handoff_request: (d) => `asked for ${d.seat}${d.granted ? " (free: taken)" : d.holder ? ` held by ${d.holder}` : ""}`,
-  handoff_grant: (d) => `handed ${d.seat} to ${d.to}`,
-  handoff_deny: (d) => `refused ${d.seat} to ${d.to}`,
-  handoff_release: (d) => `released ${d.seat}`,
-  control: (d) => `control: ${(d.moves || []).map((m) => `UAV ${m.uav}/${m.station ? "payload" : "vehicle"} → ${m.holder} ${m.result}`).join(", ")}`,
+  join: (who, d) => `${who} took ${seatPhrase(d.position)}`,
+  leave: (who, d) => `${who} left ${(d.positions || []).map(seatPhrase).join(" and ") || "the session"}`,
+  assign: (who, d) => `${who} put ${d.user} in ${seatPhrase(d.position)}${d.previous ? ` (${d.previous} lost it)` : ""}`,
+  handoff_request: (who, d) => (d.granted ? `${who} asked for ${seatPhrase(d.seat)} and took it (it was free)`
+    : `${who} asked for ${seatPhrase(d.seat)}${d.holder ? ` (held by ${d.holder})` : ""}`),
+  handoff_grant: (who, d) => (d.previous && d.previous !== who
+    ? `${who} handed ${seatPhrase(d.seat)} from ${d.previous} to ${d.to}`
+    : `${who} handed ${seatPhrase(d.seat)} to ${d.to}`),
+  handoff_deny: (who, d) => `${who} refused ${d.to} ${seatPhrase(d.seat)}`,
+  handoff_release: (who, d) => (d.previous && d.previous !== who
+    ? `${who} emptied ${seatPhrase(d.seat)} (${d.previous} lost it)`
+    : `${who} released ${seatPhrase(d.seat)}`),
+  control: (_who, d) => (d.moves || []).map((m) => {
+    const what = `UAV ${m.uav}'s ${m.station ? "payload" : "vehicle"}`;
+    const to = m.holder || "the GCS";
+    return m.result === "granted" ? `control of ${what} went to ${to}` : `control of ${what} to ${to}: ${m.result}`;
+  }).join("; ") || "control unchanged",
 };
+
+const bearing = (theta_rad) => (((90 - theta_rad * 180 / Math.PI) % 360) + 360) % 360;
+const MODES = { 11: "fly the route (waypoints)", 12: "loiter here", 15: "hold heading (autopilot)" };
+const deg = (rad) => `${Math.round(rad * 180 / Math.PI)}°`;
+
+/** A recorded command's fields as an operator says them (the record keeps SI units, θ in rad). */
+const commandText = {
+  SteeringCommand: (f) => {
+    const parts = [];
+    if (f.heading_rad !== null && f.heading_rad !== undefined) parts.push(`heading ${String(Math.round(bearing(f.heading_rad)) % 360).padStart(3, "0")}°`);
+    if (f.speed_mps !== null && f.speed_mps !== undefined) parts.push(`speed ${num(f.speed_mps, 1)} m/s`);
+    if (f.altitude_m !== null && f.altitude_m !== undefined) parts.push(`altitude ${Math.round(f.altitude_m)} m`);
+    return `steer${parts.length ? ` (${parts.join(", ")})` : ""}`;
+  },
+  ModeCommand: (f) => `mode: ${MODES[f.mode] || `#${f.mode}`}`,
+  SearchCommand: (f) => `route of ${(f.waypoints_m || []).length} waypoint(s)${f.accept_radius_m ? `, accept radius ${Math.round(f.accept_radius_m)} m` : ""}`,
+  LoiterCommand: (f) => `loiter zone, radius ${Math.round(f.radius_m)} m, ${f.direction < 0 ? "clockwise" : "counter-clockwise"}${f.target_id ? ` over target ${f.target_id}` : ""}`,
+  FormationCommand: (f) => `formation along ${f.route_id || "a route"} (${(f.waypoints_m || []).length} waypoints, ${num(f.speed_mps, 0)} m/s${f.laps > 1 ? `, ${f.laps} laps` : ""})`,
+  PayloadCommand: (f) => {
+    const parts = [];
+    if (f.look_at_m) parts.push("look at a point");
+    if (f.azimuth_rad !== null && f.azimuth_rad !== undefined) parts.push(`az ${deg(f.azimuth_rad)}`);
+    if (f.elevation_rad !== null && f.elevation_rad !== undefined) parts.push(`el ${deg(f.elevation_rad)}`);
+    if (f.hfov_rad !== null && f.hfov_rad !== undefined) parts.push(`zoom to fov ${deg(f.hfov_rad)}`);
+    return `payload${parts.length ? ` (${parts.join(", ")})` : ""}`;
+  },
+  SensorCommand: (f) => `sensor ${String(f.sensor || "eo").toUpperCase()}${f.sensor === "ir" ? ` (${String(f.ir_polarity || "white_hot").replace("_", "-")})` : ""}`,
+};
+
+const STATES = { running: "session running", paused: "session paused", stopped: "session stopped", finished: "session finished", created: "session created" };
 
 /** One recorded event as {cat, text, status} for the timeline (status: ok | bad | pending | ""). */
 export function describe(e) {
   const d = e.data || {};
-  const who = e.actor ? `${e.actor}: ` : "";
+  const actor = e.actor || "";
+  const who = actor ? `${actor}: ` : "";
   const cat = category(e.kind);
   if (e.kind === "command") {
-    const fields = fieldsText(d.fields);
-    return { cat, text: `${who}${d.type || `#${d.message}`}${fields ? ` ${fields}` : ""} → ${answersText(d.answers) || "no answer"}`, status: commandOk(d.answers) };
+    const say = commandText[d.type];
+    const what = say ? say(d.fields || {}) : `${d.type || `#${d.message}`} ${fieldsText(d.fields)}`.trim();
+    return { cat, text: `${actor || "GCS"} sent ${what} → ${answersText(d.answers) || "no answer"}`, status: commandOk(d.answers) };
   }
-  if (e.kind === "inject") return { cat, text: `${who}inject ${d.inject}: ${d.detail || fieldsText(d.args)}`, status: "" };
-  if (e.kind === "bookmark") return { cat, text: `${who}bookmark “${d.label}”`, status: "" };
+  if (e.kind === "inject") {
+    const what = String(d.inject || "").replaceAll("_", " ");
+    const detail = d.detail || fieldsText(d.args);
+    const said = detail.toLowerCase().startsWith(what) ? detail : `${what}: ${detail}`; // "wind 3.0 m/s from 270°"
+    return { cat, text: `${actor || "instructor"} injected ${said}`, status: "" };
+  }
+  if (e.kind === "bookmark") return { cat, text: `bookmark “${d.label}”${actor ? ` (${actor})` : ""}`, status: "" };
   if (e.kind === "sim") return { cat, text: d.text || JSON.stringify(d), status: "" };
   if (e.kind === "chat") {
     const where = d.channel || d.room ? `[${d.channel || d.room}] ` : "";
     return { cat, text: `${where}${who}${d.text ?? d.body ?? d.message ?? JSON.stringify(d)}`, status: "" };
   }
   if (seatText[e.kind]) {
-    const bad = (e.kind === "handoff_request" && d.holder) || e.kind === "handoff_deny";
-    return { cat, text: `${who}${seatText[e.kind](d)}`, status: bad ? "bad" : "" };
+    const bad = (e.kind === "handoff_request" && d.holder && !d.granted) || e.kind === "handoff_deny"
+      || (e.kind === "control" && (d.moves || []).some((m) => !["granted", "pending"].includes(m.result)));
+    return { cat, text: seatText[e.kind](actor || "the instructor", d), status: bad ? "bad" : "" };
   }
-  if (e.kind === "state") return { cat, text: `session ${d.state}${d.error ? `: ${d.error}` : ""}`, status: d.error ? "bad" : "" };
-  if (e.kind === "time_scale") return { cat, text: `time scale ${d.time_scale}×`, status: "" };
+  if (e.kind === "state") return { cat, text: `${STATES[d.state] || `session ${d.state}`}${d.error ? `: ${d.error}` : ""}`, status: d.error ? "bad" : "" };
+  if (e.kind === "time_scale") return { cat, text: `time scale set to ×${d.time_scale} (sim seconds per wall second)`, status: "" };
   return { cat, text: `${who}${e.kind} ${JSON.stringify(d)}`, status: "" };
 }
 
@@ -219,7 +276,7 @@ export class EventList {
     for (const e of this.events) {
       const d = describe(e);
       if (this.hidden.has(d.cat)) continue;
-      if (needle && !`${e.kind} ${d.text}`.toLowerCase().includes(needle)) continue;
+      if (needle && !`${e.kind} ${e.data?.type || ""} ${d.text}`.toLowerCase().includes(needle)) continue;
       const item = el(`li.cat-${d.cat}`, { dataset: { seq: e.seq, kind: e.kind, tS: e.t_s, status: d.status } },
         el("button.event", { type: "button", "aria-label": `Seek to ${clockTenths(e.t_s)}: ${d.text}`, onclick: () => this.onSeek(e.t_s) },
           el("span.time", {}, clockTenths(e.t_s)), el("span.swatch"), el("span.text", {}, d.text)));

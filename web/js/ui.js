@@ -35,6 +35,13 @@ export function num(value, digits = 1) {
   return value === null || value === undefined || Number.isNaN(value) ? "–" : Number(value).toFixed(digits);
 }
 
+/** An angle for display, in whole degrees everywhere (payload azimuth, elevation, field of view). */
+export function deg(value) {
+  if (value === null || value === undefined || !Number.isFinite(Number(value))) return "–";
+  const r = Math.round(Number(value));
+  return `${r === 0 ? 0 : r}°`; // no "-0°"
+}
+
 export function clock(t_s) {
   if (t_s === undefined || t_s === null) return "–";
   const s = Math.max(0, Math.floor(t_s));

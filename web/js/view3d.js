@@ -14,7 +14,7 @@
 // (PUT /api/sessions/{sid}/view3d/{key}), so the viser client switches at its next frame.
 
 import { api, get } from "./api.js";
-import { el } from "./ui.js";
+import { deg, el } from "./ui.js";
 
 const CSS = "/static/css/view3d.css";
 
@@ -29,7 +29,6 @@ function newKey() {
   return btoa(String.fromCharCode(...bytes)).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
 }
 
-const deg = (x) => `${Math.round(x)}°`;
 const SENSOR_RENDER_W = 960; // CSS px the sensor camera is rendered at (then scaled to fit)
 
 const REPLAY_PUT_MS = 200; // setTime sends at most this often

@@ -7,11 +7,12 @@ import { mountComms } from "../comms.js";
 import { mountSensorCamera, mountView3d } from "../view3d.js";
 import { handoffPanel } from "../handoff.js";
 import { MissionMap, setTileUrl, tileUrl } from "../map.js";
+import { mapLegend } from "../legend.js";
 import { has, isCommand, label } from "../roles.js";
 import { sensorConsole } from "../sensor.js";
 import { SensorView } from "../sensorview.js";
 import { StatesTable, renderHealth } from "../tables.js";
-import { $, clock, el, field, userBadge } from "../ui.js";
+import { $, AckLog, clock, el, field, userBadge } from "../ui.js";
 import { vehicleConsole } from "../vehicle.js";
 
 const sid = Number(location.pathname.split("/").filter(Boolean)[1]);
@@ -19,6 +20,22 @@ const sid = Number(location.pathname.split("/").filter(Boolean)[1]);
 const ENDED = new Set(["stopped", "finished", "interrupted", "failed"]);
 /** Consoles whose controls close when the session has ended (display toggles stay). */
 const COMMAND_PANELS = "#commander-console, #vehicle-console, #sensor-console, #handoff-panel";
+
+/** "the vehicle seat of UAV 3", "an observer seat": a position for messages. */
+function seatName(pos) {
+  if (!pos) return "no seat";
+  if (pos.uav !== null) return `the ${pos.kind === "sensor_operator" ? "sensor" : "vehicle"} seat of UAV ${pos.uav}`;
+  return `${pos.kind === "observer" ? "an" : "a"} ${label(pos.kind)} seat`;
+}
+
+/** A short message over the map that survives the consoles' rebuild (stacked, fades out). */
+function toast(text, kind = "ok") {
+  const box = $("#toasts");
+  const item = el(`p.toast.${kind}`, { role: "status" }, text);
+  box.prepend(item);
+  while (box.children.length > 3) box.lastChild.remove();
+  setTimeout(() => item.remove(), 10_000);
+}
 
 /** The caller's position in the session: {kind, uav} from "vehicle_operator:3" → name. */
 function positionOf(positions, name) {
@@ -70,11 +87,15 @@ async function main() {
     el("label.inline", { for: "follow-selected" }, follow, " Follow selected"),
     el("details.tiles", {}, el("summary", {}, "Map settings"), field("Tile URL (optional)", tiles), saveTiles),
   );
+  $(".map-wrap").append(mapLegend({ truth: has(user.role, "view_truth") }));
 
   // tools on map clicks: one at a time, every console shows which is armed
   const toolListeners = [];
+  // the handoff log outlives the consoles: a holder who grants is rebuilt at once
+  const handoffLog = { root: el("div") };
+  handoffLog.acks = new AckLog(handoffLog.root);
   const ctx = {
-    sid, user, scene, map, names,
+    sid, user, scene, map, names, handoffLog, toast,
     session: () => latest.session,
     position: null,
     target: () => null,
@@ -95,13 +116,19 @@ async function main() {
   let comms = null;
   let cam = null;
   let built = "";
+  let focusOn = null; // an operator's UAV to show (area + UAV) once its position is known
   const health = el("div#health");
 
   function build(session) {
     const pos = positionOf(session.positions, user.name);
     const key = JSON.stringify([pos, user.role]);
     if (key === built) return;
+    const before = built ? ctx.position : undefined;
     built = key;
+    if (before !== undefined) {
+      if (before) toast(`You no longer hold ${seatName(before)}.`, pos ? "ok" : "warn");
+      if (pos) toast(`You now hold ${seatName(pos)}.`);
+    }
     ctx.tool(null);
     toolListeners.length = 0;
     ctx.position = pos;
@@ -157,6 +184,10 @@ async function main() {
     } else handoff = null;
     const held = ctx.target();
     if (held !== null) select(held);
+    // operators find their own UAV: shown with the area, then followed (a drag stops that)
+    const operator = !command && pos !== null && pos.uav !== null;
+    focusOn = operator ? pos.uav : null;
+    map.setFollow(operator);
   }
 
   // operators look at any UAV (the selection drives the displays) but command only theirs
@@ -219,8 +250,16 @@ async function main() {
     if (stale) {
       const since = goodAt === null ? "" : ` from ${goodAt.toLocaleTimeString([], { hour12: false })}`;
       const what = status === "unreadable" ? `⚠ ${reason || "picture unreadable"}` : "⚠ connection lost, reconnecting";
-      warn.textContent = `${what} — showing the last good picture${since} (t ${clock(latest.t_s)}), not the current one`;
+      warn.textContent = `${what} — showing the last good picture${since} (sim ${clock(latest.t_s)}), not the current one`;
     }
+  }
+
+  /** The time scale beside the sim clock ("×10"), and what both mean in its tooltip. */
+  function showScale(scale) {
+    const x = Number(scale);
+    $("#time-scale").textContent = Number.isFinite(x) ? `×${x}` : "";
+    $("#sim-clock").title = "Simulation time: the mission clock (min:s) since the session started; it stops while paused."
+      + (Number.isFinite(x) ? ` Time scale ×${x}: ${x === 1 ? "sim time runs as fast as the wall clock" : `1 s of wall time is ${x} s of sim time`}.` : "");
   }
 
   function onSession(session) {
@@ -231,7 +270,7 @@ async function main() {
     state.textContent = session.state;
     state.dataset.state = session.state;
     $("#sim-time").textContent = clock(session.sim_time_s);
-    $("#time-scale").textContent = `${session.time_scale}×`;
+    showScale(session.time_scale);
     if (handoff) handoff.update(session);
     showEnded(session);
   }
@@ -259,6 +298,7 @@ async function main() {
     warn.hidden = !lost.length;
     warn.textContent = lost.length ? `⚠ link lost: ${lost.map((u) => names(u.id)).join(", ")} (stale positions)` : "";
     map.update(pic);
+    if (focusOn !== null && map.focusUav(focusOn)) focusOn = null;
     if (selected === null && (pic.uavs || []).length && !ctx.position?.uav) select(pic.uavs[0].id);
     else redraw();
   }

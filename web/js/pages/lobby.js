@@ -1,14 +1,29 @@
 // The lobby: sessions with scenario and state, positions free/taken per UAV, join buttons for
-// the positions the caller's role may take; commanders open any session directly.
+// the positions the caller's role may take (joining another gives up the seat held: asked first;
+// a seat held is opened, not joined again); commanders open any session directly.
 
 import { ApiError, get, logout, me, post } from "../api.js";
 import { PER_UAV, canTake, has, isCommand, label } from "../roles.js";
-import { $, clock, el, field, userBadge } from "../ui.js";
+import { $, clock, el, field, reallyDo, userBadge } from "../ui.js";
 
 let user = null;
 let shown = "";
 
-async function join(sessionId, position, uavId) {
+/** "the vehicle operator seat of UAV 3", "the observer seat": a position key for messages. */
+function seatName(key) {
+  const [kind, rest] = key.split(":");
+  return PER_UAV.includes(kind) ? `the ${label(kind)} seat of UAV ${rest}` : `the ${label(kind)} seat`;
+}
+
+/** The caller's seat in session `s` (a position key), or null. */
+const heldBy = (s) => Object.keys(s.positions).find((k) => s.positions[k] === user.name) || null;
+
+async function join(s, position, uavId) {
+  const sessionId = s.id;
+  const held = heldBy(s);
+  const wanted = PER_UAV.includes(position) ? `${position}:${uavId}` : `${position}:${user.name}`;
+  if (held && held !== wanted && !reallyDo(`Take ${seatName(wanted)} in "${s.name}"? You hold ${seatName(held)} there: `
+    + "joining gives it up (one seat per person in a session).")) return;
   const msg = $("#lobby-message");
   try {
     await post(`/api/sessions/${sessionId}/join`, { position, uav_id: uavId ?? null });
@@ -24,10 +39,15 @@ function seat(s, position, uavId) {
   const holder = s.positions[key];
   const open = s.state !== "stopped" && s.state !== "finished";
   if (holder && holder !== user.name) return el("td.taken", { dataset: { position: key } }, holder);
-  if (holder === user.name) return el("td.mine", { dataset: { position: key } }, el("a", { href: `/hci/${s.id}` }, "you — open"));
+  if (holder === user.name) {
+    return el("td.mine", { dataset: { position: key } }, "you · ",
+      el("a.button.primary", { href: `/hci/${s.id}`, dataset: { held: key }, "aria-label": `Open your ${label(position)} seat of UAV ${uavId} in session ${s.id}` }, "Open"));
+  }
   if (!canTake(user.role, position) || !open) return el("td.free", { dataset: { position: key } }, "free");
+  const held = heldBy(s);
   return el("td.free", { dataset: { position: key } },
-    el("button", { type: "button", "aria-label": `join ${label(position)} of UAV ${uavId} in session ${s.id}`, onclick: () => join(s.id, position, uavId) }, "Join"));
+    el("button", { type: "button", "aria-label": `join ${label(position)} of UAV ${uavId} in session ${s.id}`,
+      title: held ? `joining gives up ${seatName(held)}` : null, onclick: () => join(s, position, uavId) }, "Join"));
 }
 
 function card(s) {
@@ -35,10 +55,13 @@ function card(s) {
   const others = Object.entries(s.positions).filter(([k]) => !PER_UAV.includes(k.split(":")[0]))
     .map(([k, v]) => `${v} (${label(k.split(":")[0])})`);
   const joinOther = ["observer", "planner"].filter((p) => canTake(user.role, p) && open).map((p) =>
-    el("button", { type: "button", onclick: () => join(s.id, p) }, `Join as ${p}`));
+    (s.positions[`${p}:${user.name}`] === user.name
+      ? el("a.button.primary", { href: `/hci/${s.id}`, dataset: { held: p }, "aria-label": `Open session ${s.id} as ${p} (your seat)` }, "Open")
+      : el("button", { type: "button", onclick: () => join(s, p) }, `Join as ${p}`)));
   return el("article.session", { dataset: { sessionId: s.id, state: s.state } },
     el("header", {}, el("h2", {}, s.name), el("span.state", { dataset: { state: s.state } }, s.state)),
-    el("p.meta", {}, `scenario ${s.scenario} · ${s.uavs.length} UAVs · t = `, el("span.simtime", {}, clock(s.sim_time_s)), ` · ${s.time_scale}× · ${s.transport}${s.practice ? " · practice" : ""} · owner ${s.owner}`),
+    el("p.meta", {}, `scenario ${s.scenario} · ${s.uavs.length} UAVs · sim `, el("span.simtime", { title: "simulation time (mission clock)" }, clock(s.sim_time_s)),
+      ` · ×${s.time_scale} · ${s.transport}${s.practice ? " · practice" : ""} · owner ${s.owner}`),
     s.error ? el("p.error", {}, s.error) : null,
     el("table.positions", { "aria-label": `positions of session ${s.id}` },
       el("thead", {}, el("tr", {}, el("th", {}, "UAV"), el("th", {}, "Vehicle operator"), el("th", {}, "Sensor operator"))),

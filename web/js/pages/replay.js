@@ -3,6 +3,7 @@
 // (for roles that may see ground truth) the after-action review and track exports.
 
 import { get, logout, me, post } from "../api.js";
+import { mapLegend } from "../legend.js";
 import { MissionMap } from "../map.js";
 import { StatesTable, renderHealth } from "../tables.js";
 import { $, clock, el, field, num, userBadge } from "../ui.js";
@@ -108,7 +109,7 @@ function transportBar(root, actions) {
   const message = el("span#replay-message.error", { role: "status" });
   root.append(
     el("div.transport-row", {}, play, back, fwd,
-      el("span.stat", {}, "t ", el("strong", {}, time), " / ", span),
+      el("span.stat", { title: "Simulation time of the frame shown / the recording's span (min:s)" }, "sim ", el("strong", {}, time), " / ", span),
       el("label.inline", { for: "speed" }, "Speed", speed),
       el("label.inline", { for: "backwards" }, backwards, " Backwards"),
       message),
@@ -190,7 +191,7 @@ async function main() {
   };
   const bar = transportBar($("#transport"), actions);
   const warn = el("p#picture-warning.picture-warning", { role: "alert", hidden: true });
-  $(".map-wrap").append(warn);
+  $(".map-wrap").append(warn, mapLegend({ truth: may("view_truth") }));
   let player = null; // the replay clock (opened below, once the first frame is known)
 
   // side panels: health, timeline, bookmarks, review
@@ -356,7 +357,7 @@ async function main() {
       link.textContent = status === "open" ? "replay clock" : status === "refused" ? `refused: ${reason}`
         : status === "unreadable" ? "replay clock · frame unreadable" : "reconnecting…";
       warn.hidden = status !== "unreadable";
-      const at = latest?.replay ? ` (t ${clockTenths(latest.replay.t_s)})` : "";
+      const at = latest?.replay ? ` (sim ${clockTenths(latest.replay.t_s)})` : "";
       warn.textContent = warn.hidden ? "" : `⚠ ${reason || "frame unreadable"} — showing the last good frame${at}`;
     },
   });
