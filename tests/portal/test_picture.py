@@ -116,3 +116,19 @@ def test_every_flight_mode_has_an_operator_label(flown):
         take(flown, 3, {}), KABUL, FastLocalMap(flown.frame), {}, picture.View.of(Role.OBSERVER)
     )
     assert all(u["mode_label"] == picture.MODE_LABELS[u["mode"]] for u in pic["uavs"])
+
+
+def test_a_uav_outside_the_area_is_warned_and_obstacles_say_whether_they_move(flown):
+    import dataclasses
+    import types
+
+    snap = take(flown, 11, {})
+    far = dataclasses.replace(snap.reports[1], x_m=snap.reports[1].x_m + 50_000.0)
+    snap = dataclasses.replace(snap, reports=types.MappingProxyType({**snap.reports, 1: far}))
+    pic = picture.build(snap, KABUL, FastLocalMap(flown.frame), {}, picture.View.of(Role.OBSERVER))
+    warned = {u["id"] for u in pic["uavs"] if "outside the search area" in u["health"]["warnings"]}
+    assert warned == {1}
+    assert all(
+        {"moving", "velocity_east_mps", "velocity_north_mps"} <= set(o) for o in pic["obstacles"]
+    )
+    assert [o["moving"] for o in pic["obstacles"]] == [bool(o[2] or o[3]) for o in snap.obstacles]

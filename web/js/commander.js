@@ -66,9 +66,11 @@ function positionsPanel(ctx, acks) {
     assignBtn.disabled = true;
     assignBtn.textContent = "Assigning…";
     try {
-      await acks.run(`assign ${user.value} → ${label(position.value)}${per ? ` ${uav.value}` : ""}`,
+      const what = `assign ${user.value} → ${label(position.value)}${per ? ` ${uav.value}` : ""}`;
+      const answer = await acks.run(what,
         post(`/api/sessions/${ctx.sid}/assign`, { user: user.value, position: position.value, uav_id: per ? Number(uav.value) : null }),
         { pending: per ? "handing over control of the UAV…" : true, warn: assignWarning });
+      if (answer && answer.previous) acks.add(what, "ok", `${answer.previous} lost the seat`);
     } finally {
       assignBtn.dataset.busy = "false";
       assignBtn.disabled = false;

@@ -383,6 +383,7 @@ export class MissionMap {
   /** True when a picture obstacle is one of the scenario's fixed ones (same place and size,
    * within 5 m); the others move, popped up or were injected. */
   isStatic(o) {
+    if (o.moving) return false; // the picture says so (velocity ≠ 0)
     return (this.staticObstacles || []).some((s) => Math.abs(s.radius_m - o.radius_m) < 1
       && this.map.distance([s.lat_deg, s.lon_deg], [o.lat_deg, o.lon_deg]) < 5);
   }

@@ -17,6 +17,7 @@ import numpy as np
 
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.roles import Perm, Role, has_perm
+from uastb.scenario.routes import inside_polygon
 from uastb.scenario.schema import Scenario
 from uastb.sim.messages import FormationCommand, LoiterCommand, SearchCommand
 from uastb.sim.snapshot import Snapshot
@@ -71,6 +72,25 @@ def _route_ll(frame: FastLocalMap, waypoints_m: tuple) -> list[list[float]]:
     return np.round(np.column_stack((lon, lat)), 7).tolist()
 
 
+@functools.lru_cache(maxsize=64)
+def _area_m(frame: FastLocalMap, polygon_lonlat: tuple) -> np.ndarray:
+    """The search area's polygon in local metres (converted once per scenario)."""
+    poly = np.asarray(polygon_lonlat, dtype=float)
+    x, y = frame.to_local(poly[:, 0], poly[:, 1])
+    return np.column_stack((x, y))
+
+
+def _outside_area(snap: Snapshot, frame: FastLocalMap, scenario: Scenario) -> frozenset[int]:
+    """The UAVs whose last report puts them outside the search area (one vectorised test)."""
+    if not snap.reports:
+        return frozenset()
+    uids = list(snap.reports)
+    pts = np.array([(snap.reports[u].x_m, snap.reports[u].y_m) for u in uids])
+    area = _area_m(frame, tuple(map(tuple, scenario.area.lonlat_array().tolist())))
+    inside = inside_polygon(area, pts)
+    return frozenset(u for u, ok in zip(uids, inside, strict=True) if not ok)
+
+
 def task_of(snap: Snapshot, frame: FastLocalMap, uid: int) -> dict:
     """The route or loiter zone the GCS last gave this UAV, in lon/lat (for the map)."""
     msg = snap.commanded.get(uid)
@@ -117,6 +137,7 @@ def _uav(
     view: View,
     names: dict[int, str],
     bingo_pct: dict[int, float],
+    outside: frozenset[int] = frozenset(),
 ) -> dict | None:
     rep = snap.reports.get(uid)
     if rep is None:
@@ -132,6 +153,8 @@ def _uav(
         warnings.append("degraded link")
     if rep.mode.value == "manual":
         warnings.append("under manual steering")
+    if uid in outside:
+        warnings.append("outside the search area")
     bingo = bingo_pct.get(uid, 20.0)
     if rep.energy_pct <= 0.0:
         warnings.append("engine out: no energy left")
@@ -190,12 +213,18 @@ def build(
         return out
     names = names or {}
     bingo = {u.id: u.bingo_pct for u in scenario.uavs}
-    uavs = [_uav(snap, frame, uid, view, names, bingo) for uid in snap.uav_ids]
+    outside = _outside_area(snap, frame, scenario)
+    uavs = [_uav(snap, frame, uid, view, names, bingo, outside) for uid in snap.uav_ids]
     out["t_s"] = round(snap.t_s, 2)
     out["uavs"] = [u for u in uavs if u is not None]
     out["obstacles"] = [
         dict(zip(("lon_deg", "lat_deg"), map(float, frame.to_geodetic(o[0], o[1])), strict=True))
-        | {"radius_m": float(o[4])}
+        | {
+            "radius_m": float(o[4]),
+            "velocity_east_mps": round(float(o[2]), 2),
+            "velocity_north_mps": round(float(o[3]), 2),
+            "moving": bool(o[2] or o[3]),
+        }
         for o in snap.obstacles
     ]
     out["targets_found"] = sorted(snap.found)

@@ -472,7 +472,7 @@ class _Geometry:
         return np.column_stack([np.atleast_1d(x), np.atleast_1d(y)])
 
 
-def _inside_polygon(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
+def inside_polygon(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Even-odd ray casting: (m,) bool, True where a point lies inside the polygon."""
     x, y = pts[:, 0:1], pts[:, 1:2]
     x1, y1 = poly[:, 0], poly[:, 1]
@@ -495,7 +495,7 @@ def _boundary_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
 def _point_problems(pts: np.ndarray, geo: _Geometry, key: str, what: str) -> list[Problem]:
     """Points outside the area (or closer than the margin to its edge) or inside an obstacle."""
     out = []
-    inside = _inside_polygon(geo.polygon_m, pts)
+    inside = inside_polygon(geo.polygon_m, pts)
     edge = _boundary_distance(geo.polygon_m, pts)
     for i, (x, y) in enumerate(pts):
         if not inside[i]:
