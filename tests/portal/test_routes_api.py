@@ -245,3 +245,25 @@ def test_session_routes_respect_the_session_scenario(client):
     assert r.status_code == 422 and "unknown UAV 5" in r.json()["detail"]["reason"]
     assert r.json()["detail"]["line"] == 12
     assert upload(client, h, inline).status_code == 201  # fine for the full scenario
+
+
+def test_a_library_route_is_deleted_by_its_uploader_or_an_instructor_only(client):
+    vo = auth(client, "vehicleoperator")
+    assert upload(client, vo, sample("kabul_route_a.xml")).status_code == 201
+    assert (
+        upload(client, auth(client, "instructor"), sample("kabul_route_b.xml")).status_code == 201
+    )
+    refused = client.delete("/api/routes/kabul-route-b", headers=vo)  # not theirs
+    assert refused.status_code == 403 and "who uploaded it" in refused.json()["detail"]["reason"]
+    assert (
+        client.delete("/api/routes/kabul-route-a", headers=auth(client, "observer")).status_code
+        == 403
+    )
+    assert client.delete("/api/routes/kabul-route-a", headers=vo).status_code == 204
+    assert (
+        client.delete("/api/routes/Kabul route B", headers=auth(client, "instructor")).status_code
+        == 204
+    )
+    listing, files = library_state(client)
+    assert listing == [] and files == ["index.json"]
+    assert client.delete("/api/routes/kabul-route-a", headers=vo).status_code == 404

@@ -22,7 +22,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from uastb.portal.deps import ApiModel, AuthUser, require
-from uastb.portal.roles import Perm
+from uastb.portal.roles import Perm, Role, has_perm
 from uastb.scenario.loader import ScenarioError, load_scenario
 from uastb.scenario.routes import MAX_BYTES, RouteDoc, RouteError, validate_route
 from uastb.scenario.schema import Scenario
@@ -228,6 +228,20 @@ class RouteLibrary:
                 xml_path.unlink(missing_ok=True)
                 raise
 
+    def remove(self, key: str) -> dict[str, Any] | None:
+        """Take a route out of the library (index first, then its XML); the entry, or None."""
+        with _LOCK:
+            idx = self.index()
+            entry = idx.get(key) or next(
+                (e for e in idx.values() if e["route"]["name"] == key), None
+            )
+            if entry is None:
+                return None
+            del idx[entry["route"]["id"]]
+            _atomic_write(self.dir / INDEX_FILE, json.dumps({"routes": idx}).encode())
+            (self.dir / f"{entry['route']['id']}.xml").unlink(missing_ok=True)
+            return entry
+
 
 def _atomic_write(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
@@ -281,6 +295,17 @@ async def get_route_xml(name: str, request: Request, user: Viewer) -> Response:
     entry = _entry(request, name)
     data = await run_in_threadpool(_library(request).xml, entry)
     return Response(data, media_type="application/xml")
+
+
+@router.delete("/routes/{name}", status_code=204)
+async def delete_route(name: str, request: Request, user: Uploader) -> Response:
+    """Remove a library route: whoever uploaded it, or an instructor / mission commander."""
+    entry = _entry(request, name)
+    if entry.get("uploaded_by") != user.name and not has_perm(Role(user.role), Perm.COMMAND_SWARM):
+        reason = f"only {entry.get('uploaded_by')} (who uploaded it) or an instructor may delete it"
+        raise HTTPException(403, detail={"error": "forbidden", "reason": reason})
+    await run_in_threadpool(_library(request).remove, entry["route"]["id"])
+    return Response(status_code=204)
 
 
 @router.post("/sessions/{session_id}/routes", status_code=201, response_model=RouteOut)
