@@ -268,6 +268,7 @@ def test_bad_numbers_and_points_off_the_map_are_refused_and_change_nothing(clien
         ("/formation", {"waypoints": [[69.16, 34.53], [60, 34]]}, "formation waypoint 2 is out"),
         ("/uavs/3/steer", {"speed_mps": 10}, "outside its limits"),
         ("/inject", {"kind": "target", "lon_deg": 10, "lat_deg": 10}, "km outside the search"),
+        ("/inject", {"kind": "wind", "east_mps": 50, "north_mps": 50}, "at most 60 m/s"),
         ("/inject", {"kind": "obstacle", "lon_deg": -170, "lat_deg": 80}, "km outside"),
         ("/uavs/3/payload", {"look_at": [180, 89.9]}, "look-at point is"),
     )

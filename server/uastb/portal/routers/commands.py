@@ -17,7 +17,7 @@ from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Request
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from uastb.geo import bearing_deg_to_theta_rad
 from uastb.portal.deps import ApiModel, AuthUser, current_user, require
@@ -438,6 +438,13 @@ class InjectWind(ApiModel):
     kind: Literal["wind"]
     east_mps: float = Field(0.0, ge=-60, le=60, description="air moving towards the east")
     north_mps: float = Field(0.0, ge=-60, le=60, description="air moving towards the north")
+
+    @model_validator(mode="after")
+    def _speed(self) -> InjectWind:
+        speed = math.hypot(self.east_mps, self.north_mps)
+        if speed > 60.0:
+            raise ValueError(f"wind speed must be at most 60 m/s (this is {speed:.1f} m/s)")
+        return self
 
 
 InjectIn = Annotated[
