@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -206,8 +207,22 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from uastb.portal.users_cli import bootstrap_instructor
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    data_dir = Path(args.data_dir).resolve()
+    data_dir = Path(args.data_dir or os.environ.get("UASTB_DATA_DIR") or "data").resolve()
     data_dir.mkdir(parents=True, exist_ok=True)
+    # before anything touches the data: one server per data dir, and the port must be free
+    lock = _lock_data_dir(data_dir)
+    if lock is None:
+        print(f"uastb: another `uastb serve` is using {data_dir}", file=sys.stderr)
+        return 2
+    try:
+        sock = _listen(args.host, args.port)
+    except OSError as exc:
+        print(
+            f"uastb: cannot listen on {args.host}:{args.port}: {exc.strerror or exc}"
+            " (is the test bed already running? choose another port with --port)",
+            file=sys.stderr,
+        )
+        return 2
     key_file = data_dir / "secret.key"
     if not key_file.exists():
         key_file.write_text(secrets.token_hex(32))
@@ -257,18 +272,59 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             )
         if password is not None:
             print(
-                f"first run: created user 'instructor' with password {password} "
-                "(shown once; change it with `uastb users passwd instructor`)"
+                f"first run: created user 'instructor' with password {password} (shown once;"
+                f" change it with `{_prog()} users --data-dir {data_dir} passwd instructor`)"
             )
-        serving = asyncio.create_task(server.serve())
+        serving = asyncio.create_task(server.serve(sockets=[sock]))
         while not server.started and not serving.done():
             await asyncio.sleep(0.05)  # print the URL once it answers
         if server.started:
             print(f"UAS test bed portal at {url}  (API: {url}/docs)", flush=True)
         await serving
 
-    asyncio.run(main())
+    try:
+        asyncio.run(main())
+    except (KeyboardInterrupt, asyncio.CancelledError):
+        pass  # Ctrl-C: uvicorn has shut down; uvicorn re-raises the signal it caught
+    finally:
+        sock.close()
+        lock.close()
     return 0
+
+
+def _listen(host: str, port: int):
+    """A listening TCP socket on (host, port), bound before anything starts (uvicorn serves it)."""
+    import socket
+
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+        sock.listen(2048)
+    except OSError:
+        sock.close()
+        raise
+    sock.set_inheritable(True)
+    return sock
+
+
+def _lock_data_dir(data_dir: Path):
+    """An exclusive lock on the data dir (an open file, held while serving); None if taken."""
+    import fcntl
+
+    handle = (data_dir / ".serve.lock").open("w")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return None
+    return handle
+
+
+def _prog() -> str:
+    """How this command was invoked (for hints): the uastb executable's path."""
+    return sys.argv[0] if sys.argv and sys.argv[0].endswith("uastb") else "uastb"
 
 
 def _cmd_users(args: argparse.Namespace) -> int:
@@ -381,7 +437,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     agent.set_defaults(func=_cmd_agent)
     serve = sub.add_parser("serve", help="run the training portal with its simulation server")
-    serve.add_argument("--data-dir", default="data", help="accounts database and secrets")
+    serve.add_argument(
+        "--data-dir",
+        default=None,
+        help="accounts, recordings, secrets (default: $UASTB_DATA_DIR, else ./data)",
+    )
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
     serve.add_argument(

@@ -241,14 +241,15 @@ def test_users_main_add_list_passwd(tmp_path, client, bearer):
         (["add", "x", "--role", "observer"], "short\n", 1),
         (["add", "x", "--role", "pilot"], "long-enough-1\n", 2),  # argparse choices
         (["add", "bad name", "--role", "observer"], "long-enough-1\n", 1),
-        (["passwd", "ghost"], "long-enough-1\n", 1),
+        (["passwd", "ghost"], "long-enough-1\n", 2),  # no database here at all
         (["frobnicate"], "", 2),
         (["add", "x"], "long-enough-1\n", 2),  # --role missing
     ],
 )
 def test_users_main_refuses(tmp_path, argv, stdin, rc):
     assert _run(argv, tmp_path, stdin)[0] == rc
-    assert _run(["list"], tmp_path) == (0, "")
+    listed, out = _run(["list"], tmp_path)
+    assert out == "" and listed in (0, 2)  # nothing added (2: not even a database made)
 
 
 def test_users_main_duplicate(tmp_path):
@@ -312,5 +313,13 @@ def test_uastb_users_honours_the_data_dir_environment(tmp_path, monkeypatch):
     monkeypatch.setattr("sys.stdin", io.StringIO("bob-password-123\n"))
     assert main(["users", "add", "bob", "--role", "observer"]) == 0
     assert (tmp_path / "site").is_dir() and not (tmp_path / "data").exists()
-    assert main(["users", "--data-dir", str(tmp_path / "other"), "list"]) == 0
-    assert (tmp_path / "other").is_dir()  # an explicit --data-dir wins over the environment
+    assert main(["users", "list"]) == 0  # finds bob's database through the environment
+    # an explicit --data-dir wins over the environment: none there, said so (exit 2), none made
+    assert main(["users", "--data-dir", str(tmp_path / "other"), "list"]) == 2
+    assert not (tmp_path / "other" / "portal.sqlite3").exists()
+
+
+def test_passwd_for_an_unknown_user_says_so_before_reading_a_password(tmp_path, capsys):
+    assert _run(["add", "amy", "--role", "observer"], tmp_path, "amy-password-1\n")[0] == 0
+    assert _run(["passwd", "ghost"], tmp_path, "")[0] == 1  # no password given: still named
+    assert "no user 'ghost'" in capsys.readouterr().err

@@ -13,7 +13,7 @@ from argon2 import PasswordHasher
 from sqlalchemy import select
 
 from uastb.portal import security
-from uastb.portal.db import Database, User, find_user, user_count, valid_name
+from uastb.portal.db import DB_FILENAME, Database, User, find_user, user_count, valid_name
 from uastb.portal.roles import Role
 
 BOOTSTRAP_NAME = "instructor"
@@ -158,7 +158,16 @@ def users_main(
     except SystemExit as exc:
         return int(exc.code or 0)
     root = data_dir or args.data_dir or Path(os.environ.get(DATA_DIR_ENV, "data"))
+    if args.cmd != "add" and not (Path(root) / DB_FILENAME).is_file():
+        print(
+            f"uastb users: no portal database in {Path(root).resolve()} (pass the --data-dir"
+            " that `uastb serve` uses, or set $UASTB_DATA_DIR)",
+            file=sys.stderr,
+        )
+        return 2
     try:
+        if args.cmd == "passwd" and args.name not in {n for n, _r, _d in list_users(root)}:
+            raise UsersError(f"no user {args.name!r}")
         if args.cmd == "add":
             add_user(root, args.name, args.role, _read_password(stdin))
             print(f"added {args.name} ({args.role})", file=stdout)
