@@ -402,8 +402,12 @@ def test_instructor_page_manages_users_and_sessions(tab, portal, artifacts):
 
 def test_login_refuses_a_wrong_password(tab, portal, artifacts):
     page = tab.page
+    page.goto(f"{portal.url}/")  # the lobby, signed out: straight to the login page
+    page.wait_for_url("**/login?next=*")
+    assert not [e for e in tab.errors if e.startswith("pageerror")], tab.errors
     page.goto(f"{portal.url}/hci/{portal.session_id}")
     page.wait_for_url("**/login?next=*")
+    assert not [e for e in tab.errors if e.startswith("pageerror")], tab.errors
     page.screenshot(path=str(artifacts / "login.png"))
     page.fill("#name", "obs")
     page.fill("#password", "not-the-password")

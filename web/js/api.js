@@ -59,7 +59,10 @@ export async function api(method, path, body, { redirect = true, raw = null, con
     }
   }
   if (!res.ok) {
-    if (res.status === 401 && redirect) toLogin();
+    if (res.status === 401 && redirect) {
+      toLogin();
+      return new Promise(() => {}); // the page is leaving: nothing to resolve, no error to throw
+    }
     throw new ApiError(res.status, reasonOf(data, res.status), data, retryAfter(data, res));
   }
   return data;
