@@ -6,7 +6,6 @@ from the portal AND a refusal from the XMPP room; a listen-only user cannot talk
 from __future__ import annotations
 
 import asyncio
-import functools
 import json
 import subprocess
 import time
@@ -19,6 +18,7 @@ from slixmpp import JID, ClientXMPP
 from sqlalchemy import select
 from websockets.asyncio.client import connect as ws_connect
 
+from bounded import bounded
 from portal_server import fast_settings, serving
 from uastb.comms import prosody_available
 from uastb.comms.chat import (
@@ -57,19 +57,6 @@ SEATS = {
 
 def pw(name: str) -> str:
     return f"pw-{name}-12345"
-
-
-def bounded(seconds: float):
-    """An asyncio test that fails if it runs longer than ``seconds``."""
-
-    def wrap(fn):
-        @functools.wraps(fn)
-        async def run(*args, **kwargs):
-            await asyncio.wait_for(fn(*args, **kwargs), seconds)
-
-        return pytest.mark.asyncio(run)
-
-    return wrap
 
 
 @dataclass

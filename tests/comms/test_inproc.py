@@ -3,26 +3,13 @@
 from __future__ import annotations
 
 import asyncio
-import functools
 import logging
 import time
 
 import pytest
 
+from bounded import bounded
 from uastb.comms import InProcessBus, Transport
-
-
-def bounded(seconds: float):
-    """Mark an async test for pytest-asyncio and fail it if it runs longer than ``seconds``."""
-
-    def wrap(fn):
-        @functools.wraps(fn)
-        async def run(*args, **kwargs):
-            await asyncio.wait_for(fn(*args, **kwargs), seconds)
-
-        return pytest.mark.asyncio(run)
-
-    return wrap
 
 
 async def _started(bus: InProcessBus, *names: str):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import functools
 import os
 import socket
 import subprocess
@@ -13,20 +12,8 @@ from pathlib import Path
 import pytest
 
 import uastb.comms.prosody as prosody_mod
+from bounded import bounded
 from uastb.comms import ManagedProsody, ProsodyNotFound, XmppSettings, XmppTransport, connect_all
-
-
-def bounded(seconds: float):
-    """Mark an async test for pytest-asyncio and fail it if it runs longer than ``seconds``."""
-
-    def wrap(fn):
-        @functools.wraps(fn)
-        async def run(*args, **kwargs):
-            await asyncio.wait_for(fn(*args, **kwargs), seconds)
-
-        return pytest.mark.asyncio(run)
-
-    return wrap
 
 
 def _port_open(port: int) -> bool:

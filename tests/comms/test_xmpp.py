@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import functools
 import logging
 import os
 import random
@@ -14,22 +13,9 @@ from collections import defaultdict
 import pytest
 from slixmpp import ClientXMPP
 
+from bounded import bounded
 from uastb.comms import MAX_DATAGRAM_BYTES, Transport, XmppConnectError, XmppSettings, XmppTransport
 from uastb.comms.xmpp import decode_payload
-
-
-def bounded(seconds: float):
-    """Mark an async test for pytest-asyncio and fail it if it runs longer than ``seconds``."""
-
-    def wrap(fn):
-        @functools.wraps(fn)
-        async def run(*args, **kwargs):
-            await asyncio.wait_for(fn(*args, **kwargs), seconds)
-
-        return pytest.mark.asyncio(run)
-
-    return wrap
-
 
 # -- contract: runs on the in-process bus and on XMPP ---------------------------------------------
 
