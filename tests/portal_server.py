@@ -8,7 +8,10 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
+
+import httpx
 
 from uastb.portal.deps import PortalSettings
 
@@ -20,6 +23,28 @@ FAST = {
     "argon2_memory_kib": 1024,
     "argon2_parallelism": 1,
 }
+
+
+@dataclass
+class RunningPortal:
+    """A portal a test fixture serves: its URL, the passwords, a bearer-authenticated API
+    client, the app (for tests that look inside) and the session the fixture started."""
+
+    url: str
+    passwords: dict[str, str]
+    api: httpx.Client
+    app: object = None
+    session_id: int = 0
+
+    def bearer(self, name: str) -> dict[str, str]:
+        r = self.api.post(
+            "/api/auth/token", data={"username": name, "password": self.passwords[name]}
+        )
+        r.raise_for_status()
+        return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+    def token(self, name: str) -> str:
+        return self.bearer(name)["Authorization"].split(" ", 1)[1]
 
 
 def fast_settings(

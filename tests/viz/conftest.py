@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
 
 import httpx
 import pytest
 
-from portal_server import fast_settings, serving
+from portal_server import RunningPortal, fast_settings, serving
 from uastb.portal import security
 from uastb.portal.app import create_app
 from uastb.portal.db import DB_FILENAME, Database
@@ -26,27 +25,8 @@ USERS = {
 SECRET = "viz-tests-secret-key-0123456789"
 
 
-@dataclass
-class Portal:
-    url: str
-    app: object
-    passwords: dict[str, str]
-    api: httpx.Client
-    session_id: int = 0
-
-    def bearer(self, name: str) -> dict[str, str]:
-        r = self.api.post(
-            "/api/auth/token", data={"username": name, "password": self.passwords[name]}
-        )
-        r.raise_for_status()
-        return {"Authorization": f"Bearer {r.json()['access_token']}"}
-
-    def token(self, name: str) -> str:
-        return self.bearer(name)["Authorization"].split(" ", 1)[1]
-
-
 @pytest.fixture(scope="package")
-def portal(tmp_path_factory) -> Iterator[Portal]:
+def portal(tmp_path_factory) -> Iterator[RunningPortal]:
     """The real portal with the 3D view installed and one running Kabul session, in which obs,
     obs2 and plan sit as observer/observer/planner and sop as sensor operator of UAV 2."""
     data = tmp_path_factory.mktemp("viz-portal")
@@ -58,7 +38,7 @@ def portal(tmp_path_factory) -> Iterator[Portal]:
     app = create_app(settings)
     install_view3d(app, rate_hz=10.0)
     with serving(app, "viz-portal") as url, httpx.Client(base_url=url, timeout=10) as api:
-        p = Portal(url, app, passwords, api)
+        p = RunningPortal(url, passwords, api, app)
         inst = p.bearer("instructor")
         r = api.post("/api/sessions", headers=inst, json={"scenario": "kabul", "time_scale": 4})
         r.raise_for_status()

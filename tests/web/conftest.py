@@ -11,7 +11,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from portal_server import fast_settings, serving
+from portal_server import RunningPortal, fast_settings, serving
 from uastb.portal import security
 from uastb.portal.app import create_app
 from uastb.portal.db import DB_FILENAME, Database
@@ -47,25 +47,8 @@ def _chromium() -> str:
     return path
 
 
-@dataclass
-class Portal:
-    """A running portal: its URL, the passwords, a bearer-authenticated API client, session id."""
-
-    url: str
-    passwords: dict[str, str]
-    api: httpx.Client
-    session_id: int = 0
-
-    def bearer(self, name: str) -> dict[str, str]:
-        r = self.api.post(
-            "/api/auth/token", data={"username": name, "password": self.passwords[name]}
-        )
-        r.raise_for_status()
-        return {"Authorization": f"Bearer {r.json()['access_token']}"}
-
-
 @pytest.fixture(scope="session")
-def portal(tmp_path_factory) -> Iterator[Portal]:
+def portal(tmp_path_factory) -> Iterator[RunningPortal]:
     """The real portal (create_app under uvicorn in a thread) with one running Kabul session."""
     data = tmp_path_factory.mktemp("portal")
     settings = fast_settings(data)
@@ -74,7 +57,7 @@ def portal(tmp_path_factory) -> Iterator[Portal]:
         add_user(data, name, role, password(name), FAST_HASHER)
         passwords[name] = password(name)
     with serving(create_app(settings)) as url, httpx.Client(base_url=url, timeout=10) as api:
-        p = Portal(url, passwords, api)
+        p = RunningPortal(url, passwords, api)
         inst = p.bearer("instructor")
         r = api.post(
             "/api/sessions",

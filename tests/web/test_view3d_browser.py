@@ -8,14 +8,13 @@ from __future__ import annotations
 import io
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 
-from portal_server import fast_settings, serving
+from portal_server import RunningPortal, fast_settings, serving
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -26,26 +25,8 @@ SEATS = {"obs": {"position": "observer"}, "sop": {"position": "sensor_operator",
 USERS = {"obs": "observer", "sop": "sensor_operator", "plan": "planner"}
 
 
-@dataclass
-class Portal3d:
-    """A running portal with the 3D view: URL, passwords, API client, session, the app."""
-
-    url: str
-    passwords: dict[str, str]
-    api: httpx.Client
-    app: object
-    session_id: int = 0
-
-    def bearer(self, name: str) -> dict[str, str]:
-        r = self.api.post(
-            "/api/auth/token", data={"username": name, "password": self.passwords[name]}
-        )
-        r.raise_for_status()
-        return {"Authorization": f"Bearer {r.json()['access_token']}"}
-
-
 @pytest.fixture(scope="module")
-def portal(tmp_path_factory) -> Iterator[Portal3d]:
+def portal(tmp_path_factory) -> Iterator[RunningPortal]:
     """The real portal as in conftest.py (which ``tabs`` then uses), with the 3D view installed
     (install_view3d is idempotent, so this keeps working once create_app installs it)."""
     from uastb.portal import security
@@ -64,7 +45,7 @@ def portal(tmp_path_factory) -> Iterator[Portal3d]:
     app = create_app(settings)
     install_view3d(app)
     with serving(app, "portal3d") as url, httpx.Client(base_url=url, timeout=10) as api:
-        p = Portal3d(url, passwords, api, app)
+        p = RunningPortal(url, passwords, api, app)
         inst = p.bearer("instructor")
         r = api.post("/api/sessions", headers=inst, json={"scenario": "kabul", "time_scale": 4})
         r.raise_for_status()
