@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import math
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from starlette.websockets import WebSocket, WebSocketState
 
 from uastb.portal import security
 from uastb.portal.db import DB_FILENAME, Database
+from uastb.portal.jsonsafe import replace_non_finite
 from uastb.portal.roles import Perm, Role, explain, has_perm
 
 
@@ -300,13 +300,7 @@ def install(app: FastAPI, settings: PortalSettings, db: Database) -> None:
 def json_safe(value):
     """``value`` with every non-finite float replaced by its name ("nan", "inf", "-inf"), so it
     can be echoed as JSON (which has neither)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    return value
+    return replace_non_finite(value, str)
 
 
 async def invalid_request(_request, exc: RequestValidationError) -> JSONResponse:
