@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
+from uastb.portal.jsonsafe import replace_non_finite
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.scenario.routes import inside_polygon
-from uastb.scenario.schema import Scenario
+from uastb.scenario.schema import Scenario, SearchAreaSpec
 from uastb.sim.messages import FormationCommand, LoiterCommand, SearchCommand
 from uastb.sim.snapshot import Snapshot
 
@@ -73,9 +74,10 @@ def _route_ll(frame: FastLocalMap, waypoints_m: tuple) -> list[list[float]]:
 
 
 @functools.lru_cache(maxsize=64)
-def _area_m(frame: FastLocalMap, polygon_lonlat: tuple) -> np.ndarray:
-    """The search area's polygon in local metres (converted once per scenario)."""
-    poly = np.asarray(polygon_lonlat, dtype=float)
+def _area_m(frame: FastLocalMap, area: SearchAreaSpec) -> np.ndarray:
+    """The search area's polygon in local metres (converted once per scenario; the spec is
+    frozen, so it is its own cache key)."""
+    poly = area.lonlat_array()
     x, y = frame.to_local(poly[:, 0], poly[:, 1])
     return np.column_stack((x, y))
 
@@ -86,7 +88,7 @@ def _outside_area(snap: Snapshot, frame: FastLocalMap, scenario: Scenario) -> fr
         return frozenset()
     uids = list(snap.reports)
     pts = np.array([(snap.reports[u].x_m, snap.reports[u].y_m) for u in uids])
-    area = _area_m(frame, tuple(map(tuple, scenario.area.lonlat_array().tolist())))
+    area = _area_m(frame, scenario.area)
     inside = inside_polygon(area, pts)
     return frozenset(u for u, ok in zip(uids, inside, strict=True) if not ok)
 
@@ -351,18 +353,9 @@ def to_json(pic: dict) -> str:
     corner might — goes out as null."""
     text = json.dumps(pic, separators=(",", ":"))
     if "NaN" in text or "Infinity" in text:  # rare: then look properly (strings may hold these)
-        text = json.dumps(_finite(pic), separators=(",", ":"), allow_nan=False)
+        finite = replace_non_finite(pic, lambda _x: None)
+        text = json.dumps(finite, separators=(",", ":"), allow_nan=False)
     return text
-
-
-def _finite(value):
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
 
 
 def tailor(full: dict, view: View) -> dict:
