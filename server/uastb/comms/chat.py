@@ -31,6 +31,7 @@ from typing import Any, Protocol
 from slixmpp import JID, ClientXMPP
 
 from uastb.comms.prosody import ManagedProsody, ProsodyError, prosody_available
+from uastb.comms.xmpp import finish_filter_task
 
 log = logging.getLogger(__name__)
 
@@ -229,11 +230,7 @@ class _Client(ClientXMPP):
             self.disconnect()
             await asyncio.sleep(0)
             self.abort()
-        task = getattr(self, "_run_out_filters", None)
-        if task is not None and not task.done():
-            task.cancel()
-            with contextlib.suppress(Exception):
-                await asyncio.wait({task}, timeout=1.0)
+        await finish_filter_task(self)
 
 
 class Puppet(_Client):

@@ -54,6 +54,17 @@ class DliPayload(ElementBase):
 register_stanza_plugin(Message, DliPayload)
 
 
+async def finish_filter_task(client: ClientXMPP, timeout_s: float = 1.0) -> None:
+    """Cancel slixmpp's outgoing-filter task, which outlives abort(), and let it finish
+    cancelling (≤ ``timeout_s``) — left pending it is "destroyed but pending" when its loop
+    ends."""
+    task = getattr(client, "_run_out_filters", None)
+    if task is not None and not task.done():
+        task.cancel()
+        with contextlib.suppress(Exception):
+            await asyncio.wait({task}, timeout=timeout_s)
+
+
 def decode_payload(text: str | None) -> bytes | None:
     """The datagram carried by a <dli/> text, or None when it is garbage.
 
@@ -200,11 +211,7 @@ class XmppTransport:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(client.disconnect(wait=1.0), 2.0)
         client.abort()
-        task = client._run_out_filters  # slixmpp's outgoing-filter task outlives abort()
-        if task is not None and not task.done():
-            task.cancel()
-            with contextlib.suppress(Exception):  # let it finish cancelling, or it is "destroyed
-                await asyncio.wait({task}, timeout=1.0)  # but pending" when its loop ends
+        await finish_filter_task(client)
 
     # -- sending ------------------------------------------------------------------------------
 
