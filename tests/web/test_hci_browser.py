@@ -4,11 +4,15 @@ page — in Debian's Chromium against the real portal, with no console errors.""
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from uastb.scenario.routes import inside_polygon
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -103,6 +107,89 @@ IN_VIEW = """(id) => {
   return x > b.left && x < b.right && y > b.top && y < b.bottom;
 }"""
 """True when the UAV's icon is inside the map's box (on screen)."""
+
+
+AREA_BOX = """() => {
+  const r = document.querySelector('#map path.search-area').getBoundingClientRect();
+  return [r.left, r.top, r.right, r.bottom];
+}"""
+
+
+def show_area(page) -> list[float]:
+    """Press "Show area" (following stops) and wait for the fit to settle; the search area's
+    box on the page, [left, top, right, bottom] px."""
+    page.click("#show-area")
+    assert not page.is_checked("#follow-selected")
+    last = None
+    for _ in range(50):
+        box = page.evaluate(AREA_BOX)
+        if box == last:
+            return box
+        last = box
+        page.wait_for_timeout(100)
+    raise AssertionError(f"the map did not settle on the area: {box}")
+
+
+def _mercator_y(lat_deg: float) -> float:
+    return math.log(math.tan(math.pi / 4 + math.radians(lat_deg) / 2))
+
+
+class AreaScreen:
+    """Lon/lat of the session's area ↔ page pixels, from the area's box on the page (Leaflet's
+    Web Mercator: x linear in longitude, y in the Mercator ordinate)."""
+
+    def __init__(self, scene: dict, box: list[float]):
+        self.scene = scene
+        self.area = np.asarray(scene["area"], dtype=float)
+        lons = [p[0] for p in scene["area"]]
+        lats = [p[1] for p in scene["area"]]
+        self.lon0, self.lon1 = min(lons), max(lons)
+        self.lat0, self.lat1 = min(lats), max(lats)
+        self.box = box
+
+    def pixel(self, lon: float, lat: float) -> tuple[float, float]:
+        left, top, right, bottom = self.box
+        fx = (lon - self.lon0) / (self.lon1 - self.lon0)
+        y1, y0 = _mercator_y(self.lat1), _mercator_y(self.lat0)
+        fy = (y1 - _mercator_y(lat)) / (y1 - y0)
+        return left + fx * (right - left), top + fy * (bottom - top)
+
+    def clear_point(self, fx: float, fy: float, margin_m: float = 800.0) -> tuple[float, float]:
+        """The point nearest to fractions (fx, fy) of the area's box (fy from the north) that
+        is inside the area and `margin_m` clear of every obstacle (a 100 m grid search)."""
+        lat_mid = (self.lat0 + self.lat1) / 2
+        m_lon = 111_320.0 * math.cos(math.radians(lat_mid))
+        m_lat = 110_574.0
+
+        def ok(lon: float, lat: float) -> bool:
+            if not inside_polygon(self.area, np.array([[lon, lat]]))[0]:
+                return False
+            for o in self.scene["obstacles"]:
+                d = math.hypot((lon - o["lon_deg"]) * m_lon, (lat - o["lat_deg"]) * m_lat)
+                if d < o["radius_m"] + margin_m:
+                    return False
+            edge = min(lon - self.lon0, self.lon1 - lon) * m_lon
+            return edge > margin_m and min(lat - self.lat0, self.lat1 - lat) * m_lat > margin_m
+
+        lon = self.lon0 + fx * (self.lon1 - self.lon0)
+        lat = self.lat1 - fy * (self.lat1 - self.lat0)
+        for ring in range(60):
+            for i in range(-ring, ring + 1):
+                for j in range(-ring, ring + 1):
+                    if max(abs(i), abs(j)) != ring:
+                        continue
+                    cand = (lon + i * 100 / m_lon, lat + j * 100 / m_lat)
+                    if ok(*cand):
+                        return cand
+        raise AssertionError(f"no clear point near {fx}, {fy} of the area")
+
+
+def area_screen(page, portal, user: str) -> AreaScreen:
+    """Show the whole area and map its lon/lat to page pixels (the scene from the API)."""
+    box = show_area(page)
+    r = portal.api.get(f"/api/sessions/{portal.session_id}/scene", headers=portal.bearer(user))
+    r.raise_for_status()
+    return AreaScreen(r.json(), box)
 
 
 @pytest.mark.parametrize("role", list(ROLE_SEATS))
@@ -246,15 +333,18 @@ def test_route_upload_is_drawn_and_executed(tab, portal, artifacts):
 
 def test_drawn_route_and_loiter_zone(tab, portal):
     page = open_hci(tab, portal, "pilot", "vehicle_operator:4")
+    # the map follows the pilot's UAV: the whole area first, then points clear of obstacles
+    screen = area_screen(page, portal, "pilot")
     page.get_by_role("button", name="Draw route on map").click()
-    box = page.locator("#map").bounding_box()
     for fx, fy in ((0.3, 0.3), (0.5, 0.4), (0.6, 0.6)):
-        page.mouse.click(box["x"] + box["width"] * fx, box["y"] + box["height"] * fy)
+        page.mouse.click(*screen.pixel(*screen.clear_point(fx, fy)))
     assert "3 waypoint(s)" in page.text_content("#vehicle-console")
     page.get_by_role("button", name="Execute drawn route").click()
-    page.locator('#vehicle-console ol.acklog li[data-result="accepted"]').first.wait_for()
+    ack = page.locator("#vehicle-console ol.acklog li").first
+    ack.wait_for()
+    assert ack.get_attribute("data-result") == "accepted", ack.text_content()
     page.get_by_role("button", name="Pick loiter centre on map").click()
-    page.mouse.click(box["x"] + box["width"] * 0.45, box["y"] + box["height"] * 0.5)
+    page.mouse.click(*screen.pixel(*screen.clear_point(0.45, 0.5)))
     page.get_by_role("button", name="Send loiter zone").click()
     page.wait_for_function(
         "() => document.querySelectorAll('#vehicle-console ol.acklog li[data-result=accepted]')"

@@ -113,7 +113,7 @@ export class MissionMap {
     for (const u of scene.uavs) this.sceneUavs.set(u.id, u);
     if (scene.area.length) {
       const area = L.polygon(scene.area.map(ll), {
-        color: "#63b3ed", weight: 2, dashArray: "6 4", fill: true, fillOpacity: 0.04, interactive: false,
+        color: "#63b3ed", weight: 2, dashArray: "6 4", fill: true, fillOpacity: 0.04, interactive: false, className: "search-area",
       }).addTo(g);
       this.areaBounds = area.getBounds();
       this.fitArea();
@@ -140,9 +140,10 @@ export class MissionMap {
     this.sensorRadius = Math.max(...scene.uavs.map((u) => u.sensor_radius_m), 0);
   }
 
-  fitArea() {
+  /** The whole search area in view (animated unless `animate` is false). */
+  fitArea(animate = true) {
     this.map.invalidateSize();
-    if (this.areaBounds) this.map.fitBounds(this.areaBounds, { padding: [24, 24] });
+    if (this.areaBounds) this.map.fitBounds(this.areaBounds, { padding: [24, 24], animate });
   }
 
   /** Show the area and UAV `id` together (an operator finding their UAV); false before its

@@ -82,8 +82,11 @@ async function main() {
     if (on && !v3d) v3d = mountView3d(pane, { sid, user, uav: selected });
     if (!on) map.invalidate();
   } }, "3D view");
+  // back to the whole area after following a UAV or zooming in (stops following)
+  const showArea = el("button#show-area", { type: "button", onclick: () => { map.setFollow(false); map.fitArea(); } }, "Show area");
   $("#map-tools").append(
     toggle3d,
+    showArea,
     el("label.inline", { for: "follow-selected" }, follow, " Follow selected"),
     el("details.tiles", {}, el("summary", {}, "Map settings"), field("Tile URL (optional)", tiles), saveTiles),
   );

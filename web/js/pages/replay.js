@@ -159,7 +159,8 @@ async function main() {
     if (on && !v3d) v3d = mountView3d(pane, { sid, user, uav: selected, replay: player?.state.t_s ?? rec.span_s[0] });
     if (!on) map.invalidate();
   } }, "3D view");
-  $("#map-tools").append(toggle3d, el("label.inline", { for: "follow-selected" }, follow, " Follow selected"));
+  const showArea = el("button#show-area", { type: "button", onclick: () => { map.setFollow(false); map.fitArea(); } }, "Show area");
+  $("#map-tools").append(toggle3d, showArea, el("label.inline", { for: "follow-selected" }, follow, " Follow selected"));
 
   /** Trails would draw a straight line across a jump: start them afresh. */
   const resetTrails = () => { for (const v of map.uavs.values()) v.trail.setLatLngs([]); };
