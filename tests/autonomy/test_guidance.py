@@ -163,3 +163,70 @@ def test_idle_and_goal_change():
     f.update(0.5, (15.0, 0.0, 0.0), np.empty((0, 5)))
     assert f.plan is not first and f.plan.t0_s == 0.5
     assert f.plan.state(f.plan.tf_s)[:2] == pytest.approx((5000.0, 1000.0))
+
+
+def test_turn_first_goes_the_long_way_when_the_short_turn_crosses_an_obstacle():
+    """Heading south with the goal to the north-east, the short turn (left, 135°) sweeps
+    through an obstacle on its arc: the UAV turns right (225°) instead and never enters ρ."""
+    r = LIM.min_turn_radius_m
+    obs = static(np.array([[r, -r]]), 150.0)  # on the left turn's circle, 90° round
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(3000.0, 3000.0, None)
+    state, t_arr, trace = fly(f, (0.0, 0.0, -math.pi / 2), obs, 0.1)
+    first = trace[0][3]
+    assert first.status == "turn_first" and not first.fallback
+    assert first.v2_rps == pytest.approx(-LIM.omega_max_rps)  # right: the long way round
+    assert clearance(trace, obs) > 0.0  # measured ≈ +46 m (the left turn: −149 m)
+    assert t_arr is not None and f.distance_to_goal(state) < 50.0
+
+
+def test_turn_first_keeps_the_short_turn_when_it_is_clear():
+    r = LIM.min_turn_radius_m
+    obs = static(np.array([[-r, -r]]), 150.0)  # on the right turn's circle: not in the way
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(3000.0, 3000.0, None)
+    cmd = f.update(0.0, (0.0, 0.0, -math.pi / 2), obs)
+    assert cmd.status == "turn_first" and cmd.v2_rps == pytest.approx(LIM.omega_max_rps)
+
+
+def test_other_uavs_do_not_choose_the_turn_first_direction():
+    """Rows with a finite trust horizon (other UAVs: they replan) are left to the planner."""
+    r = LIM.min_turn_radius_m
+    uav = np.array([[r, -r, 0.0, 0.0, 150.0, 20.0]])
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(3000.0, 3000.0, None)
+    cmd = f.update(0.0, (0.0, 0.0, -math.pi / 2), uav)
+    assert cmd.status == "turn_first" and cmd.v2_rps == pytest.approx(LIM.omega_max_rps)
+
+
+def test_start_inside_rho_heading_in_turns_out_at_minimum_speed():
+    """Inside an obstacle's collision distance, heading at it, with the goal beyond it: the
+    plan (not getting closer than now) needs more than the maximum turn rate, so the UAV turns
+    away at the tightest radius instead of flying the plan's turn toward the obstacle."""
+    obs = static(np.array([[300.0, 100.0]]), 400.0)  # the UAV is 316 m from the centre
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(2000.0, 1500.0, None)
+    cmd = f.update(0.0, (0.0, 0.0, 0.0), obs)
+    assert cmd.status == "fallback_turn" and cmd.fallback
+    assert cmd.v2_rps == pytest.approx(-LIM.omega_max_rps)  # the obstacle is on the left
+    assert cmd.v1_mps == pytest.approx(LIM.v_min_mps)
+    state, t_arr, trace = fly(f, (0.0, 0.0, 0.0), obs, 0.1)
+    xy = np.array([(x, y) for _, x, y, _ in trace])
+    closest = float(np.min(np.hypot(xy[:, 0] - 300.0, xy[:, 1] - 100.0)))
+    assert closest > 230.0  # measured 251 m; flying the plan's left turn: 182 m
+    assert t_arr is not None and f.distance_to_goal(state) < 50.0
+
+
+def test_plan_beyond_the_curvature_limit_is_not_flown_into_an_obstacle():
+    """A sharp goal (150, 350) m needs about twice the maximum turn rate: the saturated flight
+    swings about 120 m wide of the plan, to x ≈ 280 m. An obstacle out there, clear of the plan
+    by 35–55 m but not of the flown path: the follower checks the path the UAV can really fly
+    and replaces such plans (detour, turn), so the UAV keeps out of ρ."""
+    for rho in (180.0, 200.0):
+        obs = static(np.array([[400.0, 220.0]]), rho)
+        f = TrajectoryFollower(LIM, PlannerConfig())
+        f.set_goal(150.0, 350.0, None)
+        state, t_arr, trace = fly(f, (0.0, 0.0, 0.0), obs, 0.1, t_max=300.0)
+        assert clearance(trace, obs) > 0.0  # measured +8.6 / +26.7 m; plans as flown: −35 / −44
+        assert f.fallback_count > 0
+        assert t_arr is not None and f.distance_to_goal(state) < 50.0

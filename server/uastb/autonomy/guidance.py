@@ -10,7 +10,20 @@ One ``TrajectoryFollower`` per UAV (seed §2, algorithms §1.1, §1.8). Each ``u
   (no replans, §1.2 item 4); "arrived" within ``arrive_radius_m`` or once the goal falls behind
   during that final approach;
 * TURN_FIRST (start heading beyond the planner's limit): max-rate turn toward the goal bearing
-  until |θ − β| ≤ 0.75 × limit, then plan ("turn_first"; not a fallback);
+  until |θ − β| ≤ 0.75 × limit, then plan ("turn_first"; not a fallback). The turn goes the
+  planner's (shorter) way unless that arc, with the obstacles predicted along it, enters a
+  collision distance ρ and the other way keeps farther from every obstacle;
+* escape: a plan that starts inside an obstacle's ρ (the planner shrinks that disc to the
+  current distance), cannot be flown (curvature over the limit) and heads inward is replaced by
+  a max-rate turn at the minimum speed (the tightest turn) away from that obstacle
+  ("fallback_turn", counted) until the next replan;
+* flown-path check: a plan over the curvature limit is flown only if the path the UAV can
+  really fly — the tracking law below integrated with the turn rate saturated, 20 s ahead —
+  stays within 25 m [PROP] of every obstacle's ρ; otherwise the fallback below;
+* turn hysteresis: when a new turn (turn-first or fallback) must be chosen between two arcs
+  that both come near an obstacle, a turn flown within the last period goes on unless the other
+  way keeps ≥ 50 m farther (choosing afresh each period alternated the turns and flew UAVs
+  straight into obstacles);
 * free final heading (``theta_rad=None``): the bearing from the plan's start, i.e. θ′_f = 0 at
   every replan; tf = ``arrive_s`` if given (speed set by timing, never faster than v_max), else
   t + 1.05·D/speed, re-planned once with t + length/speed when that differs by > 5 %.
@@ -24,11 +37,15 @@ Fallback on INFEASIBLE, always visible as ``fallback=True`` and counted in ``fal
    flown (heading at the waypoint = bisector of the two legs) and the real goal resumes once the
    waypoint is within 2 R_min;
 2. "fallback_turn": otherwise a max-rate turn away from the nearest threat (smallest distance − ρ),
-   held until the next replan.
+   or the other way when that half circle keeps farther from the obstacles, held until the next
+   replan.
 
 The curvature limit of the planner defaults to 1/R_min of the limits when the config leaves it None.
-Limitations: the turn-first turn ignores obstacles and the fallback turn looks only at the nearest
-threat; a frozen final approach does not react to obstacles that appear after it was frozen.
+The obstacle checks of turns and flown paths use the rows predicted over the whole horizon (other
+UAVs, rows with a finite trust, are left to the planner and the agent's collision reflex).
+Limitations: the turn-first direction is chosen once, when the turn starts (obstacles that change
+course during it are not re-checked); a frozen final approach does not react to obstacles that
+appear after it was frozen.
 """
 
 from __future__ import annotations
@@ -40,6 +57,7 @@ import numpy as np
 
 from uastb.autonomy.kinematics import UavLimits, saturate, wrap_angle
 from uastb.autonomy.trajectory import (
+    START_SHRINK,
     Plan,
     PlannerConfig,
     PlanResult,
@@ -50,6 +68,11 @@ from uastb.autonomy.trajectory import (
 _TURN_EXIT_FRACTION = 0.75
 _NEAR_TURN_RADII = 2.0
 _TIME_SLACK = 1.05
+_ARC_STEP_S = 0.5
+_ROLLOUT_S = 20.0
+_TURN_SWITCH_M = 50.0
+_FLOWN_TOLERANCE_M = 25.0  # [PROP] a quarter of the default 100 m safety margin
+_ROLLOUT_DT_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -69,6 +92,14 @@ class _Goal:
     theta_rad: float | None
     arrive_s: float | None
     speed_mps: float
+
+
+def _whole_horizon(obs: np.ndarray) -> np.ndarray:
+    """The rows predicted over the whole horizon (obstacles): without the other UAVs, whose
+    rows carry a finite trust (they replan; the planner and the collision reflex see them)."""
+    if obs.shape[1] > 5:
+        return obs[~np.isfinite(obs[:, 5]) | (obs[:, 5] > 1e9)]
+    return obs
 
 
 def _bisector(a: float, b: float) -> float:
@@ -101,8 +132,11 @@ class TrajectoryFollower:
         self._force = False
         self._mode = "idle"
         self._turn_sign = 0
+        self._turn_speed: float | None = None  # None: the goal's speed; v_min when escaping
         self._arrived = False
         self._fallback_count = 0
+        self._now = -math.inf
+        self._last_turn = (-math.inf, 0)  # (t_s, sign) of the last max-rate turn command
 
     # ----------------------------------------------------------------- public API
     def set_goal(
@@ -151,6 +185,7 @@ class TrajectoryFollower:
         """
         if self._goal is None:
             return GuidanceCommand(self.limits.cruise_mps, 0.0, "idle", False)
+        self._now = t_s
         if self._arrived or self._check_arrival(t_s, state):
             self._arrived, self._mode = True, "arrived"
             return GuidanceCommand(self._goal.speed_mps, 0.0, "arrived", False)
@@ -203,8 +238,10 @@ class TrajectoryFollower:
         return False
 
     def _turn_command(self) -> GuidanceCommand:
+        self._last_turn = (self._now, self._turn_sign)
         v2 = self._turn_sign * self.limits.omega_max_rps
-        return GuidanceCommand(self._goal.speed_mps, v2, self._mode, self._mode == "fallback_turn")
+        v1 = self._turn_speed or self._goal.speed_mps
+        return GuidanceCommand(v1, v2, self._mode, self._mode == "fallback_turn")
 
     def _needs_replan(self, t_s: float, state) -> bool:
         if self._force or (self._plan is None and self._mode != "fallback_turn"):
@@ -241,13 +278,102 @@ class TrajectoryFollower:
         self._force, self._last_plan_t = False, t_s
         res = self._plan_to(t_s, state, self._target(), obs, self._detour is None)
         self._last_result = res
-        if res.status is PlanStatus.OK:
+        if res.status is PlanStatus.OK and not self._escape_needed(state, obs, res):
+            if not self._flyable(t_s, state, res, obs):
+                self._fallback(t_s, state, obs)
+                return
             self._plan = res.plan
             self._mode = "fallback_detour" if self._detour is not None else "track"
         elif res.status is PlanStatus.TURN_FIRST:
-            self._plan, self._mode, self._turn_sign = None, "turn_first", res.turn_sign
+            sign = self._clear_turn_sign(state, obs, res.turn_sign)
+            self._plan, self._mode, self._turn_sign = None, "turn_first", sign
+            self._turn_speed = None
+        elif res.status is PlanStatus.OK:  # an unflyable plan from inside a disc: get out
+            self._fallback_count += 1
+            self._plan, self._mode = None, "fallback_turn"
+            away = self._away_sign(state, obs[list(res.start_conflicts)])
+            self._turn_sign = self._escape_sign(state, obs, away)
+            self._turn_speed = self.limits.v_min_mps  # the tightest turn out
         else:
             self._fallback(t_s, state, obs)
+
+    def _turn_arc(
+        self, state, sign: int, until_exit: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A max-rate turn (sign +1 = left) from ``state``: sample times (s from now) and
+        positions (m) — TURN_FIRST's, until its exit heading (at most one full circle), or
+        without ``until_exit`` a half circle (the fallback turn's)."""
+        v, w = self._goal.speed_mps, sign * self.limits.omega_max_rps
+        turn = 2.0 * math.pi if until_exit else math.pi
+        tau = np.arange(0.0, turn / abs(w) + _ARC_STEP_S, _ARC_STEP_S)
+        th = state[2] + w * tau
+        px = state[0] + v / w * (np.sin(th) - math.sin(state[2]))
+        py = state[1] - v / w * (np.cos(th) - math.cos(state[2]))
+        if not until_exit:
+            return tau, px, py
+        tx, ty, _ = self._target()
+        off = wrap_angle(th - np.arctan2(ty - py, tx - px))
+        done = np.flatnonzero(np.abs(off) <= _TURN_EXIT_FRACTION * self.config.heading_limit_rad)
+        end = int(done[0]) + 1 if done.size else tau.size
+        return tau[:end], px[:end], py[:end]
+
+    def _arc_clearance(self, arc, obs: np.ndarray) -> float:
+        """Least distance − ρ (m) from an arc to the obstacles, each predicted along the arc
+        (a row's 6th column, when present, ends its prediction)."""
+        tau, px, py = arc
+        if obs.shape[0] == 0:
+            return math.inf
+        ox = obs[:, 0:1] + obs[:, 2:3] * tau[None, :]
+        oy = obs[:, 1:2] + obs[:, 3:4] * tau[None, :]
+        gap = np.hypot(px[None, :] - ox, py[None, :] - oy) - obs[:, 4:5]
+        if obs.shape[1] > 5:
+            gap = np.where(tau[None, :] <= obs[:, 5:6], gap, np.inf)
+        return float(gap.min())
+
+    def _turn_under_way(self) -> int:
+        """The sign of a max-rate turn flown within the last planning period, else 0."""
+        t, sign = self._last_turn
+        return sign if self._now - t <= self.period_s + 1e-6 else 0
+
+    def _choose_turn(self, state, obs: np.ndarray, preferred: int, until_exit: bool) -> int:
+        """``preferred`` unless its max-rate arc (TURN_FIRST's until its exit, else a half
+        circle) enters an obstacle's ρ and the other way keeps farther from every obstacle
+        (whole-horizon rows). Between two arcs that both come close, a turn under way goes on
+        unless the other way is better by ``_TURN_SWITCH_M``: deciding afresh each period
+        could alternate the turns and fly the UAV straight on into the obstacle."""
+        obs = _whole_horizon(obs)
+        if obs.shape[0] == 0:
+            return preferred
+        clear = {preferred: self._arc_clearance(self._turn_arc(state, preferred, until_exit), obs)}
+        if clear[preferred] >= 0.0:
+            return preferred
+        clear[-preferred] = self._arc_clearance(self._turn_arc(state, -preferred, until_exit), obs)
+        choice = -preferred if clear[-preferred] > clear[preferred] else preferred
+        under_way = self._turn_under_way()
+        if under_way and choice != under_way and clear[choice] <= clear[under_way] + _TURN_SWITCH_M:
+            return under_way
+        return choice
+
+    def _clear_turn_sign(self, state, obs: np.ndarray, preferred: int) -> int:
+        """TURN_FIRST's direction: the planner's (shorter) one, or the other when that keeps
+        clear of the obstacles and this does not (``_choose_turn``)."""
+        return self._choose_turn(state, obs, preferred, until_exit=True)
+
+    def _escape_sign(self, state, obs: np.ndarray, default: int) -> int:
+        """The fallback turn's direction: ``default`` (away from the nearest threat) unless the
+        other way's half circle keeps farther from the obstacles (``_choose_turn``)."""
+        return self._choose_turn(state, obs, default, until_exit=False)
+
+    def _escape_needed(self, state, obs: np.ndarray, res: PlanResult) -> bool:
+        """A plan from inside an obstacle's collision distance (the planner shrank that disc)
+        that the UAV cannot fly (curvature over the limit) while it heads inward: the UAV would
+        fly a max-rate turn deeper into the disc, so it turns away from the obstacle instead."""
+        if not res.start_conflicts or res.curvature_ok:
+            return False
+        rows = obs[list(res.start_conflicts)]
+        rel = rows[:, :2] - np.array(state[:2])
+        heading = np.array([math.cos(state[2]), math.sin(state[2])])
+        return bool(np.any(rel @ heading > 0.0))
 
     def _fallback(self, t_s: float, state, obs: np.ndarray) -> None:
         self._fallback_count += 1
@@ -258,7 +384,8 @@ class TrajectoryFollower:
             self._last_result, self._plan, self._mode = res, res.plan, "fallback_detour"
             return
         self._plan, self._mode = None, "fallback_turn"
-        self._turn_sign = self._away_sign(state, obs)
+        self._turn_sign = self._escape_sign(state, obs, self._away_sign(state, obs))
+        self._turn_speed = None
 
     def _away_sign(self, state, obs: np.ndarray) -> int:
         """Turn direction away from the nearest threat (smallest distance − ρ)."""
@@ -300,7 +427,7 @@ class TrajectoryFollower:
         best, best_cost = None, math.inf
         for w in self._detour_points(state, obs):
             leg = self._plan_to(t_s, state, w, obs, use_arrive=False)
-            if leg.status is not PlanStatus.OK:
+            if leg.status is not PlanStatus.OK or not self._flyable(t_s, state, leg, obs):
                 continue
             t1 = leg.plan.tf_s
             moved = obs.copy()
@@ -316,10 +443,9 @@ class TrajectoryFollower:
                 best, best_cost = (w, leg), cost
         return best
 
-    def _command(self, t_s: float, state) -> GuidanceCommand:
-        if self._plan is None:
-            return self._turn_command()
-        plan = self._plan
+    def _track(self, plan: Plan, state) -> tuple[float, float]:
+        """The tracking law: feed-forward at the UAV's progress ξ along the plan plus the
+        heading correction, saturated to the limits."""
         c, s = math.cos(plan.beta_rad), math.sin(plan.beta_rad)
         xl = c * (state[0] - plan.x0_m) + s * (state[1] - plan.y0_m)
         xi = min(max(xl / plan.d_m, 0.0), 1.0)
@@ -327,7 +453,44 @@ class TrajectoryFollower:
         _, _, th_p = plan.state(t_eq)
         v1, v2 = plan.controls(t_eq)
         v2 += self.heading_gain_per_s * float(wrap_angle(th_p - state[2]))
-        v1, v2 = saturate(v1, v2, self.limits)
+        return saturate(v1, v2, self.limits)
+
+    def _flown_clearance(self, t_s: float, state, plan: Plan, obs: np.ndarray) -> float:
+        """Least distance − ρ (m) to the obstacles (rows of whole-horizon trust only) of the
+        path the UAV would fly tracking ``plan`` — the tracking law integrated with the turn
+        rate saturated, for up to ``_ROLLOUT_S`` — with the obstacles predicted straight. A disc
+        that already holds the start counts from the current distance (not deeper than now)."""
+        obs = _whole_horizon(obs)
+        if obs.shape[0] == 0:
+            return math.inf
+        x, y, th = (float(v) for v in state)
+        rho = np.minimum(obs[:, 4], START_SHRINK * np.hypot(obs[:, 0] - x, obs[:, 1] - y))
+        steps = max(1, int(min(plan.tf_s - t_s, _ROLLOUT_S) / _ROLLOUT_DT_S))
+        worst = math.inf
+        for k in range(1, steps + 1):
+            v1, v2 = self._track(plan, (x, y, th))
+            half = 0.5 * v2 * _ROLLOUT_DT_S
+            step = v1 * _ROLLOUT_DT_S * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+            x, y = x + step * math.cos(th + half), y + step * math.sin(th + half)
+            th += 2.0 * half
+            tau = k * _ROLLOUT_DT_S
+            gap = np.hypot(obs[:, 0] + obs[:, 2] * tau - x, obs[:, 1] + obs[:, 3] * tau - y) - rho
+            worst = min(worst, float(gap.min()))
+        return worst
+
+    def _flyable(self, t_s: float, state, res: PlanResult, obs: np.ndarray) -> bool:
+        """A plan within the curvature limit is flown as planned; one beyond it only when the
+        path the UAV can really fly stays within ``_FLOWN_TOLERANCE_M`` of every obstacle's ρ
+        (ρ holds the safety margin: a plan a few metres over the limit that grazes ρ is better
+        flown than replaced by a detour)."""
+        if res.curvature_ok:
+            return True
+        return self._flown_clearance(t_s, state, res.plan, obs) >= -_FLOWN_TOLERANCE_M
+
+    def _command(self, t_s: float, state) -> GuidanceCommand:
+        if self._plan is None:
+            return self._turn_command()
+        v1, v2 = self._track(self._plan, state)
         status = self._mode
         if status == "track" and self._frozen(t_s, state):
             status = "final_approach"

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike
 from uastb.autonomy.kinematics import wrap_angle
 
 _UNBOUNDED = 1e8  # |α| beyond this is treated as ±∞ (η → 0 at the path ends)
-_START_SHRINK = 0.999
+START_SHRINK = 0.999  # a disc holding the start shrinks to this × the current distance
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
 _GL_X = 0.5 * (_GL_X + 1.0)
 _GL_W = 0.5 * _GL_W
@@ -313,7 +313,7 @@ def _start_conflicts(loc: np.ndarray) -> tuple[int, ...]:
     d2 = loc[:, 0] ** 2 + loc[:, 1] ** 2
     bad = np.flatnonzero(d2 < loc[:, 4] ** 2)
     if bad.size:
-        loc[bad, 4] = _START_SHRINK * np.sqrt(d2[bad])
+        loc[bad, 4] = START_SHRINK * np.sqrt(d2[bad])
     return tuple(int(i) for i in bad)
 
 

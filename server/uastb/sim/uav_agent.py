@@ -6,7 +6,8 @@ behaviour per flight mode:
 
 - SEARCH: visit the uploaded coverage waypoints in order with the replanning quartic planner
   (seed §2), which avoids obstacles and the other UAVs (moving obstacles); report targets.
-- LOITER / IDLE: fly to a loiter circle (tangent entry via the planner) and orbit it.
+- LOITER / IDLE: fly to a loiter circle (tangent entry via the planner) and orbit it; on the
+  circle, which no planner watches, the collision reflex watches the obstacles too.
 - FORMATION_JOIN: plan a rendezvous with the moving formation slot (position, heading and time).
 - FORMATION: consensus control under S(t) (eqs. 9–10) with look-ahead feedback linearisation;
   when the slot's path ahead conflicts with an obstacle or another UAV, AVOID: plan around it to
@@ -410,17 +411,21 @@ class UavAgent:
         When another UAV is near and the current command, with the intruder flying straight,
         would bring it inside the separation distance within ``reflex_horizon_s``, pick among
         {current, straight, hard left, hard right} the command that keeps the largest margin to
-        the intruders and to the static obstacles.
+        the intruders and to the obstacles. On the loiter circle, which no planner watches,
+        an obstacle (predicted straight) that the current command would bring within
+        ρ − ½·safety margin triggers it too.
         """
         cfg = self.cfg
-        if not self._track_is_uav.any():
+        uav = self._track_is_uav
+        watch_obstacles = self.status == "loiter" and not uav.all()
+        if not uav.any() and not watch_obstacles:
             return None
         tr = self.obstacles_at(t_s)
-        uav = self._track_is_uav
-        near = uav & (np.hypot(tr[:, 0] - x, tr[:, 1] - y) < cfg.reflex_range_m)
-        if not near.any():
+        dist = np.hypot(tr[:, 0] - x, tr[:, 1] - y)
+        near = uav & (dist < cfg.reflex_range_m)
+        near_obs = ~uav & (dist - tr[:, 4] < cfg.reflex_range_m) if watch_obstacles else None
+        if not near.any() and (near_obs is None or not near_obs.any()):
             return None
-        intr = tr[near]
         w = cfg.limits.omega_max_rps
         cands = np.array([[v1, v2], [v1, 0.0], [v1, w], [v1, -w]])
         taus = np.arange(0.5, cfg.reflex_horizon_s + 1e-9, 0.5)
@@ -428,19 +433,25 @@ class UavAgent:
         step = cands[:, 0:1] * taus[None, :] * np.sinc(half / np.pi)
         px = x + step * np.cos(theta + half)
         py = y + step * np.sin(theta + half)
-        ix = intr[:, 0][None, None, :] + intr[:, 2][None, None, :] * taus[None, :, None]
-        iy = intr[:, 1][None, None, :] + intr[:, 3][None, None, :] * taus[None, :, None]
-        d_uav = np.hypot(px[:, :, None] - ix, py[:, :, None] - iy).min(axis=(1, 2))
-        score = d_uav - cfg.uav_separation_m
-        if score[0] >= 0.0:
-            return None
+
+        def gaps(rows: np.ndarray, distance: np.ndarray) -> np.ndarray:
+            """Per candidate: least distance over the horizon minus ``distance`` (per row)."""
+            ox = rows[:, 0][None, None, :] + rows[:, 2][None, None, :] * taus[None, :, None]
+            oy = rows[:, 1][None, None, :] + rows[:, 3][None, None, :] * taus[None, :, None]
+            d = np.hypot(px[:, :, None] - ox, py[:, :, None] - oy) - distance[None, None, :]
+            return d.min(axis=(1, 2))
+
+        score = np.full(len(cands), np.inf)
+        if near.any():
+            score = gaps(tr[near], np.full(int(near.sum()), cfg.uav_separation_m))
         obs = tr[~uav]
         if len(obs):
-            rho = obs[:, 4] - 0.5 * cfg.safety_margin_m
-            ox = obs[:, 0][None, None, :] + obs[:, 2][None, None, :] * taus[None, :, None]
-            oy = obs[:, 1][None, None, :] + obs[:, 3][None, None, :] * taus[None, :, None]
-            d_obs = np.hypot(px[:, :, None] - ox, py[:, :, None] - oy) - rho
-            score = np.minimum(score, d_obs.min(axis=(1, 2)))
+            d_obs = gaps(obs, obs[:, 4] - 0.5 * cfg.safety_margin_m)
+            if score[0] >= 0.0 and not (watch_obstacles and d_obs[0] < 0.0):
+                return None
+            score = np.minimum(score, d_obs)
+        elif score[0] >= 0.0:
+            return None
         best = int(np.argmax(score + 1e-6 * (np.arange(4) == 3)))  # ties: turn right
         return float(cands[best, 0]), float(cands[best, 1])
 
