@@ -24,13 +24,17 @@ class Source:
         self.t0 = time.monotonic()
         self.step_s = step_s
         self.built: list[tuple[object, str]] = []
+        self.seen = 0
 
     def version(self) -> int:
-        return 0 if self.step_s is None else int((time.monotonic() - self.t0) / self.step_s)
+        self.seen = 0 if self.step_s is None else int((time.monotonic() - self.t0) / self.step_s)
+        return self.seen
 
     def frame(self, view) -> str:
-        self.built.append((self.version(), view))
-        return f"{view}:{self.version()}"
+        """The picture of the version the hub read last (as a session's snapshot: the clock
+        moving on between the two calls must not make a frame of another version)."""
+        self.built.append((self.seen, view))
+        return f"{view}:{self.seen}"
 
 
 def recorder(out: list):
