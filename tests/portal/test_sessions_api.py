@@ -343,3 +343,60 @@ def test_cross_site_websocket_with_the_cookie_is_refused(client):
         f"/api/sessions/{sid}/live", headers={"Origin": "http://testserver"}
     ) as ws:
         assert ws.receive_json()["type"] == "picture"
+
+
+def _closed(ws, timeout_s: float = 10.0) -> WebSocketDisconnect:
+    """Read the stream until the server closes it (within ``timeout_s``); the close."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        try:
+            ws.receive_text()
+        except WebSocketDisconnect as closed:
+            return closed
+    raise AssertionError("the stream stayed open")
+
+
+def test_a_trainee_who_leaves_the_seat_loses_the_live_stream(client):
+    inst = auth(client, "instructor")
+    sid = client.post(
+        "/api/sessions", headers=inst, json={"scenario": "crossing", "time_scale": 20}
+    ).json()["id"]
+    client.post(f"/api/sessions/{sid}/start", headers=inst)
+    obs = auth(client, "observer")
+    token = obs["Authorization"].split()[1]
+    client.post(f"/api/sessions/{sid}/join", headers=obs, json={"position": "observer"})
+    with client.websocket_connect(f"/api/sessions/{sid}/live?token={token}&rate_hz=10") as ws:
+        ws.receive_json()
+        t0 = time.monotonic()
+        assert client.post(f"/api/sessions/{sid}/leave", headers=obs).status_code == 200
+        closed = _closed(ws)
+        assert closed.code == 4403 and "no longer holds a seat" in closed.reason
+        assert time.monotonic() - t0 < 5.0  # the 2 s re-check
+    # the instructor's own stream (no seat needed) stays open meanwhile
+    itoken = inst["Authorization"].split()[1]
+    with client.websocket_connect(f"/api/sessions/{sid}/live?token={itoken}&rate_hz=10") as ws:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3.0:
+            assert ws.receive_json()["type"] == "picture"
+    client.post(f"/api/sessions/{sid}/stop", headers=inst)
+
+
+def test_a_password_changed_in_another_process_ends_the_open_streams(client, tmp_path):
+    """`uastb users passwd` writes the database from another process: the portal cannot be told,
+    so it looks the open sockets' credentials up again (every 2 s) and ends theirs."""
+    from uastb.portal.users_cli import set_password
+
+    inst = auth(client, "instructor")
+    sid = client.post(
+        "/api/sessions", headers=inst, json={"scenario": "crossing", "time_scale": 20}
+    ).json()["id"]
+    client.post(f"/api/sessions/{sid}/start", headers=inst)
+    mc = auth(client, "missioncommander")
+    token = mc["Authorization"].split()[1]
+    with client.websocket_connect(f"/api/sessions/{sid}/live?token={token}&rate_hz=10") as ws:
+        ws.receive_json()
+        set_password(tmp_path, "missioncommander", "a-new-password-123")
+        closed = _closed(ws)
+        assert closed.code == 4401 and "sign-in ended" in closed.reason
+    assert client.get("/api/auth/me", headers=mc).status_code == 401
+    client.post(f"/api/sessions/{sid}/stop", headers=inst)

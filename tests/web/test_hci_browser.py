@@ -553,6 +553,12 @@ def test_handoff_request_granted_by_holder(tabs, portal, artifacts):
     assert "You now hold the vehicle seat of UAV 6" in ap.text_content("#toasts")
     assert "null" not in hp.text_content("#handoff-panel")
     hp.screenshot(path=str(artifacts / "hci-handoff-granted.png"))
+    # with no seat left, the former holder's live picture ends (the server re-checks every 2 s)
+    # and the page says so, with the way back to the lobby
+    hp.wait_for_selector('#link-status[data-status="refused"]', timeout=10_000)
+    warning = hp.locator("#picture-warning")
+    assert warning.is_visible() and "no longer holds a seat" in warning.text_content()
+    assert warning.get_by_role("link", name="Back to the lobby").get_attribute("href") == "/lobby"
     holder.clean()
     asker.clean()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import weakref
 from collections.abc import Callable
@@ -198,15 +199,47 @@ def current_user(
     return authenticate(conn, settings, db)
 
 
+@dataclass
+class _SocketGrant:
+    """What an open websocket was accepted on: the credential, the role, and (for some streams)
+    a check of a right that can lapse while it is open (a seat)."""
+
+    token_id: int
+    role: str
+    still_allowed: Callable[[], str | None] | None = None
+
+
 class OpenSockets:
     """The authenticated websockets of each account, so that disabling, deleting, demoting or
-    re-passwording it ends them too (a stream keeps the role it was opened with)."""
+    re-passwording it ends them too (a stream keeps the role it was opened with).
 
-    def __init__(self) -> None:
+    The API's account changes close them at once (``close_user``). Besides, every
+    ``recheck_s`` while any is open, each socket's credential is looked up again in the
+    database — so a change made elsewhere (``uastb users passwd`` in another process, a token
+    expiring, a sign-out) ends it too (4401) — and a stream's ``still_allowed`` check, when it
+    has one, is asked again: a reason closes the socket with 4403 (a trainee who lost the seat
+    the stream needed)."""
+
+    def __init__(self, db: Database | None = None, recheck_s: float = 2.0) -> None:
         self._by_user: dict[str, weakref.WeakSet] = {}
+        self._grants: weakref.WeakKeyDictionary[WebSocket, _SocketGrant] = (
+            weakref.WeakKeyDictionary()
+        )
+        self._db = db
+        self.recheck_s = recheck_s
+        self._task: asyncio.Task | None = None
 
-    def add(self, name: str, ws: WebSocket) -> None:
+    def add(self, name: str, ws: WebSocket, user: AuthUser | None = None) -> None:
         self._by_user.setdefault(name, weakref.WeakSet()).add(ws)
+        if user is not None:
+            self._grants[ws] = _SocketGrant(user.token_id, str(user.role))
+            self._ensure_rechecks()
+
+    def require(self, ws: WebSocket, still_allowed: Callable[[], str | None]) -> None:
+        """Keep ``ws`` open only while ``still_allowed()`` returns None (else: the reason)."""
+        grant = self._grants.get(ws)
+        if grant is not None:
+            grant.still_allowed = still_allowed
 
     def of(self, name: str) -> list[WebSocket]:
         return list(self._by_user.get(name, ()))
@@ -215,19 +248,72 @@ class OpenSockets:
         """Close the account's open websockets; how many were closed."""
         closed = 0
         for ws in self.of(name):
-            if ws.application_state is not WebSocketState.CONNECTED:
-                continue  # not accepted yet or already closing: its handler ends it
-            with contextlib.suppress(Exception):
-                await ws.close(code=code, reason=reason[:120])
+            if await _close(ws, code, reason):
                 closed += 1
         self._by_user.pop(name, None)
         return closed
+
+    def _ensure_rechecks(self) -> None:
+        if self._db is None or (self._task is not None and not self._task.done()):
+            return
+        try:
+            self._task = asyncio.get_running_loop().create_task(self._rechecks())
+        except RuntimeError:  # no running loop (a synchronous caller): nothing to watch from
+            self._task = None
+
+    async def _rechecks(self) -> None:
+        while len(self._grants):
+            await asyncio.sleep(self.recheck_s)
+            with contextlib.suppress(Exception):  # a busy database: try again next period
+                await self.recheck()
+
+    async def recheck(self) -> int:
+        """Look every open socket's credential up again and ask its lapsing rights; close those
+        that lost them. How many were closed."""
+        open_ = [
+            (ws, g)
+            for ws, g in list(self._grants.items())
+            if ws.application_state is WebSocketState.CONNECTED
+        ]
+        if not open_ or self._db is None:
+            return 0
+        roles = await run_in_threadpool(self._live_roles, {g.token_id for _, g in open_})
+        closed = 0
+        for ws, grant in open_:
+            role = roles.get(grant.token_id)
+            if role is None:
+                why, code = "your sign-in ended (signed out, expired, or the account changed)", 4401
+            elif role != grant.role:
+                why, code = f"your role is now {role}; sign in again", 4401
+            elif grant.still_allowed is not None:
+                why, code = grant.still_allowed(), 4403
+            else:
+                why = None
+            if why is not None and await _close(ws, code, why):
+                closed += 1
+        return closed
+
+    def _live_roles(self, token_ids: set[int]) -> dict[int, str]:
+        with self._db.session() as s:
+            return security.live_token_roles(s, token_ids)
+
+
+async def _close(ws: WebSocket, code: int, reason: str) -> bool:
+    """Close an accepted, open websocket (one not accepted yet, or closing, is left to its
+    handler); whether it was closed here."""
+    if ws.application_state is not WebSocketState.CONNECTED:
+        return False
+    try:
+        await ws.close(code=code, reason=reason[:120])
+    except Exception:
+        return False
+    return True
 
 
 def open_sockets(app: FastAPI) -> OpenSockets:
     registry = getattr(app.state, "open_sockets", None)
     if registry is None:
-        registry = app.state.open_sockets = OpenSockets()
+        registry = app.state.open_sockets = OpenSockets(getattr(app.state, "db", None))
     return registry
 
 
@@ -240,7 +326,7 @@ async def user_from_websocket(ws: WebSocket) -> AuthUser | None:
         )
     except HTTPException:
         return None
-    open_sockets(ws.app).add(user.name, ws)
+    open_sockets(ws.app).add(user.name, ws, user)
     return user
 
 

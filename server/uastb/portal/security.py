@@ -163,6 +163,19 @@ def lookup_token(s: Session, raw: str, kind: str) -> tuple[Token, User] | None:
     return tok, user
 
 
+def live_token_roles(s: Session, token_ids: set[int]) -> dict[int, str]:
+    """Of the given token ids, those still live (not revoked or expired, user enabled): their
+    user's current role."""
+    if not token_ids:
+        return {}
+    rows = s.execute(
+        select(Token.id, User.role)
+        .join(User, Token.user_id == User.id)
+        .where(Token.id.in_(token_ids), Token.expires_at > utcnow(), User.disabled.is_(False))
+    ).all()
+    return {int(tid): str(role) for tid, role in rows}
+
+
 def revoke_token(s: Session, token_id: int) -> None:
     """Delete one token."""
     s.execute(delete(Token).where(Token.id == token_id))

@@ -249,8 +249,13 @@ async function main() {
             : status === "connecting" ? "connecting…" : "reconnecting…";
     const warn = $("#picture-warning");
     const stale = status === "unreadable" || (status === "closed" && goodAt !== null && !ended);
-    warn.hidden = !stale;
-    if (stale) {
+    warn.hidden = !stale && status !== "refused";
+    if (status === "refused") {
+      // the stream was refused or ended by the server (a seat given up or handed over): the
+      // picture shown stops here; the lobby is where a trainee takes a seat again
+      warn.replaceChildren(`⚠ ${reason || "the live picture was refused"} — the picture has stopped. `,
+        el("a", { href: "/lobby" }, "Back to the lobby"));
+    } else if (stale) {
       const since = goodAt === null ? "" : ` from ${goodAt.toLocaleTimeString([], { hour12: false })}`;
       const what = status === "unreadable" ? `⚠ ${reason || "picture unreadable"}` : "⚠ connection lost, reconnecting";
       warn.textContent = `${what} — showing the last good picture${since} (sim ${clock(latest.t_s)}), not the current one`;

@@ -24,7 +24,14 @@ from pydantic import Field
 
 from uastb.portal import picture
 from uastb.portal.channels import COMMAND_ROLES
-from uastb.portal.deps import ApiModel, AuthUser, current_user, require, websocket_user
+from uastb.portal.deps import (
+    ApiModel,
+    AuthUser,
+    current_user,
+    open_sockets,
+    require,
+    websocket_user,
+)
 from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import SessionError, SessionManager, SessionParams, TrainingSession
@@ -416,7 +423,9 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
 
     The client subscribes to the session's hub (portal.livehub), which sends each fresh picture
     of the caller's view at ``rate_hz``; a late joiner gets the full current picture first.
-    Instructors and mission commanders watch any session; everyone else needs a seat in it."""
+    Instructors and mission commanders watch any session; everyone else needs a seat in it,
+    and the stream ends (4403, within the 2 s re-check of portal.deps.OpenSockets) when the seat
+    is given up, handed over or taken away."""
     user = await websocket_user(websocket, Perm.VIEW_MAP, "view the map")
     if user is None:
         return
@@ -432,6 +441,14 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
         await websocket.close(code=4403, reason=reason)
         return
     await websocket.accept()
+    if role not in COMMAND_ROLES:
+
+        def still_seated() -> str | None:
+            if user.name in sess.positions.values():
+                return None
+            return f"{user.name} no longer holds a seat in session {sess.id}; join it again"
+
+        open_sockets(websocket.app).require(websocket, still_seated)
     hub = _live_hub(websocket, sess)
     sub = hub.subscribe(role, 1.0 / rate_hz, websocket.send_text)
     try:
