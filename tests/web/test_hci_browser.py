@@ -192,6 +192,14 @@ def area_screen(page, portal, user: str) -> AreaScreen:
     return AreaScreen(r.json(), box)
 
 
+def test_a_stranger_lands_on_the_login_page_without_errors(tab, portal):
+    """The pages redirect on the server: no 401 from /api/auth/me in the console first."""
+    tab.page.goto(f"{portal.url}/hci/{portal.session_id}")
+    tab.page.wait_for_url(f"**/login?next=%2Fhci%2F{portal.session_id}")
+    tab.page.wait_for_selector("#login-form")
+    tab.clean()
+
+
 @pytest.mark.parametrize("role", list(ROLE_SEATS))
 def test_each_role_sees_its_view(tab, portal, artifacts, role):
     user, seat = ROLE_SEATS[role]

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from urllib.parse import quote
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+
+from uastb.portal.deps import authenticate, get_db, get_settings
 
 WEB_DIR = Path(__file__).resolve().parents[3] / "web"
 """The static HCI: pages (*.html), js/, css/, vendor/ (Leaflet with its licence)."""
@@ -22,6 +26,17 @@ def _page(name: str) -> FileResponse:
     return FileResponse(WEB_DIR / f"{name}.html", media_type="text/html", headers=_NO_CACHE)
 
 
+async def _signed_in_page(request: Request, name: str) -> Response:
+    """A page for signed-in users; without a valid session a redirect to the login page that
+    comes back here (the page would only fetch /api/auth/me, get 401 and go there itself)."""
+    try:
+        await run_in_threadpool(authenticate, request, get_settings(request), get_db(request))
+    except HTTPException:
+        target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+        return RedirectResponse(f"/login?next={quote(target, safe='')}", status_code=303)
+    return _page(name)
+
+
 @router.get("/")
 async def root() -> RedirectResponse:
     return RedirectResponse("/lobby", status_code=303)
@@ -33,24 +48,24 @@ async def login_page() -> FileResponse:
 
 
 @router.get("/lobby")
-async def lobby_page() -> FileResponse:
-    return _page("lobby")
+async def lobby_page(request: Request) -> Response:
+    return await _signed_in_page(request, "lobby")
 
 
 @router.get("/hci/{session_id}")
-async def hci_page(session_id: int) -> FileResponse:
-    return _page("hci")
+async def hci_page(session_id: int, request: Request) -> Response:
+    return await _signed_in_page(request, "hci")
 
 
 @router.get("/replay/{session_id}")
-async def replay_page(session_id: int) -> FileResponse:
+async def replay_page(session_id: int, request: Request) -> Response:
     """The replay of a session's recording (finished, stopped or still running)."""
-    return _page("replay")
+    return await _signed_in_page(request, "replay")
 
 
 @router.get("/instructor")
-async def instructor_page() -> FileResponse:
-    return _page("instructor")
+async def instructor_page(request: Request) -> Response:
+    return await _signed_in_page(request, "instructor")
 
 
 @router.get("/favicon.ico")
