@@ -83,46 +83,24 @@ export async function logout() {
 }
 
 /**
- * Follow the session's live picture over the websocket; reconnects with back-off.
- * onPicture(picture) for every message, onStatus("open" | "closed" | "refused", reason), and
- * onStatus("unreadable", reason) for a message that is not a picture (the last good one stays;
- * the next good one says "open" again).
+ * A websocket to `path()` on this host (called at every connect: a replay reconnects where it
+ * was) that reconnects with back-off, 0.5 s doubling to 5 s. onOpen() when connected,
+ * onText(text) for every message, onStatus("closed" | "refused", reason) when it closes: 4401
+ * sends the browser to the login page; 4403 and 4404 (the server's refusals) are final.
+ * Returns { send(obj) → whether it went out, close() }.
  */
-export function openLive(sessionId, rateHz, onPicture, onStatus) {
+export function reconnecting(path, { onOpen, onText, onStatus }) {
   let ws = null;
   let stopped = false;
   let delay = 500;
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
-  const url = `${proto}//${location.host}/api/sessions/${sessionId}/live?rate_hz=${rateHz}`;
   const connect = () => {
-    ws = new WebSocket(url);
+    ws = new WebSocket(`${proto}//${location.host}${path()}`);
     ws.onopen = () => {
       delay = 500;
-      onStatus("open");
+      onOpen();
     };
-    let bad = false;
-    ws.onmessage = (ev) => {
-      let pic;
-      try {
-        pic = JSON.parse(ev.data);
-        if (!pic || typeof pic !== "object" || Array.isArray(pic)) throw new Error("not a picture object");
-      } catch (err) {
-        console.warn("unreadable picture", err);
-        bad = true;
-        return onStatus("unreadable", `picture unreadable (${err.message})`);
-      }
-      try {
-        onPicture(pic);
-      } catch (err) {
-        console.warn("picture not shown", err);
-        bad = true;
-        return onStatus("unreadable", `picture not shown (${err.message})`);
-      }
-      if (bad) {
-        bad = false;
-        onStatus("open");
-      }
-    };
+    ws.onmessage = (ev) => onText(ev.data);
     ws.onclose = (ev) => {
       if (stopped) return;
       if (ev.code === 4401) return toLogin();
@@ -134,11 +112,65 @@ export function openLive(sessionId, rateHz, onPicture, onStatus) {
   };
   connect();
   return {
+    send(obj) {
+      if (!ws || ws.readyState !== WebSocket.OPEN) return false;
+      ws.send(JSON.stringify(obj));
+      return true;
+    },
     close() {
       stopped = true;
       if (ws) ws.close();
     },
   };
+}
+
+/**
+ * Parse a stream's JSON object messages (each a `what`: "picture", "frame") and hand them on:
+ * onObject(obj) for each; a message
+ * that is not a JSON object, or that `check(obj)` or onObject rejects by throwing, is reported
+ * once as onStatus("unreadable", reason) — the last good one stays shown — and the next good
+ * one says onStatus("open") again.
+ */
+export function objectStream(what, onObject, onStatus, check = () => {}) {
+  let bad = false;
+  return (text) => {
+    let obj;
+    try {
+      obj = JSON.parse(text);
+      if (!obj || typeof obj !== "object" || Array.isArray(obj)) throw new Error("not an object");
+      check(obj);
+    } catch (err) {
+      console.warn(`${what} unreadable`, err);
+      bad = true;
+      return onStatus("unreadable", `${what} unreadable (${err.message})`);
+    }
+    try {
+      onObject(obj);
+    } catch (err) {
+      console.warn(`${what} not shown`, err);
+      bad = true;
+      return onStatus("unreadable", `${what} not shown (${err.message})`);
+    }
+    if (bad) {
+      bad = false;
+      onStatus("open");
+    }
+  };
+}
+
+/**
+ * Follow the session's live picture over the websocket; reconnects with back-off.
+ * onPicture(picture) for every message, onStatus("open" | "closed" | "refused", reason), and
+ * onStatus("unreadable", reason) for a message that is not a picture (the last good one stays;
+ * the next good one says "open" again).
+ */
+export function openLive(sessionId, rateHz, onPicture, onStatus) {
+  const sock = reconnecting(() => `/api/sessions/${sessionId}/live?rate_hz=${rateHz}`, {
+    onOpen: () => onStatus("open"),
+    onText: objectStream("picture", onPicture, onStatus),
+    onStatus,
+  });
+  return { close: () => sock.close() };
 }
 
 let spec = null;

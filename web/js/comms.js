@@ -6,7 +6,7 @@
 //   const comms = mountComms(document.querySelector("#side"), { sid, user });
 //   …  comms.close();
 
-import { get } from "./api.js";
+import { get, reconnecting } from "./api.js";
 import { el } from "./ui.js";
 
 const LEVEL_SPEAKING = 0.02; // audio level (0…1) above which a peer shows as speaking
@@ -34,35 +34,15 @@ function setMeter(node, level) {
 
 /** The comms websocket with reconnect; onMessage(obj), onStatus("open" | "closed" | "refused", why). */
 function openSocket(sid, onMessage, onStatus) {
-  let ws = null;
-  let stopped = false;
-  let delay = 500;
-  const proto = location.protocol === "https:" ? "wss:" : "ws:";
-  const url = `${proto}//${location.host}/api/comms/${sid}/ws`;
-  const connect = () => {
-    ws = new WebSocket(url);
-    ws.onopen = () => { delay = 500; onStatus("open"); };
-    ws.onmessage = (ev) => {
+  return reconnecting(() => `/api/comms/${sid}/ws`, {
+    onOpen: () => onStatus("open"),
+    onText: (text) => {
       let msg = null;
-      try { msg = JSON.parse(ev.data); } catch { return; }
+      try { msg = JSON.parse(text); } catch { return; }
       onMessage(msg);
-    };
-    ws.onclose = (ev) => {
-      if (stopped) return;
-      if (ev.code >= 4400 && ev.code < 4500) { onStatus("refused", ev.reason); return; }
-      onStatus("closed", ev.reason || "connection closed");
-      setTimeout(connect, delay);
-      delay = Math.min(delay * 2, 5000);
-    };
-  };
-  connect();
-  return {
-    send(obj) {
-      if (ws && ws.readyState === WebSocket.OPEN) { ws.send(JSON.stringify(obj)); return true; }
-      return false;
     },
-    close() { stopped = true; if (ws) ws.close(); },
-  };
+    onStatus,
+  });
 }
 
 /** Push-to-talk voice on one channel: a peer connection to every other member. */

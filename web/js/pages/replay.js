@@ -2,7 +2,7 @@
 // driven by the server's replay clock, transport controls, the event timeline, bookmarks and
 // (for roles that may see ground truth) the after-action review and track exports.
 
-import { get, logout, me, post } from "../api.js";
+import { get, logout, me, objectStream, post, reconnecting } from "../api.js";
 import { mapLegend } from "../legend.js";
 import { MissionMap } from "../map.js";
 import { StatesTable, renderHealth } from "../tables.js";
@@ -23,59 +23,26 @@ const base = `/api/sessions/${sid}`;
  */
 function openReplay(t_s, { onPicture, onError, onStatus }) {
   const state = { t_s, speed: 1, playing: false };
-  const proto = location.protocol === "https:" ? "wss:" : "ws:";
-  let ws = null;
-  let delay = 500;
   const queue = [];
-  const connect = () => {
-    ws = new WebSocket(`${proto}//${location.host}${base}/replay?t_s=${state.t_s}&speed=${state.speed}`);
-    ws.onopen = () => {
-      delay = 500;
+  const sock = reconnecting(() => `${base}/replay?t_s=${state.t_s}&speed=${state.speed}`, {
+    onOpen: () => {
       onStatus("open");
       if (state.playing) queue.unshift({ cmd: "play" });
-      while (queue.length) ws.send(JSON.stringify(queue.shift()));
-    };
-    let bad = false;
-    const unreadable = (what, err) => {
-      console.warn(what, err);
-      bad = true;
-      onStatus("unreadable", `${what} (${err.message})`);
-    };
-    ws.onmessage = (ev) => {
-      let msg;
-      try {
-        msg = JSON.parse(ev.data);
-        if (!msg || typeof msg !== "object" || Array.isArray(msg)) throw new Error("not an object");
-        if (msg.type !== "error" && (!msg.replay || !Number.isFinite(msg.replay.t_s))) throw new Error("no replay clock");
-      } catch (err) {
-        return unreadable("frame unreadable", err);
-      }
+      while (queue.length && sock.send(queue[0])) queue.shift();
+    },
+    onText: objectStream("frame", (msg) => {
       if (msg.type === "error") return onError(msg.reason);
       Object.assign(state, { t_s: msg.replay.t_s, speed: msg.replay.speed ?? state.speed, playing: Boolean(msg.replay.playing) });
-      try {
-        onPicture(msg);
-      } catch (err) {
-        return unreadable("frame not shown", err);
-      }
-      if (bad) {
-        bad = false;
-        onStatus("open");
-      }
-    };
-    ws.onclose = (ev) => {
-      if (ev.code === 4401) return location.assign(`/login?next=${encodeURIComponent(location.pathname)}`);
-      if (ev.code === 4403 || ev.code === 4404) return onStatus("refused", ev.reason);
-      onStatus("closed", ev.reason || "connection closed");
-      setTimeout(connect, delay);
-      delay = Math.min(delay * 2, 5000);
-    };
-  };
-  connect();
+      onPicture(msg);
+    }, onStatus, (msg) => {
+      if (msg.type !== "error" && (!msg.replay || !Number.isFinite(msg.replay.t_s))) throw new Error("no replay clock");
+    }),
+    onStatus,
+  });
   return {
     state,
     send(cmd) {
-      if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(cmd));
-      else queue.push(cmd);
+      if (!sock.send(cmd)) queue.push(cmd);
     },
   };
 }
