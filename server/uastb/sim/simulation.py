@@ -220,7 +220,8 @@ class Simulation:
                 self._v1[k] = self._v2[k] = 0.0
                 continue
             self._v1[k], self._v2[k] = agent.control(t, u.x_m[k], u.y_m[k], u.theta_rad[k])
-        self.world.advance(self.dt, self._v1, self._v2)
+        alts = np.array([a.alt_m for a in self.agents], dtype=float)
+        self.world.advance(self.dt, self._v1, self._v2, alts)
         self._tick += 1
         self._observe()
         if self._tick % self._state_every == 0:

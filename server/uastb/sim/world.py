@@ -1,7 +1,8 @@
 """Ground truth of one simulated mission: UAV states, obstacles, targets, sensor coverage.
 
-The world owns time. ``World.advance(dt, v1, v2)`` integrates every UAV with the unicycle model
-(eq. 1), moves the obstacles and targets, and marks what the sensors saw. It knows nothing of
+The world owns time. ``World.advance(dt, v1, v2, alt)`` integrates every UAV with the unicycle
+model (eq. 1), burns energy (climbs included), moves the obstacles and targets, and marks what
+the sensors saw. It knows nothing of
 agents, messages or missions; the simulation composes those around it.
 """
 
@@ -32,6 +33,12 @@ class WorldArrays:
 COVERAGE_EVERY = 2
 """Sensor footprints are marked on the coverage grid every this many steps (0.5 s at dt 0.25)."""
 
+LIFT_TO_DRAG = 10.0
+"""[PROP] Lift-to-drag ratio of the airframe at cruise (small fixed-wing UAVs: about 8–15).
+Climbing at ḣ adds m·g·ḣ to the cruise power m·g·v_c/(L/D): ΔP/P_c = (L/D)·ḣ/v_c."""
+IDLE_POWER = 0.1
+"""[PROP] Power while descending, relative to cruise: the engine idles (never below zero)."""
+
 
 class World:
     """The environment's truth: advances at fixed dt in simulation time only."""
@@ -57,6 +64,7 @@ class World:
         self.endurance_s = np.array([u.endurance_s for u in scenario.uavs], dtype=float)
         self.cruise_mps = np.array([u.limits.cruise_mps for u in scenario.uavs], dtype=float)
         self.energy_pct = np.full(len(scenario.uavs), 100.0)  # fuel or battery left
+        self.alt_m = np.array([u.alt_m for u in scenario.uavs], dtype=float)  # as last reported
         self.energy_rate_pctps = np.zeros(len(scenario.uavs))
         self.engine_out_s: dict[int, float] = {}  # UAV row → when its tank ran dry
         self.wind_mps = np.zeros(2)  # constant wind (east, north), set by an inject
@@ -104,9 +112,22 @@ class World:
         return self.obstacle_appears_s <= self.t_s + 1e-9
 
     # -- evolution ------------------------------------------------------------------------------
-    def advance(self, dt_s: float, v1_mps: np.ndarray, v2_rps: np.ndarray) -> None:
-        """Integrate one step of eq. (1) for every live UAV and move obstacles and targets."""
+    def advance(
+        self,
+        dt_s: float,
+        v1_mps: np.ndarray,
+        v2_rps: np.ndarray,
+        alt_m: np.ndarray | None = None,
+    ) -> None:
+        """Integrate one step of eq. (1) for every live UAV and move obstacles and targets.
+        ``alt_m``: the UAVs' altitudes after the step (their autopilots hold them); the climb
+        since the last step costs energy. Without it the altitudes stay where they were."""
         u = self.uav
+        climb = np.zeros(len(self.uav_ids))
+        if alt_m is not None:
+            alt = np.asarray(alt_m, dtype=float)
+            climb = np.where(u.alive, (alt - self.alt_m) / dt_s, 0.0)
+            self.alt_m = alt.copy()
         v1 = np.where(u.alive, v1_mps, 0.0)
         v2 = np.where(u.alive, v2_rps, 0.0)
         u.x_m, u.y_m, u.theta_rad = integrate_unicycle(u.x_m, u.y_m, u.theta_rad, v1, v2, dt_s)
@@ -115,7 +136,7 @@ class World:
             u.y_m = u.y_m + np.where(u.alive, self.wind_mps[1] * dt_s, 0.0)
         u.speed_mps = np.asarray(v1, dtype=float)
         u.turn_rate_rps = np.asarray(v2, dtype=float)
-        self._burn(dt_s, u.speed_mps)
+        self._burn(dt_s, u.speed_mps, climb)
         if len(self.obstacles):
             self.obstacles[:, 0:2] += self.obstacles[:, 2:4] * dt_s
         if len(self.targets):
@@ -125,13 +146,15 @@ class World:
         if self._steps % COVERAGE_EVERY == 0:
             self.mark_coverage()
 
-    def _burn(self, dt_s: float, speed_mps: np.ndarray) -> None:
+    def _burn(self, dt_s: float, speed_mps: np.ndarray, climb_mps: np.ndarray) -> None:
         """Energy use: power relative to cruise P/Pc = ½(v/vc)³ + ½(vc/v) (parasitic + induced
-        drag of a fixed wing), so a full tank lasts ``endurance_s`` at cruise and less when
-        flown fast or slow. A UAV whose tank runs dry is lost (engine out)."""
+        drag of a fixed wing) + (L/D)·ḣ/vc (climbing), at least ``IDLE_POWER``; so a full tank
+        lasts ``endurance_s`` level at cruise and less when flown fast, slow or climbing. A UAV
+        whose tank runs dry is lost (engine out)."""
         alive = self.uav.alive
         ratio = np.maximum(speed_mps, 1.0) / self.cruise_mps
-        power = 0.5 * ratio**3 + 0.5 / ratio
+        power = 0.5 * ratio**3 + 0.5 / ratio + LIFT_TO_DRAG * climb_mps / self.cruise_mps
+        power = np.maximum(power, IDLE_POWER)
         self.energy_rate_pctps = np.where(alive, 100.0 / self.endurance_s * power, 0.0)
         self.energy_pct = np.maximum(self.energy_pct - self.energy_rate_pctps * dt_s, 0.0)
         for k in np.nonzero(alive & (self.energy_pct <= 0.0))[0]:
