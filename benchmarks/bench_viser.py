@@ -34,13 +34,12 @@ import threading
 import time
 import tracemalloc
 from pathlib import Path
-from types import MappingProxyType
 
 import numpy as np
 
 from uastb.scenario.loader import load_scenario
 from uastb.sim.messages import FlightMode, PayloadStatus, SearchCommand, StateReport
-from uastb.sim.snapshot import Snapshot
+from uastb.sim.snapshot import Snapshot, from_reports
 from uastb.viz import scene as sc
 from uastb.viz.server import Binding, View3DServer
 
@@ -75,35 +74,20 @@ class Swarm:
             )
             az = math.sin(0.3 * t + k)
             payload[uid] = PayloadStatus(uid, t, az, -0.8, 0.6, (float(x), float(y)))
-        centres = np.random.default_rng(2).uniform(-8000, 8000, (40, 2))
-        return Snapshot(
-            seq=self.seq,
-            t_s=t,
-            reports=MappingProxyType(reports),
-            link_quality=MappingProxyType(dict.fromkeys(self.ids, 1.0)),
-            commanded=MappingProxyType(self.routes),
-            payload=MappingProxyType(payload),
-            in_control=MappingProxyType(dict.fromkeys(self.ids, True)),
-            payload_control=MappingProxyType(dict.fromkeys(self.ids, True)),
-            controllers=MappingProxyType({}),
-            found=MappingProxyType({}),
-            search_centres=centres,
-            search_labels=np.zeros(40, dtype=int),
+        return from_reports(
+            self.seq,
+            t,
+            reports,
+            payload=payload,
+            commanded=self.routes,
+            search_centres=np.random.default_rng(2).uniform(-8000, 8000, (40, 2)),
             search_visited=np.arange(40) < (self.seq % 40),
-            phase="search",
-            done=False,
-            truth_xy_m=np.zeros((self.n, 2)),
-            truth_theta_rad=np.zeros(self.n),
-            alive=np.ones(self.n, dtype=bool),
             obstacles=np.array([[1500.0, -800.0, 0, 0, 600.0], [-900.0, 1200.0, 0, 0, 600.0]]),
-            coverage_fraction=0.3,
             targets=np.array([[500.0, 0.0, 0, 0], [-2500.0, 2500.0, 0, 0]]),
-            target_ids=("T1", "T2"),
-            uav_ids=self.ids,
+            coverage_fraction=0.3,
         )
 
 
-# -- scripted viser clients (child process) ------------------------------------------------------
 def _clients(urls: list[str], ready, stop, counts) -> None:
     import msgspec
     from websockets.sync.client import connect

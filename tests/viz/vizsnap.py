@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import math
-from types import MappingProxyType
 
 import numpy as np
 
 from uastb.sim.messages import FlightMode, LoiterCommand, PayloadStatus, SearchCommand, StateReport
-from uastb.sim.snapshot import Snapshot
+from uastb.sim.snapshot import Snapshot, from_reports
 
 
 def snapshot(
@@ -42,31 +41,18 @@ def snapshot(
         if targets is None
         else targets
     )
-    centres = np.array([[0.0, 0.0], [1000.0, 1000.0], [-1000.0, 500.0], [2000.0, -2000.0]])
-    return Snapshot(
-        seq=seq,
-        t_s=t_s,
-        reports=MappingProxyType(reports),
-        link_quality=MappingProxyType({u: 1.0 for u in ids}),
-        commanded=MappingProxyType(commanded or {}),
-        payload=MappingProxyType(payload or {}),
-        in_control=MappingProxyType({u: True for u in ids}),
-        payload_control=MappingProxyType({u: True for u in ids}),
-        controllers=MappingProxyType({}),
-        found=MappingProxyType(found or {}),
-        search_centres=centres,
-        search_labels=np.zeros(len(centres), dtype=int),
+    return from_reports(
+        seq,
+        t_s,
+        reports,
+        payload=payload,
+        commanded=commanded,
+        found=found,
+        search_centres=np.array([[0, 0], [1000, 1000], [-1000, 500], [2000, -2000]], dtype=float),
         search_visited=np.array([True, False, False, True]),
-        phase="search",
-        done=False,
-        truth_xy_m=np.array([[r.x_m, r.y_m] for r in reports.values()]),
-        truth_theta_rad=np.array([r.theta_rad for r in reports.values()]),
-        alive=np.ones(n, dtype=bool),
         obstacles=np.array([[1500.0, -800.0, 0.0, 0.0, 600.0], [-900.0, 1200.0, 2.0, 0.0, 400.0]]),
-        coverage_fraction=0.25,
         targets=targets,
-        target_ids=tuple(f"T{k + 1}" for k in range(len(targets))),
-        uav_ids=ids,
+        coverage_fraction=0.25,
     )
 
 

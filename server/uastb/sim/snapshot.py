@@ -54,6 +54,54 @@ def _frozen(mapping: dict) -> MappingProxyType:
     return MappingProxyType(dict(mapping))
 
 
+def from_reports(
+    seq: int,
+    t_s: float,
+    reports: dict[int, StateReport],
+    *,
+    payload: dict[int, PayloadStatus] | None = None,
+    commanded: dict[int, Message] | None = None,
+    found: dict[str, tuple] | None = None,
+    search_centres: np.ndarray | None = None,
+    search_visited: np.ndarray | None = None,
+    obstacles: np.ndarray | None = None,
+    targets: np.ndarray | None = None,
+    coverage_fraction: float = 0.0,
+) -> Snapshot:
+    """A GCS picture made from state reports alone — a synthetic swarm for a demo, a test or a
+    benchmark of the views: every UAV fully linked, held by the GCS and alive, the truth being
+    what the reports say; targets are named T1, T2, …"""
+    ids = tuple(reports)
+    centres = np.zeros((0, 2)) if search_centres is None else np.asarray(search_centres, float)
+    visited = np.zeros(len(centres), bool) if search_visited is None else search_visited
+    targets = np.zeros((0, 4)) if targets is None else np.asarray(targets, dtype=float)
+    return Snapshot(
+        seq=seq,
+        t_s=t_s,
+        reports=_frozen(reports),
+        link_quality=_frozen(dict.fromkeys(ids, 1.0)),
+        commanded=_frozen(commanded or {}),
+        payload=_frozen(payload or {}),
+        in_control=_frozen(dict.fromkeys(ids, True)),
+        payload_control=_frozen(dict.fromkeys(ids, True)),
+        controllers=_frozen({}),
+        found=_frozen(found or {}),
+        search_centres=centres,
+        search_labels=np.zeros(len(centres), dtype=int),
+        search_visited=np.asarray(visited, dtype=bool),
+        phase="search",
+        done=False,
+        truth_xy_m=np.array([[r.x_m, r.y_m] for r in reports.values()]).reshape(-1, 2),
+        truth_theta_rad=np.array([r.theta_rad for r in reports.values()]),
+        alive=np.ones(len(ids), dtype=bool),
+        obstacles=np.zeros((0, 5)) if obstacles is None else np.asarray(obstacles, dtype=float),
+        coverage_fraction=coverage_fraction,
+        targets=targets,
+        target_ids=tuple(f"T{k + 1}" for k in range(len(targets))),
+        uav_ids=ids,
+    )
+
+
 def take(sim: Any, seq: int, controllers: dict[tuple[int, int], int | None]) -> Snapshot:
     """Copy what readers need out of a ``uastb.sim.simulation.Simulation`` (``sim``)."""
     gcs = sim.gcs
