@@ -230,3 +230,30 @@ def test_plan_beyond_the_curvature_limit_is_not_flown_into_an_obstacle():
         assert clearance(trace, obs) > 0.0  # measured +8.6 / +26.7 m; plans as flown: −35 / −44
         assert f.fallback_count > 0
         assert t_arr is not None and f.distance_to_goal(state) < 50.0
+
+
+def _turn_follower(now_s: float = 10.0) -> TrajectoryFollower:
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(3000.0, 3000.0, None)
+    f.update(now_s, (5000.0, -5000.0, 0.0), np.empty((0, 5)))  # sets its clock
+    f._last_turn = (-math.inf, 0)  # no turn under way
+    return f
+
+
+def test_turn_choice_from_inside_a_disc_counts_it_from_the_current_depth():
+    """80 m inside disc A: both half circles start at −80 m, but only the left one also runs
+    into disc B — the choice must see B (A counts from the current distance)."""
+    r = LIM.min_turn_radius_m
+    obs = np.array([[-200.0, 150.0, 0, 0, 330.0], [0.0, 2 * r + 110.0, 0, 0, 150.0]])
+    f = _turn_follower()
+    assert f._choose_turn((0.0, 0.0, 0.0), obs, 1, until_exit=False) == -1
+
+
+def test_a_turn_under_way_gives_way_to_a_clear_one():
+    """Hysteresis keeps a turn only between two that both come near: the left turn under way
+    enters ρ (−15 m), the right one is clear (+30 m) — the UAV turns right."""
+    r = LIM.min_turn_radius_m
+    obs = np.array([[0.0, 2 * r + 135.0, 0, 0, 150.0], [0.0, -2 * r - 180.0, 0, 0, 150.0]])
+    f = _turn_follower()
+    f._last_turn = (f._now - 0.1, 1)
+    assert f._choose_turn((0.0, 0.0, 0.0), obs, 1, until_exit=False) == -1

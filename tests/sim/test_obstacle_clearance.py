@@ -29,7 +29,7 @@ def test_no_obstacle_incursion(scenario, sensor_radius_m):
         load_scenario(SCENARIOS / f"{scenario}.xml"), {"sensor_radius_m": sensor_radius_m}, 1
     )
     m = Simulation(sc).run().metrics
-    # measured: crossing 115.6 / 93.9 m, kabul 84.0 / 15.2 m
+    # measured: crossing 115.6 / 93.9 m, kabul 86.9 / 30.1 m
     assert m["min_obstacle_clearance_m"] > 0.0, m["min_obstacle_clearance_at"]
     assert m["targets_found"] == m["targets_total"]
     assert m["coverage_fraction"] > 0.9

@@ -291,19 +291,22 @@ class TrajectoryFollower:
         elif res.status is PlanStatus.OK:  # an unflyable plan from inside a disc: get out
             self._fallback_count += 1
             self._plan, self._mode = None, "fallback_turn"
-            away = self._away_sign(state, obs[list(res.start_conflicts)])
-            self._turn_sign = self._escape_sign(state, obs, away)
+            away = self._away_sign(state, obs[self._obstacle_conflicts(obs, res)])
             self._turn_speed = self.limits.v_min_mps  # the tightest turn out
+            self._turn_sign = self._escape_sign(state, obs, away, self._turn_speed)
         else:
             self._fallback(t_s, state, obs)
 
     def _turn_arc(
-        self, state, sign: int, until_exit: bool = True
+        self, state, sign: int, until_exit: bool = True, speed_mps: float | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A max-rate turn (sign +1 = left) from ``state``: sample times (s from now) and
-        positions (m) — TURN_FIRST's, until its exit heading (at most one full circle), or
-        without ``until_exit`` a half circle (the fallback turn's)."""
-        v, w = self._goal.speed_mps, sign * self.limits.omega_max_rps
+        """A max-rate turn (sign +1 = left) from ``state`` at ``speed_mps`` (the goal's speed
+        when None), within the limits: sample times (s from now) and positions (m) —
+        TURN_FIRST's, until its exit heading (at most one full circle), or without
+        ``until_exit`` a half circle (the fallback turn's)."""
+        lim = self.limits
+        v = self._goal.speed_mps if speed_mps is None else speed_mps
+        v, w = min(max(v, lim.v_min_mps), lim.v_max_mps), sign * lim.omega_max_rps
         turn = 2.0 * math.pi if until_exit else math.pi
         tau = np.arange(0.0, turn / abs(w) + _ARC_STEP_S, _ARC_STEP_S)
         th = state[2] + w * tau
@@ -319,13 +322,16 @@ class TrajectoryFollower:
 
     def _arc_clearance(self, arc, obs: np.ndarray) -> float:
         """Least distance − ρ (m) from an arc to the obstacles, each predicted along the arc
-        (a row's 6th column, when present, ends its prediction)."""
+        (a row's 6th column, when present, ends its prediction); a disc already holding the
+        arc's start counts from the distance there (so the arc going no deeper is clear)."""
         tau, px, py = arc
         if obs.shape[0] == 0:
             return math.inf
+        # a disc that holds the start counts from the current distance (as the planner's)
+        rho = np.minimum(obs[:, 4], START_SHRINK * np.hypot(obs[:, 0] - px[0], obs[:, 1] - py[0]))
         ox = obs[:, 0:1] + obs[:, 2:3] * tau[None, :]
         oy = obs[:, 1:2] + obs[:, 3:4] * tau[None, :]
-        gap = np.hypot(px[None, :] - ox, py[None, :] - oy) - obs[:, 4:5]
+        gap = np.hypot(px[None, :] - ox, py[None, :] - oy) - rho[:, None]
         if obs.shape[1] > 5:
             gap = np.where(tau[None, :] <= obs[:, 5:6], gap, np.inf)
         return float(gap.min())
@@ -335,7 +341,14 @@ class TrajectoryFollower:
         t, sign = self._last_turn
         return sign if self._now - t <= self.period_s + 1e-6 else 0
 
-    def _choose_turn(self, state, obs: np.ndarray, preferred: int, until_exit: bool) -> int:
+    def _choose_turn(
+        self,
+        state,
+        obs: np.ndarray,
+        preferred: int,
+        until_exit: bool,
+        speed_mps: float | None = None,
+    ) -> int:
         """``preferred`` unless its max-rate arc (TURN_FIRST's until its exit, else a half
         circle) enters an obstacle's ρ and the other way keeps farther from every obstacle
         (whole-horizon rows). Between two arcs that both come close, a turn under way goes on
@@ -344,13 +357,20 @@ class TrajectoryFollower:
         obs = _whole_horizon(obs)
         if obs.shape[0] == 0:
             return preferred
-        clear = {preferred: self._arc_clearance(self._turn_arc(state, preferred, until_exit), obs)}
+        clear = {
+            sign: self._arc_clearance(self._turn_arc(state, sign, until_exit, speed_mps), obs)
+            for sign in (preferred, -preferred)
+        }
         if clear[preferred] >= 0.0:
             return preferred
-        clear[-preferred] = self._arc_clearance(self._turn_arc(state, -preferred, until_exit), obs)
         choice = -preferred if clear[-preferred] > clear[preferred] else preferred
         under_way = self._turn_under_way()
-        if under_way and choice != under_way and clear[choice] <= clear[under_way] + _TURN_SWITCH_M:
+        if (
+            under_way
+            and choice != under_way
+            and clear[choice] < 0.0  # a clear way out is always taken
+            and clear[choice] <= clear[under_way] + _TURN_SWITCH_M
+        ):
             return under_way
         return choice
 
@@ -359,18 +379,30 @@ class TrajectoryFollower:
         clear of the obstacles and this does not (``_choose_turn``)."""
         return self._choose_turn(state, obs, preferred, until_exit=True)
 
-    def _escape_sign(self, state, obs: np.ndarray, default: int) -> int:
+    def _escape_sign(
+        self, state, obs: np.ndarray, default: int, speed_mps: float | None = None
+    ) -> int:
         """The fallback turn's direction: ``default`` (away from the nearest threat) unless the
         other way's half circle keeps farther from the obstacles (``_choose_turn``)."""
-        return self._choose_turn(state, obs, default, until_exit=False)
+        return self._choose_turn(state, obs, default, until_exit=False, speed_mps=speed_mps)
+
+    @staticmethod
+    def _obstacle_conflicts(obs: np.ndarray, res: PlanResult) -> list[int]:
+        """The plan's start conflicts that are obstacles (rows of whole-horizon trust), not
+        other UAVs (the collision reflex keeps the separation)."""
+        if obs.shape[1] <= 5:
+            return list(res.start_conflicts)
+        trust = obs[:, 5]
+        return [i for i in res.start_conflicts if not np.isfinite(trust[i]) or trust[i] > 1e9]
 
     def _escape_needed(self, state, obs: np.ndarray, res: PlanResult) -> bool:
         """A plan from inside an obstacle's collision distance (the planner shrank that disc)
         that the UAV cannot fly (curvature over the limit) while it heads inward: the UAV would
         fly a max-rate turn deeper into the disc, so it turns away from the obstacle instead."""
-        if not res.start_conflicts or res.curvature_ok:
+        conflicts = self._obstacle_conflicts(obs, res)
+        if not conflicts or res.curvature_ok:
             return False
-        rows = obs[list(res.start_conflicts)]
+        rows = obs[conflicts]
         rel = rows[:, :2] - np.array(state[:2])
         heading = np.array([math.cos(state[2]), math.sin(state[2])])
         return bool(np.any(rel @ heading > 0.0))
