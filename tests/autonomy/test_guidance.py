@@ -257,3 +257,19 @@ def test_a_turn_under_way_gives_way_to_a_clear_one():
     f = _turn_follower()
     f._last_turn = (f._now - 0.1, 1)
     assert f._choose_turn((0.0, 0.0, 0.0), obs, 1, until_exit=False) == -1
+
+
+def test_a_goal_inside_the_short_turns_circle_is_reached_the_long_way_round():
+    """Heading north, the goal 112 m behind on the left lies inside the left turn's circle
+    (R_min ≈ 159 m): turning left the UAV would circle for ever (the bearing turns with it;
+    at 35 m/s cruise whole Kabul search tours stalled so). After one whole circle it reverses
+    and goes the long way round."""
+    f = TrajectoryFollower(LIM, PlannerConfig())
+    f.set_goal(-100.0, -50.0, None)
+    state, t_arr, trace = fly(f, (0.0, 0.0, math.pi / 2), np.empty((0, 5)), 0.1, t_max=300.0)
+    first = trace[0][3]
+    assert first.status == "turn_first" and first.v2_rps == pytest.approx(LIM.omega_max_rps)
+    circle_s = 2 * math.pi / LIM.omega_max_rps
+    right = [t for t, _, _, c in trace if c.status == "turn_first" and c.v2_rps < 0]
+    assert right and right[0] == pytest.approx(circle_s + 1.0, abs=0.2)  # then the other way
+    assert t_arr is not None and t_arr < circle_s + 60.0 and f.distance_to_goal(state) < 50.0

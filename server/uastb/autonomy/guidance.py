@@ -12,7 +12,9 @@ One ``TrajectoryFollower`` per UAV (seed §2, algorithms §1.1, §1.8). Each ``u
 * TURN_FIRST (start heading beyond the planner's limit): max-rate turn toward the goal bearing
   until |θ − β| ≤ 0.75 × limit, then plan ("turn_first"; not a fallback). The turn goes the
   planner's (shorter) way unless that arc, with the obstacles predicted along it, enters a
-  collision distance ρ and the other way keeps farther from every obstacle;
+  collision distance ρ and the other way keeps farther from every obstacle; a turn that has
+  gone a whole circle without reaching its exit (the goal lies inside the turn's circle: the
+  bearing turns with the UAV) reverses and goes the long way round;
 * escape: a plan that starts inside an obstacle's ρ (the planner shrinks that disc to the
   current distance), cannot be flown (curvature over the limit) and heads inward is replaced by
   a max-rate turn at the minimum speed (the tightest turn) away from that obstacle
@@ -137,6 +139,7 @@ class TrajectoryFollower:
         self._fallback_count = 0
         self._now = -math.inf
         self._last_turn = (-math.inf, 0)  # (t_s, sign) of the last max-rate turn command
+        self._turn_started_s = -math.inf  # when the current TURN_FIRST turn began
 
     # ----------------------------------------------------------------- public API
     def set_goal(
@@ -193,6 +196,10 @@ class TrajectoryFollower:
         obs = obs.reshape(-1, obs.shape[-1] if obs.ndim == 2 else 5)
         self._check_detour_reached(state)
         if self._mode == "turn_first" and not self._turn_done(state):
+            if t_s - self._turn_started_s > 2.0 * math.pi / self.limits.omega_max_rps + 1.0:
+                # a whole circle without reaching the exit heading: the target lies inside this
+                # turn's circle (the bearing turns with the UAV); the other way reaches it
+                self._turn_sign, self._turn_started_s = -self._turn_sign, t_s
             return self._turn_command()
         if self._needs_replan(t_s, state):
             self._replan(t_s, state, obs)
@@ -287,7 +294,7 @@ class TrajectoryFollower:
         elif res.status is PlanStatus.TURN_FIRST:
             sign = self._clear_turn_sign(state, obs, res.turn_sign)
             self._plan, self._mode, self._turn_sign = None, "turn_first", sign
-            self._turn_speed = None
+            self._turn_speed, self._turn_started_s = None, t_s
         elif res.status is PlanStatus.OK:  # an unflyable plan from inside a disc: get out
             self._fallback_count += 1
             self._plan, self._mode = None, "fallback_turn"
