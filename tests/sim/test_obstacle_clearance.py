@@ -28,6 +28,9 @@ pytestmark = pytest.mark.timeout(180)
         ("crossing", {"sensor_radius_m": 1200.0}),
         ("kabul", {"sensor_radius_m": 600.0}),
         ("kabul", {"sensor_radius_m": 800.0}),
+        # circling round a waypoint inside its turn circle, the reverse turn ran into O3
+        # (−133 m); a reverse that enters ρ falls back instead
+        ("kabul", {"sensor_radius_m": 300.0}),
         # at 35 m/s three UAVs circled for ever round a first waypoint inside their turn circle
         # (coverage 0.63, 1 of 4 targets); now 0.999 and 4 of 4
         ("kabul", {"cruise_mps": 35.0}),
@@ -37,7 +40,7 @@ pytestmark = pytest.mark.timeout(180)
 def test_no_obstacle_incursion(scenario, variant):
     sc = apply_variant(load_scenario(SCENARIOS / f"{scenario}.xml"), variant, 1)
     m = Simulation(sc).run().metrics
-    # measured: crossing 115.6 / 93.9 m, kabul 86.9 / 30.1 / 98.4 m
+    # measured: crossing 115.6 / 93.9 m, kabul 86.9 / 30.1 / 7.8 / 98.4 m
     assert m["min_obstacle_clearance_m"] > 0.0, m["min_obstacle_clearance_at"]
     assert m["targets_found"] == m["targets_total"]
     assert m["coverage_fraction"] > 0.9

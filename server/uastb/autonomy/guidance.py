@@ -14,7 +14,8 @@ One ``TrajectoryFollower`` per UAV (seed §2, algorithms §1.1, §1.8). Each ``u
   planner's (shorter) way unless that arc, with the obstacles predicted along it, enters a
   collision distance ρ and the other way keeps farther from every obstacle; a turn that has
   gone a whole circle without reaching its exit (the goal lies inside the turn's circle: the
-  bearing turns with the UAV) reverses and goes the long way round;
+  bearing turns with the UAV) reverses and goes the long way round, or, when that way enters
+  an obstacle's ρ, falls back (below);
 * escape: a plan that starts inside an obstacle's ρ (the planner shrinks that disc to the
   current distance), cannot be flown (curvature over the limit) and heads inward is replaced by
   a max-rate turn at the minimum speed (the tightest turn) away from that obstacle
@@ -198,8 +199,15 @@ class TrajectoryFollower:
         if self._mode == "turn_first" and not self._turn_done(state):
             if t_s - self._turn_started_s > 2.0 * math.pi / self.limits.omega_max_rps + 1.0:
                 # a whole circle without reaching the exit heading: the target lies inside this
-                # turn's circle (the bearing turns with the UAV); the other way reaches it
-                self._turn_sign, self._turn_started_s = -self._turn_sign, t_s
+                # turn's circle (the bearing turns with the UAV); the other way reaches it —
+                # unless that way runs into an obstacle: then a detour (or a fallback turn)
+                self._turn_started_s = t_s
+                reverse = self._turn_arc(state, -self._turn_sign)
+                if self._arc_clearance(reverse, _whole_horizon(obs)) < 0.0:
+                    self._last_plan_t = t_s
+                    self._fallback(t_s, state, obs)
+                    return self._command(t_s, state)
+                self._turn_sign = -self._turn_sign
             return self._turn_command()
         if self._needs_replan(t_s, state):
             self._replan(t_s, state, obs)
