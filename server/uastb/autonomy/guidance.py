@@ -58,7 +58,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from uastb.autonomy.kinematics import UavLimits, saturate, wrap_angle
+from uastb.autonomy.kinematics import UavLimits, integrate_unicycle, saturate, wrap_angle
 from uastb.autonomy.trajectory import (
     START_SHRINK,
     Plan,
@@ -97,12 +97,17 @@ class _Goal:
     speed_mps: float
 
 
-def _whole_horizon(obs: np.ndarray) -> np.ndarray:
-    """The rows predicted over the whole horizon (obstacles): without the other UAVs, whose
+def _whole_horizon_rows(obs: np.ndarray) -> np.ndarray:
+    """Which rows are predicted over the whole horizon (obstacles), not the other UAVs, whose
     rows carry a finite trust (they replan; the planner and the collision reflex see them)."""
     if obs.shape[1] > 5:
-        return obs[~np.isfinite(obs[:, 5]) | (obs[:, 5] > 1e9)]
-    return obs
+        return ~np.isfinite(obs[:, 5]) | (obs[:, 5] > 1e9)
+    return np.ones(obs.shape[0], dtype=bool)
+
+
+def _whole_horizon(obs: np.ndarray) -> np.ndarray:
+    """The rows of ``_whole_horizon_rows``."""
+    return obs[_whole_horizon_rows(obs)]
 
 
 def _bisector(a: float, b: float) -> float:
@@ -405,10 +410,8 @@ class TrajectoryFollower:
     def _obstacle_conflicts(obs: np.ndarray, res: PlanResult) -> list[int]:
         """The plan's start conflicts that are obstacles (rows of whole-horizon trust), not
         other UAVs (the collision reflex keeps the separation)."""
-        if obs.shape[1] <= 5:
-            return list(res.start_conflicts)
-        trust = obs[:, 5]
-        return [i for i in res.start_conflicts if not np.isfinite(trust[i]) or trust[i] > 1e9]
+        rows = _whole_horizon_rows(obs)
+        return [i for i in res.start_conflicts if rows[i]]
 
     def _escape_needed(self, state, obs: np.ndarray, res: PlanResult) -> bool:
         """A plan from inside an obstacle's collision distance (the planner shrank that disc)
@@ -510,20 +513,14 @@ class TrajectoryFollower:
         obs = _whole_horizon(obs)
         if obs.shape[0] == 0:
             return math.inf
-        x, y, th = (float(v) for v in state)
-        rho = np.minimum(obs[:, 4], START_SHRINK * np.hypot(obs[:, 0] - x, obs[:, 1] - y))
         steps = max(1, int(min(plan.tf_s - t_s, _ROLLOUT_S) / _ROLLOUT_DT_S))
-        worst = math.inf
-        for k in range(1, steps + 1):
-            v1, v2 = self._track(plan, (x, y, th))
-            half = 0.5 * v2 * _ROLLOUT_DT_S
-            step = v1 * _ROLLOUT_DT_S * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
-            x, y = x + step * math.cos(th + half), y + step * math.sin(th + half)
-            th += 2.0 * half
-            tau = k * _ROLLOUT_DT_S
-            gap = np.hypot(obs[:, 0] + obs[:, 2] * tau - x, obs[:, 1] + obs[:, 3] * tau - y) - rho
-            worst = min(worst, float(gap.min()))
-        return worst
+        path = np.empty((steps + 1, 3))
+        path[0] = state
+        for k in range(steps):
+            v1, v2 = self._track(plan, path[k])
+            path[k + 1] = integrate_unicycle(*path[k], v1, v2, _ROLLOUT_DT_S)
+        tau = np.arange(steps + 1) * _ROLLOUT_DT_S
+        return self._arc_clearance((tau, path[:, 0], path[:, 1]), obs)
 
     def _flyable(self, t_s: float, state, res: PlanResult, obs: np.ndarray) -> bool:
         """A plan within the curvature limit is flown as planned; one beyond it only when the
