@@ -204,6 +204,7 @@ class _SocketGrant:
     """What an open websocket was accepted on: the credential, the role, and (for some streams)
     a check of a right that can lapse while it is open (a seat)."""
 
+    name: str
     token_id: int
     role: str
     still_allowed: Callable[[], str | None] | None = None
@@ -221,7 +222,6 @@ class OpenSockets:
     the stream needed)."""
 
     def __init__(self, db: Database | None = None, recheck_s: float = 2.0) -> None:
-        self._by_user: dict[str, weakref.WeakSet] = {}
         self._grants: weakref.WeakKeyDictionary[WebSocket, _SocketGrant] = (
             weakref.WeakKeyDictionary()
         )
@@ -229,11 +229,9 @@ class OpenSockets:
         self.recheck_s = recheck_s
         self._task: asyncio.Task | None = None
 
-    def add(self, name: str, ws: WebSocket, user: AuthUser | None = None) -> None:
-        self._by_user.setdefault(name, weakref.WeakSet()).add(ws)
-        if user is not None:
-            self._grants[ws] = _SocketGrant(user.token_id, str(user.role))
-            self._ensure_rechecks()
+    def add(self, ws: WebSocket, user: AuthUser) -> None:
+        self._grants[ws] = _SocketGrant(user.name, user.token_id, str(user.role))
+        self._ensure_rechecks()
 
     def require(self, ws: WebSocket, still_allowed: Callable[[], str | None]) -> None:
         """Keep ``ws`` open only while ``still_allowed()`` returns None (else: the reason)."""
@@ -242,15 +240,16 @@ class OpenSockets:
             grant.still_allowed = still_allowed
 
     def of(self, name: str) -> list[WebSocket]:
-        return list(self._by_user.get(name, ()))
+        """The account's websockets still registered."""
+        return [ws for ws, g in list(self._grants.items()) if g.name == name]
 
     async def close_user(self, name: str, reason: str, code: int = 4401) -> int:
         """Close the account's open websockets; how many were closed."""
         closed = 0
         for ws in self.of(name):
+            self._grants.pop(ws, None)
             if await _close(ws, code, reason):
                 closed += 1
-        self._by_user.pop(name, None)
         return closed
 
     def _ensure_rechecks(self) -> None:
@@ -326,7 +325,7 @@ async def user_from_websocket(ws: WebSocket) -> AuthUser | None:
         )
     except HTTPException:
         return None
-    open_sockets(ws.app).add(user.name, ws, user)
+    open_sockets(ws.app).add(ws, user)
     return user
 
 
