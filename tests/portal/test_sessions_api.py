@@ -345,6 +345,18 @@ def test_cross_site_websocket_with_the_cookie_is_refused(client):
         assert ws.receive_json()["type"] == "picture"
 
 
+@pytest.fixture
+def running(client):
+    """A started crossing session at 20× (its id, the instructor's headers); stopped after."""
+    inst = auth(client, "instructor")
+    sid = client.post(
+        "/api/sessions", headers=inst, json={"scenario": "crossing", "time_scale": 20}
+    ).json()["id"]
+    client.post(f"/api/sessions/{sid}/start", headers=inst)
+    yield sid, inst
+    client.post(f"/api/sessions/{sid}/stop", headers=inst)
+
+
 def _closed(ws, timeout_s: float = 10.0) -> WebSocketDisconnect:
     """Read the stream until the server closes it (within ``timeout_s``); the close."""
     t0 = time.monotonic()
@@ -356,12 +368,8 @@ def _closed(ws, timeout_s: float = 10.0) -> WebSocketDisconnect:
     raise AssertionError("the stream stayed open")
 
 
-def test_a_trainee_who_leaves_the_seat_loses_the_live_stream(client):
-    inst = auth(client, "instructor")
-    sid = client.post(
-        "/api/sessions", headers=inst, json={"scenario": "crossing", "time_scale": 20}
-    ).json()["id"]
-    client.post(f"/api/sessions/{sid}/start", headers=inst)
+def test_a_trainee_who_leaves_the_seat_loses_the_live_stream(client, running):
+    sid, inst = running
     obs = auth(client, "observer")
     token = obs["Authorization"].split()[1]
     client.post(f"/api/sessions/{sid}/join", headers=obs, json={"position": "observer"})
@@ -378,19 +386,14 @@ def test_a_trainee_who_leaves_the_seat_loses_the_live_stream(client):
         t0 = time.monotonic()
         while time.monotonic() - t0 < 3.0:
             assert ws.receive_json()["type"] == "picture"
-    client.post(f"/api/sessions/{sid}/stop", headers=inst)
 
 
-def test_a_password_changed_in_another_process_ends_the_open_streams(client, tmp_path):
+def test_a_password_changed_in_another_process_ends_the_open_streams(client, running, tmp_path):
     """`uastb users passwd` writes the database from another process: the portal cannot be told,
     so it looks the open sockets' credentials up again (every 2 s) and ends theirs."""
     from uastb.portal.users_cli import set_password
 
-    inst = auth(client, "instructor")
-    sid = client.post(
-        "/api/sessions", headers=inst, json={"scenario": "crossing", "time_scale": 20}
-    ).json()["id"]
-    client.post(f"/api/sessions/{sid}/start", headers=inst)
+    sid, _ = running
     mc = auth(client, "missioncommander")
     token = mc["Authorization"].split()[1]
     with client.websocket_connect(f"/api/sessions/{sid}/live?token={token}&rate_hz=10") as ws:
@@ -399,4 +402,3 @@ def test_a_password_changed_in_another_process_ends_the_open_streams(client, tmp
         closed = _closed(ws)
         assert closed.code == 4401 and "sign-in ended" in closed.reason
     assert client.get("/api/auth/me", headers=mc).status_code == 401
-    client.post(f"/api/sessions/{sid}/stop", headers=inst)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from simsteps import step_for
 from uastb.scenario.loader import load_scenario
 from uastb.sim.messages import (
     FLIGHT_MODE_AUTOPILOT,
@@ -22,45 +23,40 @@ ROOT = Path(__file__).resolve().parents[2]
 CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")
 
 
-def run(sim: Simulation, seconds: float) -> None:
-    for _ in range(round(seconds / sim.dt)):
-        sim.step()
-
-
 def test_a_steered_altitude_is_reached_at_the_climb_rate_and_held():
     sim = Simulation(CROSSING)
-    run(sim, 5)
+    step_for(sim, 5)
     agent = sim.agents[0]
     start = agent.alt_m
     rate = agent.cfg.climb_rate_mps
     agent.receive(sim.t_s, SteeringCommand(sim.t_s, None, None, start + 300.0), GCS_ID)
-    run(sim, 20)
+    step_for(sim, 20)
     assert agent.alt_m == pytest.approx(start + 20 * rate, abs=rate * sim.dt * 2)
     assert agent.climb_mps == pytest.approx(rate)
-    run(sim, 60)
+    step_for(sim, 60)
     assert agent.alt_m == pytest.approx(start + 300.0) and agent.climb_mps == 0.0
     assert sim.gcs.states[agent.uav_id].alt_m == pytest.approx(start + 300.0)  # what the GCS got
     # back to the autopilot: the altitude stays where the operator put it
     agent.receive(sim.t_s, ModeCommand(sim.t_s, FLIGHT_MODE_AUTOPILOT), GCS_ID)
-    run(sim, 10)
+    step_for(sim, 10)
     assert agent.alt_m == pytest.approx(start + 300.0)
     # below the floor: held at the minimum altitude
     agent.receive(sim.t_s, SteeringCommand(sim.t_s, None, None, 10.0), GCS_ID)
-    run(sim, (start + 300.0) / rate + 30)
+    step_for(sim, (start + 300.0) / rate + 30)
     assert agent.alt_m == pytest.approx(agent.cfg.min_altitude_m)
 
 
 def test_the_payload_looks_down_more_steeply_from_higher_up():
     sim = Simulation(CROSSING)
-    run(sim, 2)
+    step_for(sim, 2)
     agent = sim.agents[0]
     x, y = float(sim.world.uav.x_m[0]), float(sim.world.uav.y_m[0])
     target = (x + 2000.0, y)
     agent.receive(sim.t_s, PayloadCommand(sim.t_s, None, None, None, target), GCS_ID)
-    run(sim, 1)
+    step_for(sim, 1)
     low = -agent.gimbal[1]
     agent.receive(sim.t_s, SteeringCommand(sim.t_s, None, None, agent.alt_m + 1000.0), GCS_ID)
-    run(sim, 1000.0 / agent.cfg.climb_rate_mps + 5)
+    step_for(sim, 1000.0 / agent.cfg.climb_rate_mps + 5)
     high = -agent.gimbal[1]
     ground = math.dist(target, (float(sim.world.uav.x_m[0]), float(sim.world.uav.y_m[0])))
     assert high > low

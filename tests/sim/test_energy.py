@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from simsteps import step_for
 from uastb.geo import FastLocalMap
 from uastb.portal import picture
 from uastb.portal.roles import Role
@@ -69,15 +70,13 @@ def test_a_steered_climb_in_the_mission_costs_energy():
     """The autopilot's climb (5 m/s to +600 m) reaches the world's energy account."""
     level, climbed = Simulation(CROSSING), Simulation(CROSSING)
     for sim in (level, climbed):  # the GCS holds control after the first seconds
-        for _ in range(round(5.0 / sim.dt)):
-            sim.step()
+        step_for(sim, 5.0)
     agent = climbed.agents[0]
     agent.receive(
         climbed.t_s, SteeringCommand(climbed.t_s, None, None, agent.alt_m + 600.0), GCS_ID
     )
     for sim in (level, climbed):
-        for _ in range(round(150.0 / sim.dt)):
-            sim.step()
+        step_for(sim, 150.0)
     assert agent.alt_m == pytest.approx(level.agents[0].alt_m + 600.0)
     extra = level.world.energy_pct[0] - climbed.world.energy_pct[0]
     vc = climbed.world.cruise_mps[0]

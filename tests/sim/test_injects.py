@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from simsteps import step_for
 from uastb.scenario.loader import load_scenario
 from uastb.sim import injects
 from uastb.sim.gcs import LOST_AFTER_S
@@ -20,13 +21,6 @@ CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")
 KABUL = load_scenario(ROOT / "scenarios" / "kabul.xml")
 
 
-def run(sim: Simulation, seconds: float, every=None) -> None:
-    for _ in range(round(seconds / sim.dt)):
-        sim.step()
-        if every is not None:
-            every(sim)
-
-
 KABUL = load_scenario(ROOT / "scenarios" / "kabul.xml")
 
 
@@ -35,7 +29,7 @@ def test_in_a_strong_wind_the_search_goes_on_inside_the_area():
     past is aimed at again (the follower's "arrived, fly straight" used to end the search and
     send the UAVs out of the area at cruise speed)."""
     sim = Simulation(KABUL)
-    run(sim, 100)
+    step_for(sim, 100)
     before = [a.tour_progress[0] for a in sim.agents]
     injects.set_wind(sim, -15.0, 0.0)
     poly = KABUL.area.lonlat_array()
@@ -48,7 +42,7 @@ def test_in_a_strong_wind_the_search_goes_on_inside_the_area():
         off = np.maximum.reduce([x0 - u.x_m, u.x_m - x1, y0 - u.y_m, u.y_m - y1, 0 * u.x_m])
         worst[0] = max(worst[0], float(off.max()))
 
-    run(sim, 400, every=outside)
+    step_for(sim, 400, every=outside)
     after = [a.tour_progress[0] for a in sim.agents]
     assert all(b - a >= 3 for a, b in zip(before, after, strict=True)), (before, after)
     assert worst[0] < 1500.0, worst  # turns back over the edge, never flies away
@@ -56,7 +50,7 @@ def test_in_a_strong_wind_the_search_goes_on_inside_the_area():
 
 def test_a_pop_up_obstacle_ahead_is_sensed_and_avoided():
     sim = Simulation(CROSSING)
-    run(sim, 20)
+    step_for(sim, 20)
     u = sim.world.uav
     ahead = 1800.0
     x = u.x_m[0] + ahead * math.cos(u.theta_rad[0])
@@ -64,7 +58,7 @@ def test_a_pop_up_obstacle_ahead_is_sensed_and_avoided():
     rec = injects.add_obstacle(sim, x, y, 300.0)
     assert rec.kind == "obstacle" and rec.id in sim.world.obstacle_ids
     closest = []
-    run(
+    step_for(
         sim,
         150,
         lambda s: closest.append(math.hypot(s.world.uav.x_m[0] - x, s.world.uav.y_m[0] - y)),
@@ -76,30 +70,30 @@ def test_a_pop_up_obstacle_ahead_is_sensed_and_avoided():
 
 def test_an_injected_target_is_found_by_a_passing_uav():
     sim = Simulation(CROSSING)
-    run(sim, 10)
+    step_for(sim, 10)
     u = sim.world.uav
     x = u.x_m[1] + 600.0 * math.cos(u.theta_rad[1])
     y = u.y_m[1] + 600.0 * math.sin(u.theta_rad[1])
     rec = injects.add_target(sim, x, y)
-    run(sim, 60)
+    step_for(sim, 60)
     assert rec.id in sim.gcs.found  # detected, reported over the data link
 
 
 def test_a_cut_gcs_link_loses_the_uav_to_the_gcs_until_restored():
     sim = Simulation(CROSSING)
-    run(sim, 10)
+    step_for(sim, 10)
     injects.set_link(sim, 0, 2, up=False)
-    run(sim, LOST_AFTER_S + 2)
+    step_for(sim, LOST_AFTER_S + 2)
     assert 2 in sim.gcs.lost and 1 not in sim.gcs.lost
     assert sim.world.uav.alive.all()  # the UAV itself flies on
     injects.set_link(sim, 2, 0, up=True)
-    run(sim, 3)
+    step_for(sim, 3)
     assert 2 not in sim.gcs.lost
 
 
 def test_a_lost_uav_stops_and_the_search_completes_without_it():
     sim = Simulation(KABUL)
-    run(sim, 60)
+    step_for(sim, 60)
     injects.lose_uav(sim, 3)
     k = sim.uav_ids.index(3)
     where = (sim.world.uav.x_m[k], sim.world.uav.y_m[k])
@@ -137,7 +131,7 @@ def test_wind_drifts_a_uav_and_its_guidance_still_reaches_the_waypoints():
     still.step()
     dx = sim.world.uav.x_m - still.world.uav.x_m
     np.testing.assert_allclose(dx, 8.0 * sim.dt, atol=1e-9)  # one step: exactly the drift
-    run(sim, 400)
+    step_for(sim, 400)
     assert sim.world.uav.alive.all()
     assert sim.metrics.min_clearance_m >= 0  # no incursion in the wind
     with pytest.raises(injects.InjectError):
