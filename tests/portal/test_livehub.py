@@ -65,8 +65,9 @@ def test_each_view_gets_its_own_frame_at_its_rate():
         t.startswith("planner:") for _, t in b
     )
     assert 9 <= len(a) <= 12 and 18 <= len(b) <= 22  # 10 Hz and 20 Hz over 1 s (+ first frame)
-    versions = [int(t.split(":")[1]) for _, t in a]
-    assert versions == sorted(versions) and len(set(versions)) == len(versions)  # all fresh
+    for out in (a, b):
+        versions = [int(t.split(":")[1]) for _, t in out]
+        assert versions == sorted(versions) and len(set(versions)) == len(versions)  # all fresh
     # one build per view and version, however many sends
     assert len(src.built) == len(set(src.built))
 
@@ -87,6 +88,43 @@ def test_frames_follow_fresh_pictures_closely():
     ages = [t - (src.t0 + int(text.split(":")[1]) * src.step_s) for t, text in got[1:]]
     assert len(ages) >= 8
     assert sorted(ages)[len(ages) // 2] < 0.012  # median: poll + loop latency, far below 25 ms
+
+
+def test_a_late_send_is_not_followed_by_the_same_picture_again():
+    """The hub's loop stalls past a due time: the late send carries the current picture, and the
+    next due time is already near. The next send waits for a newer picture (or a period), instead
+    of repeating that one when the grace runs out (the CI failure of stop 12)."""
+
+    async def main():
+        seq = [0]
+        built = []
+
+        def frame(view) -> str:
+            built.append(seq[0])
+            return f"{view}:{seq[0]}"
+
+        got = []
+        hub = LiveHub(lambda: seq[0], frame, grace_s=0.05)
+        sub = hub.subscribe("v", 0.05, recorder(got))  # picture 0 now
+        loop = asyncio.get_running_loop()
+        due = sub.next_due
+        await asyncio.sleep(0)  # the first send completes (the publisher waits: not due yet)
+        seq[0] = 1
+        hub._pass(due + 0.08, loop)  # 80 ms late: picture 1 goes; next due = due + 50 ms
+        await asyncio.sleep(0)
+        hub._pass(due + 0.11, loop)  # that due time's grace is over, no newer picture yet
+        await asyncio.sleep(0)
+        held = list(got)
+        seq[0] = 2
+        hub._pass(due + 0.115, loop)  # a newer picture: it goes at once
+        await asyncio.sleep(0)
+        hub.unsubscribe(sub)
+        return held, got, built
+
+    held, got, built = run(main())
+    assert [t for _, t in held] == ["v:0", "v:1"]
+    assert [t for _, t in got] == ["v:0", "v:1", "v:2"]
+    assert built == [0, 1, 2]
 
 
 def test_a_stalled_source_still_streams_at_the_rate():

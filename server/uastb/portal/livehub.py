@@ -43,6 +43,7 @@ class Subscriber:
     send: Callable[[str], Awaitable[None]]
     next_due: float = 0.0
     last_version: object = None
+    sent_at: float = -math.inf  # loop time of the last send
     pending: asyncio.Task | None = None
     sent: int = 0
     dropped: int = 0
@@ -54,7 +55,8 @@ class LiveHub:
     """Broadcast frames of one source to its subscribers, each at its own rate.
 
     ``version()`` names the current picture (it changes when the source publishes a new one);
-    ``frame(view)`` is the current picture's text for a view (the source caches it). A due
+    ``frame(view)`` is the current picture's text for a view; the hub asks for it once per view
+    and version, however many subscribers and passes send it. A due
     subscriber gets the first picture that appears after its due time, or the current one
     ``grace_s`` after its due time if none came (a paused session still streams at the rate).
 
@@ -97,6 +99,8 @@ class LiveHub:
         self._task: asyncio.Task | None = None
         self._wake = asyncio.Event()
         self._notified = False  # a publication was announced since the last pass
+        self._texts: dict = {}  # view -> text of the picture named ``self._texts_version``
+        self._texts_version: object = None
 
     # -- subscribers ------------------------------------------------------------------------------
     def subscribe(
@@ -113,7 +117,7 @@ class LiveHub:
         slots = math.ceil((now + period_s / 2 - self._epoch - phase) / period_s)
         sub.next_due = self._epoch + phase + slots * period_s  # ≥ half a period from now
         self.subscribers.append(sub)
-        self._send(sub, self.version(), {}, loop)  # first: the full current picture
+        self._send(sub, self.version(), now, loop)  # first: the full current picture
         self._next_check = -math.inf
         self._wake.set()
         if self._task is None or self._task.done():
@@ -131,15 +135,22 @@ class LiveHub:
             self._wake.set()
 
     # -- the publisher ----------------------------------------------------------------------------
-    def _send(self, sub: Subscriber, version: object, texts: dict, loop) -> None:
+    def _text(self, version: object, view: Hashable) -> str:
+        """The text of the current picture (named ``version``, just read) for ``view``."""
+        if version != self._texts_version:
+            self._texts, self._texts_version = {}, version
+        text = self._texts.get(view)
+        if text is None:
+            text = self._texts[view] = self.frame(view)
+        return text
+
+    def _send(self, sub: Subscriber, version: object, now: float, loop) -> None:
         """Start sending the current picture to ``sub``, unless its last send is still pending."""
         if sub.pending is not None and not sub.pending.done():
             sub.dropped += 1
             return
-        text = texts.get(sub.view)
-        if text is None:
-            text = texts[sub.view] = self.frame(sub.view)
-        sub.last_version = version
+        text = self._text(version, sub.view)
+        sub.last_version, sub.sent_at = version, now
         sub.sent += 1
         sub.pending = loop.create_task(sub.send(text))
         sub.pending.add_done_callback(lambda task, s=sub: self._sent(s, task))
@@ -170,7 +181,6 @@ class LiveHub:
             live = True
         self._notified = False
         self._last_pass = now
-        texts: dict = {}
         wait = check = math.inf
         sent = False
         # watched, a subscriber's due time needs no wake-up of its own: the next publication
@@ -182,12 +192,17 @@ class LiveHub:
                 wait = min(wait, check)
                 continue
             stale = self._fresh_at < sub.next_due or sub.last_version == version
-            if stale and now < sub.next_due + self.grace_s:
+            hold = sub.next_due + self.grace_s
+            if sub.last_version == version:
+                # the same picture again (a paused source) not sooner than a period after it
+                # went: after a late send (a stall) the next due time may already be near
+                hold = max(hold, sub.sent_at + sub.period_s)
+            if stale and now < hold:
                 # due: waiting for a picture newer than that, or for the grace to run out
-                check = min(check, sub.next_due + self.grace_s - now)
+                check = min(check, hold - now)
                 wait = min(wait, self.poll_s if live and self.watch is None else check)
                 continue
-            self._send(sub, version, texts, loop)
+            self._send(sub, version, now, loop)
             sent = True
             sub.next_due += sub.period_s
             if sub.next_due + self.grace_s <= now:  # fell behind (a stall): skip, no burst
