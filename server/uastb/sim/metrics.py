@@ -62,8 +62,8 @@ class FormationTrace:
 class MetricsCollector:
     """Running minima and traces over a whole run."""
 
-    def __init__(self, n_uavs: int) -> None:
-        self.n = n_uavs
+    def __init__(self, uav_ids: tuple[int, ...]) -> None:
+        self.uav_ids = np.asarray(uav_ids, dtype=int)  # by world row
         self.min_separation_m = math.inf
         self.min_separation_at: tuple[float, int, int] | None = None
         self.min_clearance_m = math.inf
@@ -82,7 +82,7 @@ class MetricsCollector:
     ) -> None:
         """Separation and clearance at one instant (obstacles: (m, 5) active rows)."""
         p = pos[alive]
-        ids = np.nonzero(alive)[0]
+        ids = self.uav_ids[alive]
         if len(p) >= 2:
             d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
             d[np.diag_indices(len(p))] = np.inf

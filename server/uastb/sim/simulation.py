@@ -146,7 +146,7 @@ class Simulation:
             self.schedule,
             gcs_config,
         )
-        self.metrics = MetricsCollector(len(self.uav_ids))
+        self.metrics = MetricsCollector(self.uav_ids)
         self.tracks = TrackLog()
         self._track_every = max(1, round(1.0 / (track_rate_hz * self.dt)))
         self._state_every = max(1, round(1.0 / (scenario.sim.state_rate_hz * self.dt)))
