@@ -94,6 +94,7 @@ class AgentConfig:
     reflex_range_m: float = 700.0
     reflex_horizon_s: float = 12.0
     reflex_period_s: float = 0.5
+    reflex_buffer_m: float = 25.0  # [PROP] a resolution keeps this beyond the separation
     altitude_m: float = 1000.0  # where it flies until an operator steers another altitude
     climb_rate_mps: float = 5.0  # [PROP] altitude changes at most this fast, up or down
     min_altitude_m: float = 100.0  # [PROP] steering below this is held at it
@@ -409,11 +410,19 @@ class UavAgent:
         """Last-resort separation keeping, whatever the mode (an ACAS-like reflex).
 
         When another UAV is near and the current command, with the intruder flying straight,
-        would bring it inside the separation distance within ``reflex_horizon_s``, pick among
-        {current, straight, hard left, hard right} the command that keeps the largest margin to
-        the intruders and to the obstacles. On the loiter circle, which no planner watches,
-        an obstacle (predicted straight) that the current command would bring within
-        ρ − ½·safety margin triggers it too.
+        would bring it inside the separation distance within ``reflex_horizon_s``, it flies,
+        among the turns {commanded, straight, hard left, hard right} at the speeds {commanded,
+        v_min, v_max}, the one that departs least from the command while keeping
+        ``reflex_buffer_m`` beyond the separation from every intruder (and beyond ρ − ½·safety
+        margin from the obstacles); when none does, the one with the largest margin. It keeps
+        evading until the command itself keeps the buffer. On the loiter circle, which no
+        planner watches, an obstacle (predicted straight) that the current command would bring
+        within ρ − ½·safety margin triggers it too.
+
+        Why the weakest sufficient resolution, with a buffer: the largest-margin choice among
+        turns at the commanded speed was too late and too weak when the intruder itself turned
+        (Kabul at 23 m/s cruise: 127.7 m); resolving to the separation exactly left the pair at
+        it and the next prediction error inside it (148 m at the defaults).
         """
         cfg = self.cfg
         uav = self._track_is_uav
@@ -426,8 +435,17 @@ class UavAgent:
         near_obs = ~uav & (dist - tr[:, 4] < cfg.reflex_range_m) if watch_obstacles else None
         if not near.any() and (near_obs is None or not near_obs.any()):
             return None
-        w = cfg.limits.omega_max_rps
-        cands = np.array([[v1, v2], [v1, 0.0], [v1, w], [v1, -w]])
+        lim = cfg.limits
+        w = lim.omega_max_rps
+        cands = np.array(
+            [[v, om] for v in (v1, lim.v_min_mps, lim.v_max_mps) for om in (v2, 0.0, w, -w)]
+        )
+        # how far each candidate departs from the command: the weakest that resolves is flown
+        cost = (
+            np.abs(cands[:, 0] - v1) / max(lim.v_max_mps - lim.v_min_mps, 1e-9)
+            + np.abs(cands[:, 1] - v2) / (2.0 * w)
+            + 1e-6 * (cands[:, 1] == w)
+        )  # ties: turn right
         taus = np.arange(0.5, cfg.reflex_horizon_s + 1e-9, 0.5)
         half = 0.5 * cands[:, 1:2] * taus[None, :]
         step = cands[:, 0:1] * taus[None, :] * np.sinc(half / np.pi)
@@ -441,18 +459,24 @@ class UavAgent:
             d = np.hypot(px[:, :, None] - ox, py[:, :, None] - oy) - distance[None, None, :]
             return d.min(axis=(1, 2))
 
+        # evading, the command is taken back only once it clears the buffer too (no flicker)
+        keep = cfg.reflex_buffer_m if self._evading else 0.0
         score = np.full(len(cands), np.inf)
         if near.any():
             score = gaps(tr[near], np.full(int(near.sum()), cfg.uav_separation_m))
         obs = tr[~uav]
         if len(obs):
             d_obs = gaps(obs, obs[:, 4] - 0.5 * cfg.safety_margin_m)
-            if score[0] >= 0.0 and not (watch_obstacles and d_obs[0] < 0.0):
+            if score[0] >= keep and not (watch_obstacles and d_obs[0] < 0.0):
                 return None
             score = np.minimum(score, d_obs)
-        elif score[0] >= 0.0:
+        elif score[0] >= keep:
             return None
-        best = int(np.argmax(score + 1e-6 * (np.arange(4) == 3)))  # ties: turn right
+        ok = score >= cfg.reflex_buffer_m
+        if ok.any():  # the least departure that keeps every margin (ties: the larger margin)
+            best = int(np.lexsort((-score, np.where(ok, cost, np.inf)))[0])
+        else:  # none does: the largest margin (ties: the least departure)
+            best = int(np.lexsort((cost, -score))[0])
         return float(cands[best, 0]), float(cands[best, 1])
 
     def state_report(self, t_s: float, x: float, y: float, theta: float, v1: float, v2: float):
