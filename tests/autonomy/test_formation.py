@@ -14,6 +14,7 @@ from uastb.autonomy.formation import (
     Formation,
     SensingSchedule,
     Slot,
+    assign_slots,
     augment_with_leader,
     consensus_correction,
     formation_velocity,
@@ -373,3 +374,46 @@ def test_kinematic_formation_converges_on_the_loop(seed: int) -> None:
     print(f"seed {seed}: settle {settle_s:.1f} s, final RMS {rms:.2f} m, saturated {sat:.3f}")
     assert settle_s < 700.0  # worst slot error stays < 15 m from then on to 900 s
     assert rms < 10.0
+
+
+# -- who takes which slot (assign_slots) -----------------------------------------------------------
+def test_two_uavs_on_the_wrong_sides_swap_slots() -> None:
+    # UAV 0 is north, UAV 1 south; slot 0 is south, slot 1 north: they take the near ones
+    pick = assign_slots([[0.0, 500.0], [0.0, -500.0]], [[1000.0, -150.0], [1000.0, 150.0]])
+    assert pick.tolist() == [1, 0]
+
+
+def test_fewer_uavs_than_slots_take_the_nearest_free_ones() -> None:
+    slots = [[0.0, 0.0], [0.0, 300.0], [0.0, -300.0], [500.0, 0.0]]
+    assert assign_slots([[480.0, 20.0], [10.0, -290.0]], slots).tolist() == [3, 2]
+    with pytest.raises(ValueError):
+        assign_slots(np.zeros((3, 2)), np.zeros((2, 2)))
+
+
+coords = st.floats(-5000.0, 5000.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(2, 6).flatmap(
+        lambda n: st.tuples(
+            st.lists(st.tuples(coords, coords), min_size=n, max_size=n),
+            st.lists(st.tuples(coords, coords), min_size=n, max_size=n),
+        )
+    )
+)
+def test_assigned_uavs_flying_to_their_slots_together_keep_apart(case) -> None:
+    """The least squared-distance assignment (checked against every permutation): flying
+    straight to their slots and arriving together, no pair comes closer than the CAPT bound
+    min(start distance, slot distance)/√2."""
+    p, q = (np.array(a) for a in case)
+    pick = assign_slots(p, q)
+    assert sorted(pick.tolist()) == list(range(len(p)))
+    cost = ((p - q[pick]) ** 2).sum()
+    best = min(((p - q[list(perm)]) ** 2).sum() for perm in itertools.permutations(range(len(p))))
+    assert cost <= best * (1 + 1e-9) + 1e-6
+    t = np.linspace(0.0, 1.0, 201)[:, None]
+    for i, j in itertools.combinations(range(len(p)), 2):
+        a, b = p[i] - p[j], q[pick[i]] - q[pick[j]]
+        closest = np.hypot(*((1 - t) * a + t * b).T).min()
+        assert closest >= min(np.hypot(*a), np.hypot(*b)) / math.sqrt(2.0) - 1e-6

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_array
 from scipy.sparse.csgraph import connected_components
 
@@ -60,6 +61,27 @@ class Formation:
             for c in crosses:
                 slots.append(Slot(len(slots) + 1, along, c * spacing_m))
         return cls(slots)
+
+
+def assign_slots(positions: ArrayLike, slot_points: ArrayLike) -> NDArray[np.intp]:
+    """Which slot each UAV takes: the assignment of UAVs (rows of ``positions``) to slots (rows
+    of ``slot_points``, at least as many) with the least sum of squared distances.
+
+    Why squared: optimality against swapping any two goals gives (p_i − p_j)·(q_i − q_j) ≥ 0
+    for every pair, so UAVs flying straight to their slots and arriving together never come
+    closer than min(|p_i − p_j|, |q_i − q_j|)/√2 (Turpin, Michael and Kumar's CAPT bound): with
+    slots 300 m apart, no pair has to pass through each other to join — the swap the collision
+    reflex and the consensus would otherwise fight over, with the formation stuck.
+    """
+    p = np.asarray(positions, dtype=float).reshape(-1, 2)
+    q = np.asarray(slot_points, dtype=float).reshape(-1, 2)
+    if len(p) > len(q):
+        raise ValueError(f"{len(p)} UAVs for {len(q)} slots")
+    cost = ((p[:, None, :] - q[None, :, :]) ** 2).sum(axis=2)
+    rows, cols = linear_sum_assignment(cost)
+    out = np.empty(len(p), dtype=np.intp)
+    out[rows] = cols
+    return out
 
 
 def slot_reference(

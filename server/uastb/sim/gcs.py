@@ -9,6 +9,7 @@ What it knows of the UAVs is only what their reports brought.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections import deque
@@ -24,7 +25,7 @@ from uastb.autonomy.coverage import (
     improve_two_opt,
     tour_nearest_unvisited,
 )
-from uastb.autonomy.formation import SensingSchedule
+from uastb.autonomy.formation import SensingSchedule, assign_slots
 from uastb.autonomy.targets import assign_uavs_to_targets, loiter_slots, safe_loiter_radius
 from uastb.scenario.schema import PhaseSpec, Scenario
 from uastb.sim.formation_task import FormationTask
@@ -74,6 +75,9 @@ class GcsConfig:
     lead_in_min_m: float = 1500.0
     lead_in_max_m: float = 15000.0
     converge_allowance_s: float = 150.0
+    slot_assignment: bool = True  # who takes which slot: nearest (else as the scenario lists)
+    reassign_period_s: float = 5.0  # [PROP] how often the slots are reviewed while joining
+    reassign_gain_m: float = 200.0  # [PROP] a new assignment must cut Σ d² by this squared
 
 
 class MissionController:
@@ -105,6 +109,7 @@ class MissionController:
         self.search_visited: np.ndarray = np.zeros(0, dtype=bool)  # centres a report passed
         self._visit_radius_m = 0.0
         self.formation_command: FormationCommand | None = None
+        self._last_assignment_s = -math.inf
         self.outbox: list[tuple[int, Message]] = []
         self.finished_s: float | None = None
         self.lost: set[int] = set()
@@ -190,6 +195,14 @@ class MissionController:
             ph.state = PhaseState.DONE
             ph.ended_s = t_s
             self._start_next(t_s)
+        ph = self.phase
+        if (
+            ph is not None
+            and ph.state is PhaseState.ACTIVE
+            and ph.spec.kind == "formation"
+            and self.cfg.slot_assignment
+        ):
+            self._review_slots(t_s, ph)
         self._beacons(t_s)
 
     def _start_next(self, t_s: float) -> None:
@@ -324,14 +337,64 @@ class MissionController:
             speed_mps=speed,
             slots=slots,
         )
+        if self.cfg.slot_assignment:
+            cmd = self._assigned(t_s, cmd, FormationTask.from_command(cmd), force=True) or cmd
         task = FormationTask.from_command(cmd)
         ph.detail.update(
             route=route.id, lead_in_m=lead_in, t_start_s=t_s, end_s=task.end_time_s, task=task
         )
+        ph.detail["slots"] = {uid: (along, cross) for uid, along, cross in cmd.slots}
+        ph.detail["reassigned"] = 0
+        self._last_assignment_s = t_s
+        self._send_formation(cmd)
+
+    def _send_formation(self, cmd: FormationCommand) -> None:
         self.formation_command = cmd
         for uid in self.uav_ids:
             if uid not in self.lost:
                 self.outbox.append((uid, cmd))
+
+    def _assigned(
+        self, t_s: float, cmd: FormationCommand, task: FormationTask, force: bool = False
+    ) -> FormationCommand | None:
+        """``cmd`` with its slots given to the UAVs flying nearest them now (least sum of
+        squared distances, ``assign_slots``), or None when that cuts Σ d² by less than
+        ``reassign_gain_m``² (unless ``force``) or changes nothing. Slots of lost UAVs are free."""
+        pos = self._positions()
+        flying = [uid for uid, _, _ in cmd.slots if uid not in self.lost]
+        if len(flying) < 2 or not all(uid in pos for uid in flying):
+            return None
+        f = task.path.frame(task.arc_at(t_s))
+        p0, tan, nor = (np.asarray(v) for v in (f.p, f.T, f.N))
+        offsets = sorted({(along, cross) for _, along, cross in cmd.slots})
+        points = np.array([p0 + a * tan + c * nor for a, c in offsets])
+        here = np.array([pos[uid] for uid in flying])
+        pick = assign_slots(here, points)
+        new_cost = float(((here - points[pick]) ** 2).sum())
+        current = {uid: (a, c) for uid, a, c in cmd.slots}
+        now = np.array([points[offsets.index(current[uid])] for uid in flying])
+        old_cost = float(((here - now) ** 2).sum())
+        if not force and old_cost - new_cost < self.cfg.reassign_gain_m**2:
+            return None  # not worth a change (and no flapping between two near-equal ones)
+        slots = tuple((uid, *offsets[k]) for uid, k in zip(flying, pick, strict=True))
+        if slots == tuple((uid, *current[uid]) for uid in flying):
+            return None
+        return dataclasses.replace(cmd, slots=slots)
+
+    def _review_slots(self, t_s: float, ph: PhaseRecord) -> None:
+        """While a formation flies, give its slots to the UAVs nearest them when that is much
+        better: a UAV on the wrong side of a neighbour would otherwise have to pass through it."""
+        if t_s - self._last_assignment_s < self.cfg.reassign_period_s:
+            return
+        self._last_assignment_s = t_s
+        cmd = self.formation_command
+        better = self._assigned(t_s, cmd, ph.detail["task"])
+        if better is None:
+            return
+        ph.detail["task"] = FormationTask.from_command(better)
+        ph.detail["slots"] = {uid: (along, cross) for uid, along, cross in better.slots}
+        ph.detail["reassigned"] += 1
+        self._send_formation(better)
 
     def _beacons(self, t_s: float) -> None:
         """The virtual leader tells the UAVs with b_i(t) = 1 that they hold the reference."""

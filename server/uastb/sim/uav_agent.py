@@ -295,6 +295,17 @@ class UavAgent:
     def _start_formation(self, cmd: FormationCommand) -> None:
         if self.uav_id not in {uid for uid, _, _ in cmd.slots}:
             return
+        old = self.formation
+        if (
+            old is not None
+            and old.command.route_id == cmd.route_id
+            and abs(old.command.t_start_s - cmd.t_start_s) < 1e-3
+            and self.mode in (FlightMode.FORMATION_JOIN, FlightMode.FORMATION, FlightMode.AVOID)
+        ):  # the same formation with its slots given out anew: fly on to the new slot
+            self.formation = FormationTask.from_command(cmd)
+            self._frame_cache.clear()
+            self._join_goal_s = -math.inf
+            return
         self.formation = FormationTask.from_command(cmd)
         self._frame_cache.clear()
         self._loiter = None
