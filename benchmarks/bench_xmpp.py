@@ -38,6 +38,7 @@ class Result:
     duration_s: float
     cpu_python_s: float
     cpu_prosody_s: float
+    register_s: float  # registering the N + 1 accounts (prosodyctl, run concurrently)
 
 
 def _cpu_s(pid: int) -> float:
@@ -49,7 +50,9 @@ def _cpu_s(pid: int) -> float:
 async def _run_case(n: int, k: int, rate_hz: float, duration_s: float, run_dir: Path) -> Result:
     names = [f"uav{i}" for i in range(n)]
     async with ManagedProsody(run_dir) as server:
+        reg0 = time.perf_counter()
         await server.register_many(dict.fromkeys([*names, "gcs"], "pw"))
+        register_s = time.perf_counter() - reg0
         settings = XmppSettings(port=server.port, password_for=lambda _: "pw")
         ts = {name: XmppTransport(name, settings) for name in [*names, "gcs"]}
         await connect_all(ts.values(), timeout_s=60)
@@ -97,6 +100,7 @@ async def _run_case(n: int, k: int, rate_hz: float, duration_s: float, run_dir: 
         duration_s=duration_s,
         cpu_python_s=cpu1 - cpu0,
         cpu_prosody_s=pcpu1 - pcpu0,
+        register_s=register_s,
     )
 
 
@@ -120,7 +124,8 @@ def _report(r: Result, rate_hz: float) -> str:
     lag_p50, lag_p99 = np.percentile(r.tick_lag_ms, [50, 99])
     real_time = r.tick_lag_ms.size == r.ticks_expected and lag_p50 < 5.0 and lag_p99 < 1e3 / rate_hz
     return (
-        f"N={r.n:3d} K={r.k}  sent {r.sent}  received {r.received} "
+        f"N={r.n:3d} K={r.k}  registered {r.n + 1} accounts in {r.register_s:.2f} s  "
+        f"sent {r.sent}  received {r.received} "
         f"({r.received / r.duration_s:.0f} stanzas/s)  lost {r.lost}\n"
         f"    latency ms: p50 {p50:.2f}  p99 {p99:.2f}  max {lat.max():.2f}\n"
         f"    tick lag ms: p50 {lag_p50:.2f}  p99 {lag_p99:.2f}  max {r.tick_lag_ms.max():.2f}  "

@@ -55,8 +55,8 @@ async def test_latency_delays_delivery_and_keeps_order():
     t0 = time.monotonic()
     for i in range(50):
         a.send("b", bytes([i]))
-    await asyncio.sleep(0.02)
-    assert arrivals == []
+    await asyncio.sleep(0)
+    assert arrivals == []  # not delivered at once (how late: the check of min(t) below)
     deadline = time.monotonic() + 2.0  # a loaded machine may run the timer late
     while len(arrivals) < 50 and time.monotonic() < deadline:
         await asyncio.sleep(0.01)

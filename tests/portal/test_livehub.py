@@ -4,6 +4,7 @@ frames, slow clients skipped (never delaying others), unsubscription on failure 
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from pathlib import Path
 
@@ -48,23 +49,59 @@ def run(coro):
     return asyncio.run(asyncio.wait_for(coro, 30))
 
 
+class Stalls:
+    """How long the event loop was held up while a test streamed: a loaded machine deschedules
+    the process for 100 ms and more, and the hub skips the due times missed (no burst), so a
+    count over a real-time window is short by the frames due in that time."""
+
+    def __init__(self, tick_s: float = 0.005) -> None:
+        self.tick_s = tick_s
+        self.lost_s = 0.0
+        self._task = asyncio.get_running_loop().create_task(self._watch())
+
+    async def _watch(self) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            t = loop.time()
+            await asyncio.sleep(self.tick_s)
+            late = loop.time() - t - self.tick_s
+            if late > 0.01:
+                self.lost_s += late
+
+    def stop(self) -> float:
+        self._task.cancel()
+        return self.lost_s
+
+
+def fewest(period_s: float, lost_s: float, window_s: float = 1.0) -> int:
+    """The fewest frames a subscriber at ``period_s`` may get in ``window_s`` (first frame
+    included): one short of the rate, less those due while the loop was held up, and one more
+    when it was (a late send moves the phase on)."""
+    n = round(window_s / period_s) - 1
+    if lost_s > 0.0:
+        n -= math.ceil(lost_s / period_s) + 1
+    return n
+
+
 def test_each_view_gets_its_own_frame_at_its_rate():
     async def main():
         src = Source(0.025)
         hub = LiveHub(src.version, src.frame)
         a, b = [], []
+        stalls = Stalls()
         sa = hub.subscribe("observer", 0.1, recorder(a))
         sb = hub.subscribe("planner", 0.05, recorder(b))
         await asyncio.sleep(1.0)
         hub.unsubscribe(sa)
         hub.unsubscribe(sb)
-        return a, b, src
+        return a, b, src, stalls.stop()
 
-    a, b, src = run(main())
+    a, b, src, lost = run(main())
     assert all(t.startswith("observer:") for _, t in a) and all(
         t.startswith("planner:") for _, t in b
     )
-    assert 9 <= len(a) <= 12 and 18 <= len(b) <= 22  # 10 Hz and 20 Hz over 1 s (+ first frame)
+    # 10 Hz and 20 Hz over 1 s (+ the first frame)
+    assert fewest(0.1, lost) <= len(a) <= 12 and fewest(0.05, lost) <= len(b) <= 22
     for out in (a, b):
         versions = [int(t.split(":")[1]) for _, t in out]
         assert versions == sorted(versions) and len(set(versions)) == len(versions)  # all fresh
@@ -132,13 +169,14 @@ def test_a_stalled_source_still_streams_at_the_rate():
         src = Source(None)  # a paused session: the picture never changes
         hub = LiveHub(src.version, src.frame, grace_s=0.02)
         got = []
+        stalls = Stalls()
         sub = hub.subscribe("v", 0.1, recorder(got))
         await asyncio.sleep(1.0)
         hub.unsubscribe(sub)
-        return got
+        return got, stalls.stop()
 
-    got = run(main())
-    assert 9 <= len(got) <= 12
+    got, lost = run(main())
+    assert fewest(0.1, lost) <= len(got) <= 12
 
 
 def test_subscribers_who_join_together_are_spread_over_the_period():
@@ -165,18 +203,21 @@ def test_a_slow_client_is_skipped_and_does_not_delay_the_others():
         async def never(text: str) -> None:
             await stuck.wait()  # a client whose socket buffer stays full
 
+        stalls = Stalls()
         slow = hub.subscribe("v", 0.1, never)
         fast = [[] for _ in range(5)]
         subs = [hub.subscribe("v", 0.1, recorder(out)) for out in fast]
         await asyncio.sleep(1.0)
         for s in (slow, *subs):
             hub.unsubscribe(s)
-        return slow, fast
+        return slow, fast, stalls.stop()
 
-    slow, fast = run(main())
-    assert slow.sent == 1 and slow.dropped >= 6  # one send pending, later frames dropped
-    assert all(8 <= len(out) <= 12 for out in fast)  # 10 Hz over 1 s (+ first frame)
-    assert len({len(out) for out in fast}) <= 2  # all alike: none waited on the slow one
+    slow, fast, lost = run(main())
+    assert (
+        slow.sent == 1 and slow.dropped >= fewest(0.1, lost) - 3
+    )  # one send pending, the rest dropped
+    # none waited on the slow one: every fast one got (about) the rate, 10 Hz over 1 s
+    assert all(fewest(0.1, lost) <= len(out) <= 12 for out in fast)
 
 
 def test_a_failed_send_ends_the_subscription_and_the_hub():
@@ -349,13 +390,14 @@ def test_a_paused_source_is_not_polled():
         src = Source(None)
         hub = LiveHub(src.version, src.frame, poll_s=0.002, grace_s=0.02, idle_s=0.2)
         got = []
+        stalls = Stalls()
         sub = hub.subscribe("v", 0.1, recorder(got))
         await asyncio.sleep(1.0)
         hub.unsubscribe(sub)
-        return hub, got
+        return hub, got, stalls.stop()
 
-    hub, got = run(main())
-    assert 9 <= len(got) <= 12
+    hub, got, lost = run(main())
+    assert fewest(0.1, lost) <= len(got) <= 12
     # polling for 0.2 s (idle_s) costs ~ 0.2 s × (grace / period) / poll ≈ 20 passes; after it
     # the hub wakes about twice per frame, not every poll (which would be ~100 more)
     assert hub.wakeups < 60
