@@ -10,7 +10,7 @@ import pytest
 from uastb.geo import LocalFrame
 from uastb.scenario.loader import parse_scenario
 from uastb.sim.gcs import GcsConfig
-from uastb.sim.messages import FlightMode, FormationCommand
+from uastb.sim.messages import FlightMode, FormationCommand, SteeringCommand
 from uastb.sim.simulation import Simulation
 
 FRAME = LocalFrame(69.184143, 34.537651)
@@ -128,3 +128,23 @@ def test_an_agent_flying_the_formation_takes_its_new_slot_without_rejoining():
     # another formation (a new route or start) is joined afresh
     agent._start_formation(dataclasses.replace(update, t_start_s=update.t_start_s + 50.0))
     assert agent.mode is FlightMode.FORMATION_JOIN
+
+
+def test_a_uav_an_operator_took_out_of_the_formation_is_left_out_of_new_slots():
+    sim = _commanded()
+    gcs = sim.gcs
+    first = gcs.formation_command
+    gcs.note_command(2, SteeringCommand(sim.t_s, 0.0, 30.0))  # a vehicle operator steers UAV 2
+    t = sim.t_s
+    task = gcs.phase.detail["task"]
+    for uid, other in ((1, 1), (3, 4), (4, 3)):  # 3 and 4 on each other's slots
+        x, y = task.slot_positions(t, other)
+        gcs.states[uid] = dataclasses.replace(gcs.states[uid], x_m=float(x), y_m=float(y), t_s=t)
+    gcs._last_assignment_s = -math.inf
+    gcs.outbox.clear()
+    gcs.tick(t)
+    new = gcs.formation_command
+    assert new is not first
+    assert {uid for uid, _, _ in new.slots} == {1, 3, 4}  # UAV 2 flies what it was told
+    assert _slots(new)[3] == _slots(first)[4] and _slots(new)[4] == _slots(first)[3]
+    assert {uid for uid, msg in gcs.outbox if msg is new} == {1, 3, 4}

@@ -36,6 +36,7 @@ from uastb.sim.messages import (
     FormationCommand,
     LoiterCommand,
     Message,
+    ModeCommand,
     PayloadStatus,
     ReferenceBeacon,
     SearchCommand,
@@ -110,6 +111,8 @@ class MissionController:
         self._visit_radius_m = 0.0
         self.formation_command: FormationCommand | None = None
         self._last_assignment_s = -math.inf
+        self.released: set[int] = set()  # UAVs an operator took out of the mission's formation
+        self._slot_pool: list[tuple[float, float]] = []  # the formation's (along, cross) offsets
         self.outbox: list[tuple[int, Message]] = []
         self.finished_s: float | None = None
         self.lost: set[int] = set()
@@ -155,9 +158,14 @@ class MissionController:
         self.search_visited |= d2 <= self._visit_radius_m**2
 
     def note_command(self, uav_id: int, msg: Message) -> None:
-        """Remember what a UAV was last told to fly (for the picture)."""
+        """Remember what a UAV was last told to fly (for the picture); a UAV told to fly
+        anything but the mission's formation (by an operator) leaves it: its slot is not
+        reviewed, nor is it sent the formation's new slots."""
         if isinstance(msg, SearchCommand | LoiterCommand | FormationCommand | SteeringCommand):
             self.commanded[uav_id] = msg  # (not beacons, relays or authorisation requests)
+        flight = SearchCommand | LoiterCommand | FormationCommand | SteeringCommand | ModeCommand
+        if isinstance(msg, flight) and msg is not self.formation_command:
+            self.released.add(uav_id)
 
     def link_quality(self, uav_id: int, t_s: float, rate_hz: float, window_s: float = 5.0) -> float:
         """Fraction of the state reports expected in the last ``window_s`` that arrived."""
@@ -337,6 +345,8 @@ class MissionController:
             speed_mps=speed,
             slots=slots,
         )
+        self.released = set()
+        self._slot_pool = sorted({(along, cross) for _, along, cross in slots})
         if self.cfg.slot_assignment:
             cmd = self._assigned(t_s, cmd, FormationTask.from_command(cmd), force=True) or cmd
         task = FormationTask.from_command(cmd)
@@ -346,11 +356,11 @@ class MissionController:
         ph.detail["slots"] = {uid: (along, cross) for uid, along, cross in cmd.slots}
         ph.detail["reassigned"] = 0
         self._last_assignment_s = t_s
-        self._send_formation(cmd)
+        self._send_formation(cmd, self.uav_ids)
 
-    def _send_formation(self, cmd: FormationCommand) -> None:
+    def _send_formation(self, cmd: FormationCommand, to: tuple[int, ...] | list[int]) -> None:
         self.formation_command = cmd
-        for uid in self.uav_ids:
+        for uid in to:
             if uid not in self.lost:
                 self.outbox.append((uid, cmd))
 
@@ -359,14 +369,15 @@ class MissionController:
     ) -> FormationCommand | None:
         """``cmd`` with its slots given to the UAVs flying nearest them now (least sum of
         squared distances, ``assign_slots``), or None when that cuts Σ d² by less than
-        ``reassign_gain_m``² (unless ``force``) or changes nothing. Slots of lost UAVs are free."""
+        ``reassign_gain_m``² (unless ``force``) or changes nothing. The UAVs lost or released
+        (told to fly something else by an operator) keep out of it, and their slots are free."""
         pos = self._positions()
-        flying = [uid for uid, _, _ in cmd.slots if uid not in self.lost]
+        flying = [uid for uid, _, _ in cmd.slots if uid not in self.lost | self.released]
         if len(flying) < 2 or not all(uid in pos for uid in flying):
             return None
         f = task.path.frame(task.arc_at(t_s))
         p0, tan, nor = (np.asarray(v) for v in (f.p, f.T, f.N))
-        offsets = sorted({(along, cross) for _, along, cross in cmd.slots})
+        offsets = self._slot_pool  # the formation's every slot: those of lost UAVs are free
         points = np.array([p0 + a * tan + c * nor for a, c in offsets])
         here = np.array([pos[uid] for uid in flying])
         pick = assign_slots(here, points)
@@ -394,7 +405,7 @@ class MissionController:
         ph.detail["task"] = FormationTask.from_command(better)
         ph.detail["slots"] = {uid: (along, cross) for uid, along, cross in better.slots}
         ph.detail["reassigned"] += 1
-        self._send_formation(better)
+        self._send_formation(better, [uid for uid, _, _ in better.slots])
 
     def _beacons(self, t_s: float) -> None:
         """The virtual leader tells the UAVs with b_i(t) = 1 that they hold the reference."""
