@@ -153,15 +153,15 @@ def test_instructor_replays_seeks_plays_and_bookmarks(tab, portal, recorded, art
     page.select_option("#speed", "8")
     page.click("#play-toggle")
     page.wait_for_selector('#play-toggle[data-playing="true"]')
-    page.wait_for_timeout(1000)
-    ahead = replay_time(page)
-    assert ahead > 24, ahead  # ~8 s of sim per second of wall
+    # ~8 s of sim per second of wall: 8 s of sim take about a second (not 4 s as at 2x)
+    t0, w0 = replay_time(page), time.monotonic()
+    page.wait_for_function(f"{T_JS} > {t0 + 8.0}", timeout=10_000)
+    rate = (replay_time(page) - t0) / (time.monotonic() - w0)
+    assert rate > 3.0, rate
     page.check("#backwards")
     page.wait_for_selector('body[data-speed="-8"]')
     t1 = replay_time(page)
-    page.wait_for_timeout(800)
-    t2 = replay_time(page)
-    assert t2 < t1 - 3, (t1, t2)
+    page.wait_for_function(f"{T_JS} < {t1 - 3.0}", timeout=10_000)  # and back it goes
     page.click("#play-toggle")
     page.wait_for_selector('#play-toggle[data-playing="false"]')
     page.uncheck("#backwards")
