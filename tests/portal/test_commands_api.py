@@ -122,6 +122,8 @@ def test_loiter_route_and_mode_commands(client, running):
         json={"waypoints": [[69.16, 34.53], [69.21, 34.535]]},
     )
     assert [a["result"] for a in r.json()] == ["accepted"] * 4
+    gcs = client.app.state.sessions.get(sid).mission.sim.gcs  # the GCS flies it (beacons, slots)
+    assert gcs.formation_command.route_id == "operator" and gcs._formation_task is not None
     assert (
         client.post(
             f"/api/sessions/{sid}/uavs/9/mode", headers=inst, json={"mode": "loiter"}

@@ -5,12 +5,13 @@ slots for the formation it flies goes on to its new slot without re-joining."""
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from uastb.geo import LocalFrame
 from uastb.scenario.loader import parse_scenario
 from uastb.sim.gcs import GcsConfig
-from uastb.sim.messages import FlightMode, FormationCommand, SteeringCommand
+from uastb.sim.messages import GCS_ID, FlightMode, FormationCommand, SteeringCommand
 from uastb.sim.simulation import Simulation
 
 FRAME = LocalFrame(69.184143, 34.537651)
@@ -148,3 +149,30 @@ def test_a_uav_an_operator_took_out_of_the_formation_is_left_out_of_new_slots():
     assert {uid for uid, _, _ in new.slots} == {1, 3, 4}  # UAV 2 flies what it was told
     assert _slots(new)[3] == _slots(first)[4] and _slots(new)[4] == _slots(first)[3]
     assert {uid for uid, msg in gcs.outbox if msg is new} == {1, 3, 4}
+
+
+def test_an_operators_formation_is_flown_on_its_route():
+    """A formation an operator sends (not a mission phase): the GCS gives it the nearest slots
+    and the virtual leader's beacons, so the swarm converges on the route itself, not merely to
+    its shape (without the beacons it kept a 262 m offset)."""
+    sim = Simulation(_scenario())
+    sim.gcs.phases = []  # no mission: only what the operator commands
+    for _ in range(8):
+        sim.step()
+    route = ((-4000.0, 0.0), (6000.0, 0.0))
+    cmd = FormationCommand(
+        sim.t_s, "operator", route, False, 1, 2000.0, sim.t_s, 30.0,
+        tuple((uid, *DIAMOND[uid]) for uid in DIAMOND),
+    )  # fmt: skip
+    cmd = sim.gcs.fly_formation(sim.t_s, cmd)
+    assert _slots(cmd)[2] == DIAMOND[3] and _slots(cmd)[3] == DIAMOND[2]
+    for uid in sim.uav_ids:  # as the portal sends it
+        sim.gcs.note_command(uid, cmd)
+        sim.links.send(sim.t_s, GCS_ID, uid, cmd)
+    while sim.t_s < 250.0:
+        sim.step()
+    task = sim.agents[0].formation
+    assert task.command.route_id == "operator"
+    errors = np.hypot(*(sim.world.positions() - task.slot_positions_at(sim.t_s, sim.uav_ids)).T)
+    assert errors.max() < 5.0, errors
+    assert sim.metrics.min_separation_m >= 150.0

@@ -113,6 +113,8 @@ class MissionController:
         self._last_assignment_s = -math.inf
         self.released: set[int] = set()  # UAVs an operator took out of the mission's formation
         self._slot_pool: list[tuple[float, float]] = []  # the formation's (along, cross) offsets
+        self._formation_task: FormationTask | None = None  # the formation being flown
+        self._formation_phase: PhaseRecord | None = None  # its mission phase (None: an operator's)
         self.outbox: list[tuple[int, Message]] = []
         self.finished_s: float | None = None
         self.lost: set[int] = set()
@@ -189,6 +191,16 @@ class MissionController:
             for uid in self.uav_ids:  # control of each UAV (LOI 4) and its payload (LOI 3)
                 self.outbox.append((uid, AuthorisationRequest(t_s, uid, 0, 4, 1)))
                 self.outbox.append((uid, AuthorisationRequest(t_s, uid, 1, 3, 1)))
+        self._advance(t_s)
+        task = self._formation_task
+        if task is not None and t_s >= task.end_time_s:
+            self._formation_task = task = None  # flown to its end
+        if task is not None and self.cfg.slot_assignment:
+            self._review_slots(t_s)
+        self._beacons(t_s)
+
+    def _advance(self, t_s: float) -> None:
+        """Start, complete and move on between the mission's phases."""
         if self.done:
             return
         if self.current < 0 and len(self.states) < len(self.uav_ids):
@@ -203,15 +215,6 @@ class MissionController:
             ph.state = PhaseState.DONE
             ph.ended_s = t_s
             self._start_next(t_s)
-        ph = self.phase
-        if (
-            ph is not None
-            and ph.state is PhaseState.ACTIVE
-            and ph.spec.kind == "formation"
-            and self.cfg.slot_assignment
-        ):
-            self._review_slots(t_s, ph)
-        self._beacons(t_s)
 
     def _start_next(self, t_s: float) -> None:
         nxt = self.current + 1
@@ -223,6 +226,7 @@ class MissionController:
         if ph.spec.start_at_s is not None and t_s < ph.spec.start_at_s:
             return
         self.current = nxt
+        self._formation_task = None  # the next phase's commands replace any formation
         ph.state = PhaseState.ACTIVE
         ph.started_s = t_s
         kind = ph.spec.kind
@@ -345,18 +349,31 @@ class MissionController:
             speed_mps=speed,
             slots=slots,
         )
-        self.released = set()
-        self._slot_pool = sorted({(along, cross) for _, along, cross in slots})
-        if self.cfg.slot_assignment:
-            cmd = self._assigned(t_s, cmd, FormationTask.from_command(cmd), force=True) or cmd
-        task = FormationTask.from_command(cmd)
+        ph.detail["reassigned"] = 0
+        cmd = self.fly_formation(t_s, cmd, ph)
+        task = self._formation_task
         ph.detail.update(
             route=route.id, lead_in_m=lead_in, t_start_s=t_s, end_s=task.end_time_s, task=task
         )
         ph.detail["slots"] = {uid: (along, cross) for uid, along, cross in cmd.slots}
-        ph.detail["reassigned"] = 0
-        self._last_assignment_s = t_s
         self._send_formation(cmd, self.uav_ids)
+
+    def fly_formation(
+        self, t_s: float, cmd: FormationCommand, phase: PhaseRecord | None = None
+    ) -> FormationCommand:
+        """Take ``cmd`` as the formation the swarm flies now — the mission's (``phase``) or one
+        an operator sends (the caller sends the returned command): its slots go to the UAVs
+        nearest them and are reviewed while it flies, and the virtual leader's beacons give
+        the UAVs with leader access its reference until it ends or the next phase begins."""
+        self.released = set()
+        self._slot_pool = sorted({(along, cross) for _, along, cross in cmd.slots})
+        if self.cfg.slot_assignment:
+            cmd = self._assigned(t_s, cmd, FormationTask.from_command(cmd), force=True) or cmd
+        self.formation_command = cmd
+        self._formation_task = FormationTask.from_command(cmd)
+        self._formation_phase = phase
+        self._last_assignment_s = t_s
+        return cmd
 
     def _send_formation(self, cmd: FormationCommand, to: tuple[int, ...] | list[int]) -> None:
         self.formation_command = cmd
@@ -392,25 +409,27 @@ class MissionController:
             return None
         return dataclasses.replace(cmd, slots=slots)
 
-    def _review_slots(self, t_s: float, ph: PhaseRecord) -> None:
+    def _review_slots(self, t_s: float) -> None:
         """While a formation flies, give its slots to the UAVs nearest them when that is much
         better: a UAV on the wrong side of a neighbour would otherwise have to pass through it."""
         if t_s - self._last_assignment_s < self.cfg.reassign_period_s:
             return
         self._last_assignment_s = t_s
-        cmd = self.formation_command
-        better = self._assigned(t_s, cmd, ph.detail["task"])
+        better = self._assigned(t_s, self.formation_command, self._formation_task)
         if better is None:
             return
-        ph.detail["task"] = FormationTask.from_command(better)
-        ph.detail["slots"] = {uid: (along, cross) for uid, along, cross in better.slots}
-        ph.detail["reassigned"] += 1
+        self._formation_task = FormationTask.from_command(better)
+        ph = self._formation_phase
+        if ph is not None:
+            ph.detail["task"] = self._formation_task
+            ph.detail["slots"] = {uid: (along, cross) for uid, along, cross in better.slots}
+            ph.detail["reassigned"] += 1
         self._send_formation(better, [uid for uid, _, _ in better.slots])
 
     def _beacons(self, t_s: float) -> None:
-        """The virtual leader tells the UAVs with b_i(t) = 1 that they hold the reference."""
-        ph = self.phase
-        if ph is None or ph.spec.kind != "formation" or self.schedule is None:
+        """The virtual leader tells the UAVs with b_i(t) = 1 that they hold the reference of
+        the formation being flown."""
+        if self._formation_task is None or self.schedule is None:
             return
         b = self.schedule.leader_at(t_s)
         for k, uid in enumerate(self.uav_ids):

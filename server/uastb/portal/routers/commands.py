@@ -347,14 +347,16 @@ async def formation(
         raise HTTPException(422, detail={"error": "invalid", "reason": "a loop needs 3 points"})
     slots = tuple((s.uav_id, s.along_m, s.cross_m) for s in form.slots)
     uavs = [s[0] for s in slots]
-    return await _send(
-        sess,
-        uavs,
-        lambda t: FormationCommand(
+
+    def make(t: float) -> FormationCommand:
+        # the GCS flies it (on the simulation's thread): the nearest UAVs take the slots, and
+        # the virtual leader's beacons give the formation its reference
+        cmd = FormationCommand(
             t, "operator", wps, body.closed, body.laps, body.lead_in_m, t, body.speed_mps, slots
-        ),
-        user,
-    )
+        )
+        return sess.mission.sim.gcs.fly_formation(t, cmd)
+
+    return await _send(sess, uavs, make, user)
 
 
 @router.post("/uavs/{uav_id}/handoff", response_model=HandoffOut)
