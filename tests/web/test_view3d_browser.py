@@ -134,7 +134,9 @@ def test_3d_view_shows_the_swarm(tabs, portal, artifacts):
         cam = view.client.camera  # zoom onto UAV 1 so its glyph fills part of the frame
         assert view.drawn == (1, 2, 3, 4, 5, 6)
         x, y, z = view.uav_position(1)
-        cam.position = (x - 900.0, y - 900.0, z + 1600.0)
+        # close enough that the glyph covers ~10^3 pixels whatever its heading and bank (from
+        # 2 km a banked glyph seen edge-on came to 99 blue pixels on CI)
+        cam.position = (x - 300.0, y - 300.0, z + 530.0)
         cam.look_at = (x, y, z)
         settle(page)
         with_uavs = shot(page, "#v3d-mountView3d iframe")
@@ -151,7 +153,7 @@ def test_3d_view_shows_the_swarm(tabs, portal, artifacts):
     changed = np.abs(with_uavs - without).sum(axis=2) > 60
     assert changed.sum() > 400, f"only {changed.sum()} pixels differ with and without the UAVs"
     blue = (with_uavs[..., 2] > with_uavs[..., 0] + 60) & changed  # the UAV glyph colour
-    assert blue.sum() > 100, f"the UAV glyph is not drawn ({blue.sum()} blue pixels)"
+    assert blue.sum() > 400, f"the UAV glyph is not drawn ({blue.sum()} blue pixels)"
     tab.clean()
 
 
