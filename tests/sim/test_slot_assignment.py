@@ -131,11 +131,15 @@ def test_an_agent_flying_the_formation_takes_its_new_slot_without_rejoining():
     assert agent.mode is FlightMode.FORMATION_JOIN
 
 
-def test_a_uav_an_operator_took_out_of_the_formation_is_left_out_of_new_slots():
+@pytest.mark.parametrize("how", ["steered", "seat held"])
+def test_a_uav_an_operator_took_out_of_the_formation_is_left_out_of_new_slots(how):
     sim = _commanded()
     gcs = sim.gcs
     first = gcs.formation_command
-    gcs.note_command(2, SteeringCommand(sim.t_s, 0.0, 30.0))  # a vehicle operator steers UAV 2
+    if how == "steered":  # an instructor steers UAV 2 through the GCS
+        gcs.note_command(2, SteeringCommand(sim.t_s, 0.0, 30.0))
+    else:  # a trainee's station holds UAV 2's vehicle (its #21 to the GCS: not in control)
+        gcs.in_control[2] = False
     t = sim.t_s
     task = gcs.phase.detail["task"]
     for uid, other in ((1, 1), (3, 4), (4, 3)):  # 3 and 4 on each other's slots

@@ -386,10 +386,12 @@ class MissionController:
     ) -> FormationCommand | None:
         """``cmd`` with its slots given to the UAVs flying nearest them now (least sum of
         squared distances, ``assign_slots``), or None when that cuts Σ d² by less than
-        ``reassign_gain_m``² (unless ``force``) or changes nothing. The UAVs lost or released
-        (told to fly something else by an operator) keep out of it, and their slots are free."""
+        ``reassign_gain_m``² (unless ``force``) or changes nothing. The UAVs lost, released
+        (told to fly something else by an operator) or whose vehicle another station holds (a
+        trainee's seat: they refuse the GCS's commands) keep out of it; their slots are free."""
         pos = self._positions()
-        flying = [uid for uid, _, _ in cmd.slots if uid not in self.lost | self.released]
+        out = self.lost | self.released | {u for u, held in self.in_control.items() if not held}
+        flying = [uid for uid, _, _ in cmd.slots if uid not in out]
         if len(flying) < 2 or not all(uid in pos for uid in flying):
             return None
         f = task.path.frame(task.arc_at(t_s))
