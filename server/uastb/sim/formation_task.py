@@ -11,6 +11,12 @@ from uastb.autonomy.path import ReferencePath
 from uastb.sim.messages import FormationCommand
 
 
+def same_formation(a: FormationCommand, b: FormationCommand) -> bool:
+    """Two commands of one formation: the same route and start (its slots may differ, given
+    out anew while it flies; an agent's decoded copy keeps the start to within rounding)."""
+    return a.route_id == b.route_id and abs(a.t_start_s - b.t_start_s) < 1e-3
+
+
 @dataclass(frozen=True)
 class FormationTask:
     """Reference s(t) = V·(t − t_start) along the path (lead-in first), and every UAV's slot."""

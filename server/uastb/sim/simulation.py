@@ -23,6 +23,7 @@ from uastb.autonomy.kinematics import UavLimits
 from uastb.autonomy.trajectory import PlannerConfig
 from uastb.scenario.schema import Scenario
 from uastb.sim.environment import Environment
+from uastb.sim.formation_task import same_formation
 from uastb.sim.gcs import GcsConfig, MissionController, route_arrays, static_obstacle_array
 from uastb.sim.links import LinkModel
 from uastb.sim.messages import (
@@ -30,7 +31,6 @@ from uastb.sim.messages import (
     GCS_ID,
     AuthorisationResponse,
     FlightMode,
-    FormationCommand,
 )
 from uastb.sim.metrics import FormationTrace, MetricsCollector
 from uastb.sim.uav_agent import AgentConfig, UavAgent
@@ -309,7 +309,7 @@ class Simulation:
             joined = all(
                 a.mode in (FlightMode.FORMATION, FlightMode.AVOID)
                 and a.formation is not None
-                and _same_task(a.formation.command, task.command)
+                and same_formation(a.formation.command, task.command)
                 for a in self.agents
                 if a.mode is not FlightMode.LOST
             )
@@ -382,11 +382,6 @@ class Simulation:
             "messages_dropped": self.links.dropped,
         }
         return RunSummary(metrics)
-
-
-def _same_task(a: FormationCommand, b: FormationCommand) -> bool:
-    """The agent flies the GCS's current formation command (its own decoded copy of it)."""
-    return a.route_id == b.route_id and abs(a.t_start_s - b.t_start_s) < 1e-3
 
 
 @dataclass(frozen=True)

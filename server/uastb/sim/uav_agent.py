@@ -28,7 +28,7 @@ from uastb.autonomy.kinematics import UavLimits, lookahead_controls, saturate, w
 from uastb.autonomy.targets import loiter_guidance
 from uastb.autonomy.trajectory import PlannerConfig
 from uastb.sim.authority import AuthorityTable, StationMode
-from uastb.sim.formation_task import FormationTask
+from uastb.sim.formation_task import FormationTask, same_formation
 from uastb.sim.messages import (
     FLIGHT_MODE_AUTOPILOT,
     FLIGHT_MODE_LOITER,
@@ -296,21 +296,14 @@ class UavAgent:
         if self.uav_id not in {uid for uid, _, _ in cmd.slots}:
             return
         old = self.formation
-        if (
-            old is not None
-            and old.command.route_id == cmd.route_id
-            and abs(old.command.t_start_s - cmd.t_start_s) < 1e-3
-            and self.mode in (FlightMode.FORMATION_JOIN, FlightMode.FORMATION, FlightMode.AVOID)
-        ):  # the same formation with its slots given out anew: fly on to the new slot
-            self.formation = FormationTask.from_command(cmd)
-            self._frame_cache.clear()
-            self._join_goal_s = -math.inf
-            return
+        flying = self.mode in (FlightMode.FORMATION_JOIN, FlightMode.FORMATION, FlightMode.AVOID)
         self.formation = FormationTask.from_command(cmd)
         self._frame_cache.clear()
+        self._join_goal_s = -math.inf
+        if flying and old is not None and same_formation(old.command, cmd):
+            return  # the same formation with its slots given out anew: fly on to the new slot
         self._loiter = None
         self.mode = FlightMode.FORMATION_JOIN
-        self._join_goal_s = -math.inf
 
     # payload (EO/IR gimbal) --------------------------------------------------------------------
     def _steer_payload(self, cmd: PayloadCommand) -> None:
