@@ -68,6 +68,20 @@ def _slots(cmd: FormationCommand) -> dict[int, tuple[float, float]]:
     return {uid: (a, c) for uid, a, c in cmd.slots}
 
 
+def _reported_on_slots(sim: Simulation, on: dict[int, int]) -> FormationCommand:
+    """The GCS hears each UAV ``uid`` report from the slot of ``on[uid]`` and reviews the slots
+    at once (its outbox emptied first); the formation command it flies after that."""
+    gcs, t = sim.gcs, sim.t_s
+    task = gcs.phase.detail["task"]
+    for uid, other in on.items():
+        x, y = task.slot_positions(t, other)
+        gcs.states[uid] = dataclasses.replace(gcs.states[uid], x_m=float(x), y_m=float(y), t_s=t)
+    gcs._last_assignment_s = -math.inf
+    gcs.outbox.clear()
+    gcs.tick(t)
+    return gcs.formation_command
+
+
 def test_the_formation_is_commanded_with_the_nearest_slots():
     sim = _commanded()
     slots = _slots(sim.gcs.formation_command)
@@ -98,15 +112,7 @@ def test_slots_are_given_out_anew_when_uavs_are_on_the_wrong_sides():
         sim.step()
     assert gcs.formation_command is first  # nothing better: no new command
     # the formation is reported in place, but with UAVs 2 and 3 on each other's side
-    t = sim.t_s
-    task = gcs.phase.detail["task"]
-    for uid, other in ((1, 1), (2, 3), (3, 2), (4, 4)):
-        x, y = task.slot_positions(t, other)
-        gcs.states[uid] = dataclasses.replace(gcs.states[uid], x_m=float(x), y_m=float(y), t_s=t)
-    gcs._last_assignment_s = -math.inf
-    gcs.outbox.clear()
-    gcs.tick(t)
-    new = gcs.formation_command
+    new = _reported_on_slots(sim, {1: 1, 2: 3, 3: 2, 4: 4})
     assert new is not first and (new.route_id, new.t_start_s) == (first.route_id, first.t_start_s)
     assert _slots(new)[2] == _slots(first)[3] and _slots(new)[3] == _slots(first)[2]
     assert gcs.phase.detail["reassigned"] == 1
@@ -140,15 +146,7 @@ def test_a_uav_an_operator_took_out_of_the_formation_is_left_out_of_new_slots(ho
         gcs.note_command(2, SteeringCommand(sim.t_s, 0.0, 30.0))
     else:  # a trainee's station holds UAV 2's vehicle (its #21 to the GCS: not in control)
         gcs.in_control[2] = False
-    t = sim.t_s
-    task = gcs.phase.detail["task"]
-    for uid, other in ((1, 1), (3, 4), (4, 3)):  # 3 and 4 on each other's slots
-        x, y = task.slot_positions(t, other)
-        gcs.states[uid] = dataclasses.replace(gcs.states[uid], x_m=float(x), y_m=float(y), t_s=t)
-    gcs._last_assignment_s = -math.inf
-    gcs.outbox.clear()
-    gcs.tick(t)
-    new = gcs.formation_command
+    new = _reported_on_slots(sim, {1: 1, 3: 4, 4: 3})  # 3 and 4 on each other's slots
     assert new is not first
     assert {uid for uid, _, _ in new.slots} == {1, 3, 4}  # UAV 2 flies what it was told
     assert _slots(new)[3] == _slots(first)[4] and _slots(new)[4] == _slots(first)[3]
