@@ -80,3 +80,19 @@ def serving(app, name: str = "portal", timeout_s: float = 15.0) -> Iterator[str]
         server.should_exit = True
         thread.join(timeout_s)
         assert not thread.is_alive(), f"{name} did not stop"
+
+
+@contextlib.contextmanager
+def started_session(
+    client, headers: dict[str, str], scenario: str = "crossing", time_scale: float = 20.0
+) -> Iterator[int]:
+    """A training session created and started through the API by ``headers`` (an instructor);
+    its id; stopped afterwards."""
+    sid = client.post(
+        "/api/sessions", headers=headers, json={"scenario": scenario, "time_scale": time_scale}
+    ).json()["id"]
+    client.post(f"/api/sessions/{sid}/start", headers=headers)
+    try:
+        yield sid
+    finally:
+        client.post(f"/api/sessions/{sid}/stop", headers=headers)

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from portal_server import started_session
 from uastb.portal.app import create_app
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.deps import PortalSettings
@@ -43,12 +44,8 @@ def h(client, name):
 @pytest.fixture
 def running(client):
     inst = h(client, "instructor")
-    sid = client.post(
-        "/api/sessions", headers=inst, json={"scenario": "crossing", "time_scale": 20}
-    ).json()["id"]
-    client.post(f"/api/sessions/{sid}/start", headers=inst)
-    yield sid, inst
-    client.post(f"/api/sessions/{sid}/stop", headers=inst)
+    with started_session(client, inst) as sid:
+        yield sid, inst
 
 
 def uav(client, sid, headers, uid):

@@ -11,6 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from portal_server import started_session
 from uastb.portal.app import create_app
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.deps import PortalSettings
@@ -349,12 +350,8 @@ def test_cross_site_websocket_with_the_cookie_is_refused(client):
 def running(client):
     """A started crossing session at 20× (its id, the instructor's headers); stopped after."""
     inst = auth(client, "instructor")
-    sid = client.post(
-        "/api/sessions", headers=inst, json={"scenario": "crossing", "time_scale": 20}
-    ).json()["id"]
-    client.post(f"/api/sessions/{sid}/start", headers=inst)
-    yield sid, inst
-    client.post(f"/api/sessions/{sid}/stop", headers=inst)
+    with started_session(client, inst) as sid:
+        yield sid, inst
 
 
 def _closed(ws, timeout_s: float = 10.0) -> WebSocketDisconnect:
