@@ -54,17 +54,22 @@ class SessionState(enum.StrEnum):
     PAUSED = "paused"
     STOPPED = "stopped"
     FINISHED = "finished"
+    ERROR = "error"  # a part it needs could not be brought back (its reason in ``error``)
+    INTERRUPTED = "interrupted"  # the server went down under it (crash, Ctrl-C, SIGTERM)
 
 
+_ENDS = frozenset({SessionState.STOPPED, SessionState.ERROR, SessionState.INTERRUPTED})
 TRANSITIONS: dict[SessionState, frozenset[SessionState]] = {
     SessionState.CREATED: frozenset({SessionState.RUNNING, SessionState.STOPPED}),
-    SessionState.RUNNING: frozenset(
-        {SessionState.PAUSED, SessionState.STOPPED, SessionState.FINISHED}
-    ),
-    SessionState.PAUSED: frozenset({SessionState.RUNNING, SessionState.STOPPED}),
+    SessionState.RUNNING: frozenset({SessionState.PAUSED, SessionState.FINISHED}) | _ENDS,
+    SessionState.PAUSED: frozenset({SessionState.RUNNING}) | _ENDS,
     SessionState.STOPPED: frozenset(),
     SessionState.FINISHED: frozenset(),
+    SessionState.ERROR: frozenset({SessionState.STOPPED}),
+    SessionState.INTERRUPTED: frozenset({SessionState.STOPPED}),
 }
+ENDED = frozenset({SessionState.FINISHED}) | _ENDS
+"""States in which the world no longer runs."""
 
 
 class SessionError(ValueError):
@@ -198,7 +203,7 @@ class TrainingSession:
         """SessionError, saying what to do, unless the world is running or paused."""
         if self.mission is not None and self.state in (SessionState.RUNNING, SessionState.PAUSED):
             return
-        if self.state in (SessionState.STOPPED, SessionState.FINISHED):
+        if self.state in ENDED:
             raise SessionError(
                 f"session {self.id} is {self.state}: it has ended (its recording can be replayed);"
                 " create a new session to fly again"
@@ -315,13 +320,13 @@ class TrainingSession:
     def set_time_scale(self, scale: float) -> None:
         if not 0.1 <= scale <= 1000.0 or not math.isfinite(scale):
             raise SessionError("time scale must be within 0.1…1000")
-        if self.state in (SessionState.STOPPED, SessionState.FINISHED):
+        if self.state in ENDED:
             raise SessionError(f"session {self.id} is {self.state}")
         self.time_scale = float(scale)
         self.note("time_scale", None, time_scale=self.time_scale)
 
     async def stop(self) -> None:
-        if self.state not in (SessionState.STOPPED, SessionState.FINISHED):
+        if self.state not in ENDED:
             self._move(SessionState.STOPPED)
         if self.mission is None and self._task is None:
             return
