@@ -188,7 +188,7 @@ async def test_killed_server_comes_back_and_everyone_reconnects_within_2_s(
     lost = [t.stats.lost for t in ts]
     assert all(n >= 50 for n in lost), lost
     attempts = [t.reconnect_attempts for t in ts]
-    assert all(3 <= n <= 6 for n in attempts), attempts  # a retry every 0.5 s
+    assert all(3 <= n <= 6 for n in attempts), attempts  # back-off 0.1, 0.2, 0.4, 0.8, 1 s
     await prosody.start()
     back = prosody.ready_at
     await eventually(lambda: all(t.online for t in ts), 5)

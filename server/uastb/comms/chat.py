@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from slixmpp import JID, ClientXMPP
+from slixmpp import JID
 
 from uastb.comms.prosody import ManagedProsody, ProsodyError, prosody_available
-from uastb.comms.xmpp import finish_filter_task
+from uastb.comms.reconnect import KeptConnection, PolicyClient
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,7 @@ BRIDGE_USER = "_bridge"  # never a portal name: NAME_PATTERN starts with a lette
 BRIDGE_NICK = "portal"
 PUPPET_RESOURCE = "portal-hci"
 MAX_BODY = 4000
+_RECONNECTING = "the chat XMPP connection was lost; reconnecting"
 _ROOM_RE = re.compile(r"^s(\d+)-([a-z0-9-]+)$")
 
 
@@ -144,8 +145,9 @@ class Directory(Protocol):
 # -- XMPP clients ---------------------------------------------------------------------------------
 
 
-class _Client(ClientXMPP):
-    """A plaintext-SCRAM client for the loopback Prosody with MUC support."""
+class _Client(PolicyClient):
+    """A plaintext-SCRAM client for the loopback Prosody with MUC support, kept connected by
+    the one reconnect policy (comms.reconnect) once started."""
 
     def __init__(self, jid: str, password: str) -> None:
         super().__init__(
@@ -157,39 +159,39 @@ class _Client(ClientXMPP):
         self.use_ipv6 = False
         self.register_plugin("xep_0045")
         self.joined: set[str] = set()  # bare room JIDs we are in
+        self.kept: KeptConnection | None = None
+        self.add_event_handler("session_start", self._on_session_start)
+        self.add_event_handler("disconnected", self._on_disconnected)
 
     @property
     def muc(self) -> Any:
         return self.plugin["xep_0045"]
 
-    async def start(self, host: str, port: int, timeout_s: float) -> None:
-        """Connect, authenticate and send presence; ChatError when that fails in time."""
-        ready: asyncio.Future = asyncio.get_running_loop().create_future()
+    @property
+    def online(self) -> bool:
+        return self.kept is not None and self.kept.online
 
-        def ok(_event: object) -> None:
-            self.send_presence()
-            if not ready.done():
-                ready.set_result(True)
+    def _on_session_start(self, _event: object) -> None:
+        self.send_presence()
 
-        def fail(event: object) -> None:
-            if not ready.done():
-                ready.set_exception(ChatError(f"{self.boundjid.bare}: {event or 'disconnected'}"))
+    def _on_disconnected(self, _event: object) -> None:
+        self.joined.clear()  # the server forgot us: every room is joined again
 
-        handlers = (("session_start", ok), ("connection_failed", fail), ("disconnected", fail))
-        for name, fn in handlers:
-            self.add_event_handler(name, fn)
+    async def start(
+        self,
+        host: str,
+        port: int,
+        timeout_s: float,
+        on_up: Callable[[], None] | None = None,
+        on_down: Callable[[], None] | None = None,
+    ) -> None:
+        """Connect, authenticate and send presence (then stay connected until ``close``);
+        ChatError when the first session does not start in ``timeout_s``."""
+        self.kept = KeptConnection(self, host, port, on_up=on_up, on_down=on_down)
         try:
-            self.connect(host, port)
-            await asyncio.wait_for(ready, timeout_s)
-        except TimeoutError:
-            await self.close()
-            raise ChatError(f"{self.boundjid.bare}: no XMPP session within {timeout_s} s") from None
-        except ChatError:
-            await self.close()  # refused (e.g. a disabled account): leave no task behind
-            raise
-        finally:
-            for name, fn in handlers:
-                self.del_event_handler(name, fn)
+            await self.kept.start(timeout_s)
+        except ConnectionError as exc:
+            raise ChatError(str(exc)) from None
 
     async def join(self, room: str, nick: str, timeout_s: float) -> None:
         """Enter ``room`` as ``nick`` (no history replay); JoinRefused when the room says no.
@@ -223,14 +225,9 @@ class _Client(ClientXMPP):
         self.joined.add(room)
 
     async def close(self) -> None:
-        """Disconnect and stop every task of the stream (slixmpp's outgoing-filter task outlives
-        a disconnect; left pending it is "destroyed but pending" when the loop ends)."""
-        with contextlib.suppress(Exception):
-            self.cancel_connection_attempt()
-            self.disconnect()
-            await asyncio.sleep(0)
-            self.abort()
-        await finish_filter_task(self)
+        """Disconnect, stop reconnecting and end every task of the stream. Idempotent."""
+        if self.kept is not None:
+            await self.kept.stop()
 
 
 class Puppet(_Client):
@@ -239,19 +236,13 @@ class Puppet(_Client):
     def __init__(self, jid: str, password: str, nick: str) -> None:
         super().__init__(f"{jid}/{PUPPET_RESOURCE}", password)
         self.nick = nick
-        self.dead = False
         self.refs = 0
         self.linger: asyncio.TimerHandle | None = None
         self.add_event_handler("groupchat_presence", self._on_presence)
-        self.add_event_handler("disconnected", self._on_disconnected)
 
     def _on_presence(self, pr: Any) -> None:
         if pr["type"] == "unavailable" and pr["from"].resource == self.nick:
             self.joined.discard(pr["from"].bare)  # left, kicked or membership revoked
-
-    def _on_disconnected(self, _event: object) -> None:
-        self.dead = True
-        self.joined.clear()
 
 
 class Bridge(_Client):
@@ -372,7 +363,7 @@ class ChatService:
     @property
     def online(self) -> bool:
         """True while messages go through Prosody (the bridge is connected)."""
-        return self.bridge is not None and self.bridge.is_connected() and not self.reason
+        return self.bridge is not None and self.bridge.online and not self.reason
 
     @property
     def muc_domain(self) -> str:
@@ -429,28 +420,26 @@ class ChatService:
         await self.server.start()
         self.bridge = Bridge(f"{BRIDGE_USER}@{s.domain}/bridge", bridge_pw, self._on_room_message)
         self.bridge.on_occupant = self._on_occupant
-        await self.bridge.start(s.host, self.server.port, s.connect_timeout_s)
-        self.bridge.add_event_handler("disconnected", self._on_bridge_down)
+        await self.bridge.start(
+            s.host,
+            self.server.port,
+            s.connect_timeout_s,
+            on_up=self._on_bridge_up,
+            on_down=self._on_bridge_down,
+        )
         self.reason = ""
         log.info("comms: chat XMPP on %s:%s (%s)", s.host, self.server.port, s.domain)
 
-    def _on_bridge_down(self, _event: object) -> None:
+    def _on_bridge_down(self) -> None:
         if self._stopping or self.bridge is None:
             return
-        self.bridge.joined.clear()
         self.bridge.occupants.clear()
-        self.reason = "the chat XMPP connection was lost; reconnecting"
-        self._spawn(self._reconnect_bridge())
+        self.reason = _RECONNECTING
 
-    async def _reconnect_bridge(self) -> None:
-        bridge, s = self.bridge, self.settings
-        while not self._stopping and bridge is self.bridge and not bridge.is_connected():
-            await asyncio.sleep(0.5)
-            with contextlib.suppress(ChatError):
-                await bridge.start(s.host, self.server.port, s.connect_timeout_s)
-        if bridge.is_connected():
+    def _on_bridge_up(self) -> None:
+        if self.reason == _RECONNECTING:
             self.reason = ""
-            self._sync_wanted.set()
+        self._sync_wanted.set()  # rooms, members and voices again
 
     async def stop(self) -> None:
         """Stop the sync loop, the clients and Prosody."""
@@ -628,7 +617,7 @@ class ChatService:
         """The user's connected puppet (made on first use), held until ``release``."""
         async with self._puppet_lock:
             p = self._puppets.get(user)
-            if p is not None and (p.dead or not p.is_connected()):
+            if p is not None and not p.online:
                 await p.close()
                 p = None
             if p is None:

@@ -5,19 +5,18 @@ from __future__ import annotations
 import asyncio
 import base64
 import binascii
-import contextlib
 import logging
-import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import ClassVar
 
-from slixmpp import JID, ClientXMPP
+from slixmpp import JID
 from slixmpp.stanza import Message
 from slixmpp.xmlstream import ElementBase, register_stanza_plugin
 from slixmpp.xmlstream.handler import Callback
 from slixmpp.xmlstream.matcher import StanzaPath
 
+from uastb.comms.reconnect import Backoff, KeptConnection, PolicyClient
 from uastb.comms.transport import (
     MAX_DATAGRAM_BYTES,
     Receiver,
@@ -30,7 +29,6 @@ log = logging.getLogger(__name__)
 
 DLI_NAMESPACE = "urn:uastb:stanag4586:0"
 _MAX_B64_CHARS = 4 * ((MAX_DATAGRAM_BYTES + 2) // 3)
-_NEGOTIATION_TIMEOUT_S = 5.0  # TCP up but no session (e.g. a hung server): abort and retry
 
 
 class DliPayload(ElementBase):
@@ -52,17 +50,6 @@ class DliPayload(ElementBase):
 
 
 register_stanza_plugin(Message, DliPayload)
-
-
-async def finish_filter_task(client: ClientXMPP, timeout_s: float = 1.0) -> None:
-    """Cancel slixmpp's outgoing-filter task, which outlives abort(), and let it finish
-    cancelling (≤ ``timeout_s``) — left pending it is "destroyed but pending" when its loop
-    ends."""
-    task = getattr(client, "_run_out_filters", None)
-    if task is not None and not task.done():
-        task.cancel()
-        with contextlib.suppress(Exception):
-            await asyncio.wait({task}, timeout=timeout_s)
 
 
 def decode_payload(text: str | None) -> bytes | None:
@@ -95,7 +82,8 @@ class XmppSettings:
     host: str = "127.0.0.1"
     domain: str = "localhost"
     resource: str = "tb"
-    reconnect_interval_s: float = 0.5
+    reconnect_first_s: float = 0.1  # back-off between attempts (comms.reconnect): first delay
+    reconnect_max_s: float = 1.0  # … doubling up to this
     keepalive_interval_s: float = 2.0
     keepalive_timeout_s: float = 2.0
     start_timeout_s: float = 10.0
@@ -109,7 +97,7 @@ class XmppSettings:
         return f"{name}@{self.domain}/{self.resource}"
 
 
-class _Client(ClientXMPP):
+class _Client(PolicyClient):
     """A slixmpp client set up for plaintext SCRAM on loopback (stack-notes §4.3)."""
 
     def __init__(self, jid: str, password: str, settings: XmppSettings) -> None:
@@ -136,8 +124,8 @@ class XmppTransport:
     """One entity's Transport over XMPP (slixmpp client to a Prosody server).
 
     ``send`` queues a ``<message type="normal">`` to ``{dest}@{domain}/{resource}``; while the
-    session is down it drops the datagram and counts it in ``stats.lost``. After a loss of
-    connection the client retries ``connect`` every ``reconnect_interval_s`` until stopped.
+    session is down it drops the datagram and counts it in ``stats.lost``. The connection is
+    kept by comms.reconnect.KeptConnection (one loop, bounded back-off) until ``stop``.
     """
 
     def __init__(self, name: str, settings: XmppSettings) -> None:
@@ -145,23 +133,31 @@ class XmppTransport:
         self.settings = settings
         self.jid = settings.jid(name)
         self.stats = TransportStats()
-        self.session_started_at: float | None = None  # time.monotonic() of the last session start
-        self.reconnect_attempts = 0  # connect() calls made by the retry policy
         self._receiver: Receiver = ignore
         self._client: _Client | None = None
-        self._online = False
-        self._stopping = False
-        self._had_session = False
-        self._session_event: asyncio.Event | None = None
-        self._retry: asyncio.TimerHandle | None = None
-        self._watchdog: asyncio.TimerHandle | None = None
+        self._kept: KeptConnection | None = None
         self._warned: set[str] = set()
         self._jids: dict[str, JID] = {}
 
     @property
     def online(self) -> bool:
         """True while an XMPP session is up."""
-        return self._online
+        return self._kept is not None and self._kept.online
+
+    @property
+    def session_started_at(self) -> float | None:
+        """time.monotonic() of the last session start."""
+        return self._kept.session_started_at if self._kept is not None else None
+
+    @property
+    def down_since(self) -> float | None:
+        """time.monotonic() when the session was lost, while it is down."""
+        return self._kept.down_since if self._kept is not None else None
+
+    @property
+    def reconnect_attempts(self) -> int:
+        """connect() calls made by the reconnect policy."""
+        return self._kept.attempts if self._kept is not None else 0
 
     def set_receiver(self, receiver: Receiver) -> None:
         self._receiver = receiver
@@ -172,53 +168,40 @@ class XmppTransport:
         """Connect and authenticate; return when the session has started."""
         if self._client is not None:
             raise RuntimeError(f"transport {self.jid} already started")
-        self._stopping = False
-        self._had_session = False
-        self._session_event = asyncio.Event()
-        client = _Client(self.jid, self.settings.password(self.name), self.settings)
+        st = self.settings
+        client = _Client(self.jid, st.password(self.name), st)
         client.add_event_handler("session_start", self._on_session_start)
-        client.add_event_handler("disconnected", self._on_down)
-        client.add_event_handler("connection_failed", self._on_down)
-        client.add_event_handler("connected", self._on_connected)
         client.add_event_handler("message_error", self._on_message_error)
         client.register_handler(Callback("uastb-dli", StanzaPath("message/dli"), self._on_dli))
         self._client = client
-        client.connect(self.settings.host, self.settings.port)
-        timeout = self.settings.start_timeout_s
+        self._kept = KeptConnection(
+            client,
+            st.host,
+            st.port,
+            backoff=Backoff(first_s=st.reconnect_first_s, max_s=st.reconnect_max_s),
+            on_up=self._count_reconnect,
+        )
         try:
-            await asyncio.wait_for(self._session_event.wait(), timeout)
-        except TimeoutError:
-            await self.stop()
+            await self._kept.start(st.start_timeout_s)
+        except ConnectionError as exc:
+            self._client = self._kept = None
             raise XmppConnectError(
-                f"XMPP session for {self.jid} did not start within {timeout} s "
-                f"(server {self.settings.host}:{self.settings.port} up? account registered? "
-                "password right?)"
+                f"XMPP session for {self.jid} did not start within {st.start_timeout_s} s "
+                f"(server {st.host}:{st.port} up? account registered? password right?): {exc}"
             ) from None
 
     async def stop(self) -> None:
         """Close the stream and stop reconnecting. Idempotent."""
-        self._stopping = True
-        self._online = False
-        for handle in (self._retry, self._watchdog):
-            if handle is not None:
-                handle.cancel()
-        self._retry = self._watchdog = None
-        client, self._client = self._client, None
-        if client is None:
-            return
-        client.cancel_connection_attempt()
-        if client.is_connected():
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(client.disconnect(wait=1.0), 2.0)
-        client.abort()
-        await finish_filter_task(client)
+        kept, self._kept, self._client = self._kept, None, None
+        if kept is not None:
+            await kept.stop()
 
     # -- sending ------------------------------------------------------------------------------
 
     def send(self, dest: str, datagram: bytes) -> None:
         data = check_datagram(datagram)
         client = self._client
-        if not self._online or client is None:
+        if client is None or not self.online:
             self.stats.lost += 1
             return
         to = self._jids.get(dest)
@@ -260,51 +243,12 @@ class XmppTransport:
         )
 
     def _on_session_start(self, _event: object) -> None:
-        if self._client is None:
-            return
-        self._client.send_presence()
-        if self._had_session:
-            self.stats.reconnects += 1
-        self._had_session = True
-        self._online = True
-        self.session_started_at = time.monotonic()
-        if self._watchdog is not None:
-            self._watchdog.cancel()
-        if self._session_event is not None:
-            self._session_event.set()
+        if self._client is not None:
+            self._client.send_presence()
 
-    def _on_connected(self, _event: object) -> None:
-        loop = asyncio.get_running_loop()
-        if self._watchdog is not None:
-            self._watchdog.cancel()
-        self._watchdog = loop.call_later(_NEGOTIATION_TIMEOUT_S, self._check_negotiation)
-
-    def _check_negotiation(self) -> None:
-        client = self._client
-        if client is not None and not self._online and not self._stopping:
-            log.info(
-                "%s: connected but no session after %s s; aborting",
-                self.name,
-                _NEGOTIATION_TIMEOUT_S,
-            )
-            client.abort()
-
-    def _on_down(self, _event: object) -> None:
-        self._online = False
-        if self._stopping or self._client is None:
-            return
-        if self._retry is None:  # one pending retry at a time
-            loop = asyncio.get_running_loop()
-            self._retry = loop.call_later(self.settings.reconnect_interval_s, self._reconnect)
-
-    def _reconnect(self) -> None:
-        self._retry = None
-        client = self._client
-        if self._stopping or client is None or self._online or client.is_connected():
-            return
-        log.debug("%s: reconnecting to %s:%s", self.name, self.settings.host, self.settings.port)
-        self.reconnect_attempts += 1
-        client.connect(self.settings.host, self.settings.port)
+    def _count_reconnect(self) -> None:
+        if self._kept is not None and self._kept.reconnects:
+            self.stats.reconnects = self._kept.reconnects
 
 
 async def connect_all(transports: Iterable[XmppTransport], timeout_s: float = 30.0) -> None:
