@@ -22,6 +22,8 @@ from uastb.comms.remote import RemoteAgent
 from uastb.comms.wire import WireLinks, entity_name
 from uastb.comms.xmpp import XmppSettings, XmppTransport
 from uastb.scenario.schema import Scenario
+from uastb.sim.checkpoint import Checkpoint
+from uastb.sim.checkpoint import dumps as checkpoint_dumps
 from uastb.sim.messages import ENV_ID, GCS_ID
 from uastb.sim.simulation import RunSummary, Simulation
 from uastb.stanag.adapters import WireAdapter
@@ -65,7 +67,13 @@ class WireMission:
         external: ExternalXmpp | None = None,
         stations: dict[int, tuple[int, bool]] | None = None,
         remote_agents: set[int] | frozenset[int] = frozenset(),
+        checkpoint: Checkpoint | None = None,
     ) -> None:
+        """``checkpoint`` (uastb.sim.checkpoint): start from its restored simulation instead of
+        a new one — its scenario, seed and stations; transports are new, the world goes on."""
+        if checkpoint is not None:
+            scenario = checkpoint.sim.scenario
+            stations = {k: v for k, v in checkpoint.sim.stations.items() if k != GCS_ID}
         if remote_agents and transport != "xmpp":
             raise ValueError("agents in their own processes need --transport xmpp")
         if transport not in ("inproc", "xmpp"):
@@ -73,6 +81,7 @@ class WireMission:
         self.scenario, self.transport, self.seed = scenario, transport, seed
         self.capture, self.run_dir, self.external = capture, run_dir, external
         self.stations, self.remote_agents = stations, remote_agents
+        self._checkpoint = checkpoint
         self.info: dict = {"transport": transport}
         self.sim: Simulation | None = None
         self.transports: dict = {}
@@ -110,6 +119,9 @@ class WireMission:
         if self.capture is not None:
             writer = PcapWriter(stack.enter_context(Path(self.capture).open("wb")))
         alt = {u.id: u.alt_m for u in scenario.uavs}
+        if self._checkpoint is not None:
+            self._restore(transports, writer, WireAdapter(scenario.frame(), alt))
+            return
         stand_ins = {uid: RemoteAgent(uid, alt.get(uid, 1000.0)) for uid in remote}
         factory = WireLinks.factory(
             adapter=WireAdapter(scenario.frame(), alt),
@@ -125,6 +137,16 @@ class WireMission:
             remote_agents=stand_ins,
         )
         await self.links.flush(self.sim.t_s)  # the initial state reports
+
+    def _restore(self, transports: dict, writer, adapter: WireAdapter) -> None:
+        """The checkpoint's simulation, its link model rebound to this run's transports."""
+        sim, self._checkpoint = self._checkpoint.sim, None
+        sim.links.rebind(adapter=adapter, transports=transports, capture=writer)
+        self.sim = sim
+
+    def checkpoint(self, extra: dict | None = None, *, tracks: bool = True) -> bytes:
+        """A checkpoint of the simulation between ticks (uastb.sim.checkpoint.dumps)."""
+        return checkpoint_dumps(self.sim, extra, tracks=tracks)
 
     @property
     def links(self) -> WireLinks:

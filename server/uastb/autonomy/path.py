@@ -57,6 +57,11 @@ class ReferencePath:
         self._py_u = self._u_tab.tolist()
         self._tree = cKDTree(self._node_xy)
 
+    def __reduce__(self):
+        """Pickled as its defining spline (breaks, coefficients): the arc-length table and the
+        k-d tree are derived from it and rebuilt identically on loading (checkpoints stay small)."""
+        return (type(self), (self._x, self._c, self._closed, self._route_start_s))
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_waypoints(

@@ -233,3 +233,35 @@ class WireLinks(LinkModel):
         for uid in self.remote:
             stop = AgentTick(self.now_s, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
             self.relay.send(entity_name(uid), self.adapter.encode(ENV_ID, uid, stop))
+
+    # -- checkpoints (uastb.sim.checkpoint): the link model without its I/O parts ---------------
+    # Pickling keeps the link model's decisions and counters (queue, cut links, rng …) and leaves
+    # out what belongs to one run's wire: the adapter, the transports (and the relay), the capture
+    # and the wake-up event. ``rebind`` attaches a restored model to the transports of a new run.
+    _IO_PARTS = ("adapter", "capture", "relay", "_arrived")
+
+    def __getstate__(self) -> dict:
+        """Datagrams still in flight (a command sent between ticks) belong to the old wire: a
+        resumed run has lost them, as after a crash. After a flush there are none."""
+        state = self.__dict__.copy()
+        state.update(dict.fromkeys(self._IO_PARTS), transports={}, in_flight=0)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+
+    def rebind(
+        self,
+        *,
+        adapter: WireAdapter,
+        transports: dict[int, Transport],
+        capture: PcapWriter | None = None,
+    ) -> None:
+        """Carry a restored link model's messages over ``transports`` (a checkpoint's resume)."""
+        self.adapter, self.transports, self.capture = adapter, transports, capture
+        self.relay = transports.get(ENV_ID)
+        self._arrived = None
+        self._names = {entity: entity_name(entity) for entity in transports}
+        self._by_name = {name: entity for entity, name in self._names.items()}
+        for entity, tr in transports.items():
+            tr.set_receiver(self._receiver_for(entity))
