@@ -10,10 +10,17 @@ import shutil
 import signal
 import socket
 import subprocess
+import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
+from typing import TYPE_CHECKING
+
+from uastb.comms.supervisor import ChildEvent, child_preexec
+
+if TYPE_CHECKING:
+    from uastb.comms.supervisor import Supervisor
 
 log = logging.getLogger(__name__)
 
@@ -125,7 +132,10 @@ class ManagedProsody:
 
     Use as ``async with ManagedProsody(run_dir) as server:`` or call ``start()``/``stop()``.
     Accounts can be registered before or after start. Nothing under /etc or /var is touched,
-    so several instances (different run_dir and port) can run side by side.
+    so several instances (different run_dir and port) can run side by side. With a
+    ``supervisor`` (comms.supervisor) the server is watched from its start to its ``stop``:
+    restarted in place when it dies, ``on_event`` told of every exit, restart and give-up.
+    The process dies with the thread that started it (parent-death signal).
     """
 
     def __init__(
@@ -138,6 +148,8 @@ class ManagedProsody:
         start_timeout_s: float = 10.0,
         admins: Sequence[str] = (),
         muc_options: Mapping[str, bool | int | float | str] | None = None,
+        supervisor: Supervisor | None = None,
+        on_event: Callable[[ChildEvent], None] | None = None,
     ) -> None:
         if not prosody_available():
             raise ProsodyNotFound()
@@ -152,7 +164,12 @@ class ManagedProsody:
         self.log_path = self.run_dir / "prosody.log"
         self.ready_at: float | None = None  # time.monotonic() when the port last accepted
         self.returncode: int | None = None  # exit status of the last server process reaped
+        self.supervisor = supervisor
+        self.on_event = on_event
+        self.name = f"prosody-{self.run_dir.name}"
         self._proc: subprocess.Popen[bytes] | None = None
+        self._proc_lock = threading.Lock()  # the supervisor's thread restarts the process
+        self._stopped = True
         self._write_config()
 
     @property
@@ -222,21 +239,34 @@ class ManagedProsody:
         if self.running:
             raise ProsodyError(f"Prosody in {self.run_dir} is already running")
         self._write_config()
-        with open(self.run_dir / "prosody.stdout", "ab") as out:
-            self._proc = subprocess.Popen(
-                ["prosody", "--config", str(self.config_path), "-F"],
-                stdin=subprocess.DEVNULL,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                cwd=self.run_dir,
-                start_new_session=True,
-            )
+        self._stopped = False
+        self._spawn()
         try:
             await self._wait_for_port()
         except BaseException:
             self._kill_now()
             raise
         await asyncio.sleep(_SIGTERM_SAFE_DELAY_S)
+        if self.supervisor is not None:
+            self.supervisor.adopt(self, self.on_event)
+
+    def _spawn(self) -> None:
+        argv = ["prosody", "--config", str(self.config_path), "-F"]
+        with self._proc_lock:
+            if self._stopped:
+                raise ProsodyError(f"Prosody in {self.run_dir} was stopped")
+            with open(self.run_dir / "prosody.stdout", "ab") as out:
+                self._proc = subprocess.Popen(
+                    argv,
+                    stdin=subprocess.DEVNULL,
+                    stdout=out,
+                    stderr=subprocess.STDOUT,
+                    cwd=self.run_dir,
+                    start_new_session=True,
+                    preexec_fn=child_preexec,
+                )
+            if self.supervisor is not None:
+                self.supervisor.spawned(self.name, self._proc.pid, argv)
 
     async def _wait_for_port(self) -> None:
         deadline = time.monotonic() + self.start_timeout_s
@@ -262,6 +292,45 @@ class ManagedProsody:
                 await writer.wait_closed()
             return
 
+    # -- what the supervisor calls (on its thread) ------------------------------------------------
+    def exit_status(self) -> int | None:
+        """The exit status once the server process has ended (reaped), else None."""
+        proc = self._proc
+        if proc is None:
+            return None
+        status = proc.poll()
+        if status is not None:
+            self.returncode = status
+        return status
+
+    def respawn_blocking(self) -> None:
+        """Start the server again on the same port with the same data (accounts, rooms) and
+        wait until it accepts; ProsodyError (the process killed) if it does not."""
+        self._spawn()
+        deadline = time.monotonic() + self.start_timeout_s
+        while True:
+            proc = self._proc
+            if proc is None or proc.poll() is not None:
+                code = None if proc is None else proc.returncode
+                raise ProsodyError(
+                    f"Prosody exited with {code} while restarting:\n{self._log_tail(5)}"
+                )
+            try:
+                with socket.create_connection((self.host, self.port), timeout=0.5):
+                    pass
+            except OSError:
+                if time.monotonic() > deadline:
+                    self._kill_now()
+                    raise ProsodyError(
+                        f"Prosody did not open {self.host}:{self.port} within "
+                        f"{self.start_timeout_s} s"
+                    ) from None
+                time.sleep(0.02)
+                continue
+            self.ready_at = time.monotonic()
+            time.sleep(_SIGTERM_SAFE_DELAY_S)
+            return
+
     def _log_tail(self, lines: int = 15) -> str:
         try:
             return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
@@ -270,6 +339,10 @@ class ManagedProsody:
 
     async def stop(self) -> None:
         """SIGTERM, then SIGKILL after 5 s; reap the process. No-op when not running."""
+        if self.supervisor is not None:
+            self.supervisor.release(self)
+        with self._proc_lock:
+            self._stopped = True  # a restart under way on the supervisor's thread stops here
         proc = self._proc
         if proc is None:
             return
@@ -281,6 +354,13 @@ class ManagedProsody:
                 await self._wait_exit(_STOP_GRACE_S)
         self.returncode = proc.returncode
         self._proc = None
+        if self.supervisor is not None:
+            self.supervisor.ended(self.name)
+
+    async def restart(self) -> None:
+        """Stop (gracefully) and start again on the same port with the same data."""
+        await self.stop()
+        await self.start()
 
     async def kill(self) -> None:
         """SIGKILL the server (a crash, for fault tests) and reap it."""
@@ -292,15 +372,11 @@ class ManagedProsody:
         self.returncode = self._proc.returncode
         self._proc = None
 
-    async def restart(self) -> None:
-        """Stop (gracefully) and start again on the same port with the same data."""
-        await self.stop()
-        await self.start()
-
     async def _wait_exit(self, timeout_s: float) -> bool:
-        assert self._proc is not None
+        proc = self._proc
+        assert proc is not None
         deadline = time.monotonic() + timeout_s
-        while self._proc.poll() is None:
+        while proc.poll() is None:
             if time.monotonic() > deadline:
                 return False
             await asyncio.sleep(0.01)
