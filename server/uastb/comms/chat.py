@@ -32,6 +32,7 @@ from slixmpp import JID
 
 from uastb.comms.prosody import ManagedProsody, ProsodyError, prosody_available
 from uastb.comms.reconnect import KeptConnection, PolicyClient
+from uastb.comms.supervisor import ChildEvent, Supervisor
 
 log = logging.getLogger(__name__)
 
@@ -337,8 +338,10 @@ class ChatService:
         sessions: Callable[[], Mapping[int, Any]],
         data_dir: Path,
         settings: ChatSettings | None = None,
+        supervisor: Supervisor | None = None,
     ) -> None:
         self.directory = directory
+        self.supervisor = supervisor
         self.secret_key = secret_key
         self.sessions = sessions
         self.settings = settings or ChatSettings.from_env()
@@ -414,6 +417,8 @@ class ChatService:
                 "muc_room_default_public": False,
                 "muc_room_default_history_length": s.xmpp_history,
             },
+            supervisor=self.supervisor,
+            on_event=self._on_server_event,
         )
         bridge_pw = xmpp_password(self.secret_key, 0, BRIDGE_USER)
         await self.server.register(BRIDGE_USER, bridge_pw)
@@ -429,6 +434,14 @@ class ChatService:
         )
         self.reason = ""
         log.info("comms: chat XMPP on %s:%s (%s)", s.host, self.server.port, s.domain)
+
+    def _on_server_event(self, event: ChildEvent) -> None:
+        """The supervisor's news of the chat Prosody (its thread): after the last failed
+        restart chat is portal-only, and says why."""
+        if event.kind == "failed":
+            self.reason = (
+                f"the chat XMPP server could not be restarted ({event.detail}): chat is portal-only"
+            )
 
     def _on_bridge_down(self) -> None:
         if self._stopping or self.bridge is None:

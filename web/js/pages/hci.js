@@ -16,8 +16,8 @@ import { $, AckLog, clock, el, field, userBadge } from "../ui.js";
 import { vehicleConsole } from "../vehicle.js";
 
 const sid = Number(location.pathname.split("/").filter(Boolean)[1]);
-/** Session states after which no command is taken (SessionState; "interrupted"/"failed" too). */
-const ENDED = new Set(["stopped", "finished", "interrupted", "failed"]);
+/** Session states after which no command is taken (SessionState's ENDED). */
+const ENDED = new Set(["stopped", "finished", "interrupted", "error"]);
 /** Consoles whose controls close when the session has ended (display toggles stay). */
 const COMMAND_PANELS = "#commander-console, #vehicle-console, #sensor-console, #handoff-panel";
 
@@ -217,7 +217,8 @@ async function main() {
     banner.hidden = !now;
     if (now) {
       const recorded = session.sim_time_s > 0; // a session stopped before it ran has no recording
-      banner.replaceChildren(`This session has ${session.state === "finished" ? "finished" : `ended (${session.state})`}: commands are closed. `,
+      const why = session.error ? ` — ${session.error}` : "";
+      banner.replaceChildren(`This session has ${session.state === "finished" ? "finished" : `ended (${session.state}${why})`}: commands are closed. `,
         recorded ? el("a", { href: `/replay/${sid}` }, "Open its replay") : null, recorded ? " · " : null,
         el("a", { href: "/lobby" }, "Lobby"));
     }
@@ -281,6 +282,18 @@ async function main() {
     showScale(session.time_scale);
     if (handoff) handoff.update(session);
     showEnded(session);
+    showDataLink(session);
+  }
+
+  /** While the session's data link is down (its XMPP server restarting), every role sees it:
+   * the positions shown are the last that arrived, and commands answer "data link down". */
+  function showDataLink(session) {
+    const dl = session.data_link;
+    const down = !!dl && !dl.up && !ENDED.has(session.state);
+    const node = $("#datalink-banner");
+    node.hidden = !down;
+    document.body.dataset.datalink = down ? "down" : "up";
+    if (down) node.textContent = `⚠ ${dl.reason || "data link down"} — positions are stale; commands get no answer`;
   }
 
   function redraw() {

@@ -308,6 +308,7 @@ class Comms:
             lambda: app.state.sessions.sessions,
             portal.data_dir,
             settings.chat,
+            supervisor=getattr(app.state, "supervisor", None),
         )
         self.voice = VoiceHub()
         self.read: dict[tuple[int, str, str], int] = {}
