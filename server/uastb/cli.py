@@ -136,18 +136,24 @@ def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
             file=sys.stderr,
         )
         raise SystemExit(2)
-    sim, summary, info = asyncio.run(
-        run_mission(
-            scenario,
-            transport=transport,
-            seed=args.seed,
-            until_s=args.until,
-            capture=Path(args.capture) if args.capture else None,
-            external=external,
-            progress=progress,
-            remote_agents=remote,
+    try:
+        sim, summary, info = asyncio.run(
+            run_mission(
+                scenario,
+                transport=transport,
+                seed=args.seed,
+                until_s=args.until,
+                capture=Path(args.capture) if args.capture else None,
+                external=external,
+                progress=progress,
+                remote_agents=remote,
+            )
         )
-    )
+    except RuntimeError as exc:  # e.g. an agent process that never came
+        if not remote:
+            raise
+        print(f"uastb: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     if not args.quiet and info.get("server"):
         print(
             f"XMPP server {info['server']} ({'managed' if info.get('managed') else 'external'})",
@@ -161,7 +167,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     import logging
     import os
 
-    from uastb.comms.remote import run_agent
+    from uastb.comms.remote import AgentRefused, new_agent_key, run_agent
     from uastb.comms.xmpp import XmppConnectError, XmppSettings, XmppTransport
     from uastb.scenario.loader import ScenarioError, load_scenario
 
@@ -175,20 +181,25 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         print(f"uastb: scenario {scenario.name} has no UAV {args.uav}", file=sys.stderr)
         return 2
     password = args.xmpp_password or os.environ.get("UASTB_XMPP_PASSWORD", "")
+    key = new_agent_key()
     settings = XmppSettings(
         host=args.xmpp_host,
         port=args.xmpp_port,
         domain=args.xmpp_domain,
         password_for=lambda _name: password,
+        resource=f"agent-{key:08x}",  # its own: a second agent never kicks the first off
     )
     transport = XmppTransport(f"uav{args.uav}", settings)
     try:
         stats = asyncio.run(
-            run_agent(scenario, args.uav, transport, idle_timeout_s=args.idle_timeout)
+            run_agent(scenario, args.uav, transport, key=key, idle_timeout_s=args.idle_timeout)
         )
     except XmppConnectError as exc:
         print(f"uastb: {exc}", file=sys.stderr)
         return 2
+    except AgentRefused as exc:
+        print(f"uastb: {exc}", file=sys.stderr)
+        return 3
     print(json.dumps({"uav": args.uav, **stats}))
     return 0
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Callable
-from dataclasses import replace
 
 import numpy as np
 
@@ -26,6 +25,14 @@ from uastb.stanag.codec import StanagError
 from uastb.stanag.pcap import PcapWriter
 
 log = logging.getLogger(__name__)
+_RECHECK_S = 0.1
+
+AGENT_HELLO_TICK = 0
+"""AgentTickDone with this tick: an agent process asks to fly its UAV (carrying its key)."""
+AGENT_STOP_TICK = 0
+"""AgentTick with this tick: the run is over."""
+AGENT_REFUSED_TICK = 0xFFFFFFFF
+"""AgentTick with this tick: the UAV already has an agent; the one with this key must exit."""
 
 
 def entity_name(entity: int) -> str:
@@ -73,10 +80,14 @@ class WireLinks(LinkModel):
         # UAV agents running in other processes (uastb.comms.remote): their stand-ins by id
         self.remote = dict(remote or {})
         self.relay = transports.get(ENV_ID)  # sends on behalf of remote UAVs (state reports)
-        self._to_remote: dict[int, int] = {}
-        self._from_remote_data = 0
-        self._remote_expected = 0
+        self._to_remote: dict[int, int] = {}  # datagrams sent to each since its previous tick
+        self._from_remote: dict[int, int] = {}  # data datagrams from each since it was admitted
+        self._remote_expected: dict[int, int] = {}  # … and how many it said it sent
         self._replies: dict[int, object] = {}
+        self._agent_key: dict[int, int] = {}  # UAV → key of the agent process admitted for it
+        self._hellos: dict[int, list[int]] = {}  # UAV → keys of agents that asked to fly it
+        self._ever_admitted: set[int] = set()
+        self._fresh: set[int] = set()  # admitted this tick
         self._tick = 0
         for entity, tr in transports.items():
             tr.set_receiver(self._receiver_for(entity))
@@ -100,7 +111,8 @@ class WireLinks(LinkModel):
             self.lost += 1
             return
         if dest in self.remote:  # arrives in another process: its agent counts it
-            self._to_remote[dest] = self._to_remote.get(dest, 0) + 1
+            if dest in self._agent_key:
+                self._to_remote[dest] = self._to_remote.get(dest, 0) + 1
             self.remote[dest].observe(msg)
         else:
             self.in_flight += 1
@@ -121,14 +133,17 @@ class WireLinks(LinkModel):
                     log.warning("dropping malformed datagram from %s: %s", source_name, exc)
                 self._wake()
                 return
-            if delivered.source in self.remote and source_name == entity_name(delivered.source):
-                if isinstance(delivered.message, AgentTickDone):  # sent by an agent process
-                    if delivered.message.tick == self._tick:
-                        self._replies[delivered.source] = delivered.message
-                        self._remote_expected += delivered.message.sent
-                    self._wake()
+            uid = delivered.source
+            if uid in self.remote and source_name == entity_name(uid):  # an agent process's
+                if isinstance(delivered.message, AgentTickDone):
+                    self._on_tick_done(uid, delivered.message)
                     return
-                self._from_remote_data += 1
+                if uid in self._agent_key:
+                    self._from_remote[uid] = self._from_remote.get(uid, 0) + 1
+                if self.capture is not None:  # it crossed the link: the simulator did not send it
+                    self.capture.write(
+                        self.now_s, stanag_id(uid), stanag_id(delivered.destination), datagram
+                    )
             else:
                 self._count_arrival()
             if delivered.destination == entity:
@@ -141,6 +156,16 @@ class WireLinks(LinkModel):
             self._wake()
 
         return receive
+
+    def _on_tick_done(self, uid: int, done: AgentTickDone) -> None:
+        if done.tick == AGENT_HELLO_TICK:
+            keys = self._hellos.setdefault(uid, [])
+            if done.agent_key not in keys:
+                keys.append(done.agent_key)
+        elif done.tick == self._tick and done.agent_key == self._agent_key.get(uid):
+            self._replies[uid] = done
+            self._remote_expected[uid] = self._remote_expected.get(uid, 0) + done.sent
+        self._wake()
 
     def _count_arrival(self) -> None:
         if self.in_flight > 0:
@@ -155,12 +180,26 @@ class WireLinks(LinkModel):
     async def flush(self, now_s: float) -> None:
         """Wait until every datagram sent so far has arrived (lockstep with the wire)."""
         self.now_s = now_s
-        if not await self._until(lambda: self.in_flight <= 0, self.flush_timeout_s):
+        arrived = await self._until(
+            lambda: self.in_flight <= 0 or bool(self.endpoints_down()), self.flush_timeout_s
+        )
+        if self.in_flight > 0:  # the wait timed out, or an endpoint lost its session
             self.lost += self.in_flight
-            log.warning(
-                "%d datagram(s) did not arrive within %.1f s", self.in_flight, self.flush_timeout_s
-            )
+            if arrived:
+                log.info("%d datagram(s) lost: the data link is down", self.in_flight)
+            else:
+                log.warning(
+                    "%d datagram(s) did not arrive within %.1f s",
+                    self.in_flight,
+                    self.flush_timeout_s,
+                )
             self.in_flight = 0
+
+    def endpoints_down(self) -> list[str]:
+        """The endpoints whose transport has no session now (a dead or restarting server)."""
+        return [
+            n for e, n in self._names.items() if not getattr(self.transports[e], "online", True)
+        ]
 
     async def _until(self, done, timeout_s: float) -> bool:
         """Wait until ``done()`` holds (re-checked on every arrival); False on timeout."""
@@ -171,67 +210,126 @@ class WireLinks(LinkModel):
             if left <= 0:
                 return False
             self._arrived = asyncio.Event()
-            try:
-                await asyncio.wait_for(self._arrived.wait(), left)
+            try:  # re-checked at least every 0.1 s: ``done`` may watch more than arrivals
+                await asyncio.wait_for(self._arrived.wait(), min(left, _RECHECK_S))
             except TimeoutError:
-                return done()
+                if loop.time() >= deadline:
+                    return done()
             finally:
                 self._arrived = None
         return True
 
+    # -- agent processes (uastb.comms.remote) ---------------------------------------------------
     async def exchange(self, sim, first_timeout_s: float = 60.0) -> None:
         """Lockstep with the agent processes: send each its AgentTick, await its AgentTickDone.
 
-        The first tick is re-sent every second (with nothing expected) until the agent processes
-        are up, for at most ``first_timeout_s``.
+        Before the first tick every remote UAV must have an agent (one that said hello), for at
+        most ``first_timeout_s``. Later, an agent that does not answer within
+        ``flush_timeout_s`` is gone: its UAV's vehicle flies its failsafe (RemoteAgent.lose) and
+        later ticks do not wait for it. A new agent for that UAV (its hello) is admitted at the
+        next tick; a hello for a UAV that has an agent is refused.
         """
         if not self.remote:
             return
         self.now_s = sim.t_s
+        if self._tick == 0:
+            await self._await_agents(first_timeout_s)
         self._tick += 1
         self._replies.clear()
-        u = sim.world.uav
-        ticks = {}
-        for k, uid in enumerate(sim.uav_ids):
-            if uid in self.remote:
-                ticks[uid] = AgentTick(
-                    sim.t_s,
-                    self._tick,
-                    float(u.x_m[k]),
-                    float(u.y_m[k]),
-                    float(u.theta_rad[k]),
-                    float(u.speed_mps[k]),
-                    float(u.turn_rate_rps[k]),
-                    self._to_remote.pop(uid, 0),
-                )
-        first = self._tick == 1
-        limit = first_timeout_s if first else self.flush_timeout_s
-        step = 1.0 if first else limit
-        waited = 0.0
-        pending = set(ticks)
-        while pending and waited < limit:
-            for uid in pending:
-                self.relay.send(entity_name(uid), self.adapter.encode(ENV_ID, uid, ticks[uid]))
-                if first:  # a repeat must not make the agent wait for the datagrams twice
-                    ticks[uid] = replace(ticks[uid], expected=0)
-            await self._until(lambda p=pending: p <= set(self._replies), step)
-            waited += step
-            pending -= set(self._replies)
-        if pending:
-            raise RuntimeError(
-                f"agent process(es) {sorted(pending)} did not answer tick {self._tick} "
-                f"within {limit:.0f} s"
-            )
-        expected = self._remote_expected
-        if not await self._until(lambda: self._from_remote_data >= expected, self.flush_timeout_s):
+        self._admit(sim)
+        ticks = {uid: self._agent_tick(sim, uid) for uid in self._agent_key}
+        for uid, tick in ticks.items():
+            self.relay.send(entity_name(uid), self.adapter.encode(ENV_ID, uid, tick))
+        await self._until(lambda: set(ticks) <= set(self._replies), self.flush_timeout_s)
+        for uid in sorted(set(ticks) - set(self._replies)):
+            self._agent_gone(sim, uid)
+        got, want = self._from_remote, self._remote_expected
+        replied = list(self._replies)
+        if not await self._until(
+            lambda: all(got.get(u, 0) >= want.get(u, 0) for u in replied), self.flush_timeout_s
+        ):
             log.warning("datagrams from agent processes missing at tick %d", self._tick)
         for uid, done in self._replies.items():
             self.remote[uid].apply(done)
 
+    async def _await_agents(self, timeout_s: float) -> None:
+        if not await self._until(lambda: set(self.remote) <= set(self._hellos), timeout_s):
+            missing = sorted(set(self.remote) - set(self._hellos))
+            raise RuntimeError(f"no agent process for UAV(s) {missing} within {timeout_s:.0f} s")
+
+    def _agent_tick(self, sim, uid: int) -> AgentTick:
+        u, k = sim.world.uav, sim.uav_ids.index(uid)
+        expected = self._to_remote.pop(uid, 0)
+        if uid in self._fresh:  # it counts what reaches it from its first tick on
+            self._fresh.discard(uid)
+            expected = 0
+        return AgentTick(
+            sim.t_s,
+            self._tick,
+            float(u.x_m[k]),
+            float(u.y_m[k]),
+            float(u.theta_rad[k]),
+            float(u.speed_mps[k]),
+            float(u.turn_rate_rps[k]),
+            expected,
+            self._agent_key[uid],
+        )
+
+    def _admit(self, sim) -> None:
+        """Give each UAV without an agent the first agent that asked; refuse the others."""
+        hellos, self._hellos = self._hellos, {}
+        for uid, keys in hellos.items():
+            for key in keys:
+                held = self._agent_key.get(uid)
+                if held == key:
+                    continue  # a repeated hello of the admitted agent
+                if held is not None:
+                    self._refuse(uid, key)
+                    continue
+                rejoined = uid in self._ever_admitted
+                self._agent_key[uid] = key
+                self._ever_admitted.add(uid)
+                self._fresh.add(uid)
+                self._to_remote[uid] = self._from_remote[uid] = self._remote_expected[uid] = 0
+                self.remote[uid].rejoin()
+                if rejoined:
+                    log.warning("UAV %d: a new agent process joined at t=%.1f s", uid, sim.t_s)
+                    sim.events.append((sim.t_s, f"UAV {uid}: a new agent process joined"))
+
+    def _refuse(self, uid: int, key: int) -> None:
+        log.warning("UAV %d already has an agent process; refused another (key %08x)", uid, key)
+        no = AgentTick(self.now_s, AGENT_REFUSED_TICK, 0.0, 0.0, 0.0, 0.0, 0.0, 0, key)
+        self.relay.send(entity_name(uid), self.adapter.encode(ENV_ID, uid, no))
+
+    def _agent_gone(self, sim, uid: int) -> None:
+        """The agent did not answer: its UAV is without its mission computer from now on."""
+        del self._agent_key[uid]
+        for counter in (self._to_remote, self._from_remote, self._remote_expected):
+            counter.pop(uid, None)
+        spec = next(s for s in sim.scenario.uavs if s.id == uid)
+        k = sim.uav_ids.index(uid)
+        self.remote[uid].lose(
+            spec.limits, sim.scenario.control.loiter_radius_m, float(sim.world.uav.turn_rate_rps[k])
+        )
+        log.warning(
+            "UAV %d: its agent process did not answer tick %d within %.0f s; the vehicle flies "
+            "its failsafe orbit (t=%.1f s)",
+            uid,
+            self._tick,
+            self.flush_timeout_s,
+            sim.t_s,
+        )
+        sim.events.append((sim.t_s, f"UAV {uid}: its agent process stopped answering"))
+
+    @property
+    def agents(self) -> dict[int, int]:
+        """Remote UAV id → the key of the agent process flying it now (those that have one)."""
+        return dict(self._agent_key)
+
     def stop_remote(self) -> None:
         """Tell every agent process the run is over (AgentTick 0)."""
-        for uid in self.remote:
-            stop = AgentTick(self.now_s, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
+        for uid, key in self._agent_key.items():
+            stop = AgentTick(self.now_s, AGENT_STOP_TICK, 0.0, 0.0, 0.0, 0.0, 0.0, 0, key)
             self.relay.send(entity_name(uid), self.adapter.encode(ENV_ID, uid, stop))
 
     # -- checkpoints (uastb.sim.checkpoint): the link model without its I/O parts ---------------

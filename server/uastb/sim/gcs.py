@@ -33,6 +33,7 @@ from uastb.sim.messages import (
     AuthorisationRequest,
     AuthorisationResponse,
     CommandAck,
+    FlightMode,
     FormationCommand,
     LoiterCommand,
     Message,
@@ -48,6 +49,8 @@ from uastb.sim.messages import (
 
 LOST_AFTER_S = 10.0
 """A UAV that has not reported for this long is lost to the GCS (planned around) until it does."""
+RETASK_AFTER_S = 5.0
+"""A UAV still reporting no task this long after it was given one is given it again [PROP]."""
 
 
 class PhaseState(enum.Enum):
@@ -115,6 +118,8 @@ class MissionController:
         self._slot_pool: list[tuple[float, float]] = []  # the formation's (along, cross) offsets
         self._formation_task: FormationTask | None = None  # the formation being flown
         self._formation_phase: PhaseRecord | None = None  # its mission phase (None: an operator's)
+        self._formation_members: tuple[int, ...] = ()  # the UAVs it was commanded to
+        self._told_s: dict[int, float] = {}  # when each UAV was last given its task anew
         self.outbox: list[tuple[int, Message]] = []
         self.finished_s: float | None = None
         self.lost: set[int] = set()
@@ -192,6 +197,7 @@ class MissionController:
                 self.outbox.append((uid, AuthorisationRequest(t_s, uid, 0, 4, 1)))
                 self.outbox.append((uid, AuthorisationRequest(t_s, uid, 1, 3, 1)))
         self._advance(t_s)
+        self._retask(t_s)
         task = self._formation_task
         if task is not None and t_s >= task.end_time_s:
             self._formation_task = task = None  # flown to its end
@@ -367,6 +373,7 @@ class MissionController:
         the UAVs with leader access its reference until it ends or the next phase begins."""
         self.released = set()
         self._slot_pool = sorted({(along, cross) for _, along, cross in cmd.slots})
+        self._formation_members = tuple(uid for uid, _, _ in cmd.slots)
         if self.cfg.slot_assignment:
             cmd = self._assigned(t_s, cmd, FormationTask.from_command(cmd), force=True) or cmd
         self.formation_command = cmd
@@ -391,7 +398,8 @@ class MissionController:
         trainee's seat: they refuse the GCS's commands) keep out of it; their slots are free."""
         pos = self._positions()
         out = self.lost | self.released | {u for u, held in self.in_control.items() if not held}
-        flying = [uid for uid, _, _ in cmd.slots if uid not in out]
+        members = self._formation_members or tuple(uid for uid, _, _ in cmd.slots)
+        flying = [uid for uid in members if uid not in out]  # (one back from lost too)
         if len(flying) < 2 or not all(uid in pos for uid in flying):
             return None
         f = task.path.frame(task.arc_at(t_s))
@@ -402,12 +410,16 @@ class MissionController:
         pick = assign_slots(here, points)
         new_cost = float(((here - points[pick]) ** 2).sum())
         current = {uid: (a, c) for uid, a, c in cmd.slots}
-        now = np.array([points[offsets.index(current[uid])] for uid in flying])
-        old_cost = float(((here - now) ** 2).sum())
+        force = force or not all(uid in current for uid in flying)
+        if force:
+            old_cost = math.inf
+        else:
+            now = np.array([points[offsets.index(current[uid])] for uid in flying])
+            old_cost = float(((here - now) ** 2).sum())
         if not force and old_cost - new_cost < self.cfg.reassign_gain_m**2:
             return None  # not worth a change (and no flapping between two near-equal ones)
         slots = tuple((uid, *offsets[k]) for uid, k in zip(flying, pick, strict=True))
-        if slots == tuple((uid, *current[uid]) for uid in flying):
+        if slots == tuple((uid, *current.get(uid, ())) for uid in flying):
             return None
         return dataclasses.replace(cmd, slots=slots)
 
@@ -418,8 +430,11 @@ class MissionController:
             return
         self._last_assignment_s = t_s
         better = self._assigned(t_s, self.formation_command, self._formation_task)
-        if better is None:
-            return
+        if better is not None:
+            self._fly_slots(better)
+
+    def _fly_slots(self, better: FormationCommand) -> None:
+        """Fly the formation with ``better``'s slots: the task, the phase's record, the UAVs."""
         self._formation_task = FormationTask.from_command(better)
         ph = self._formation_phase
         if ph is not None:
@@ -427,6 +442,55 @@ class MissionController:
             ph.detail["slots"] = {uid: (along, cross) for uid, along, cross in better.slots}
             ph.detail["reassigned"] += 1
         self._send_formation(better, [uid for uid, _, _ in better.slots])
+
+    def _retask(self, t_s: float) -> None:
+        """A UAV reporting no task (IDLE) well after the phase gave it one it has not finished —
+        its mission computer restarted (an agent process, uastb.comms.remote) — is asked for
+        control again and given its task anew: what is left of its search tour, its loiter
+        circle, or a slot of the formation flying (the slots given out again with it)."""
+        ph = self.phase
+        if ph is None or ph.state is not PhaseState.ACTIVE:
+            return
+        for uid, rep in self.states.items():
+            cmd = self.commanded.get(uid)
+            if cmd is None:
+                continue  # never given a task (or it is being sent now)
+            told = max(cmd.t_s, self._told_s.get(uid, -math.inf))
+            if (
+                rep.mode is not FlightMode.IDLE
+                or uid in self.lost
+                or rep.t_s - told < RETASK_AFTER_S
+            ):
+                continue
+            task = self._task_anew(t_s, ph, uid, cmd)
+            if task is None:
+                continue
+            self._told_s[uid] = t_s
+            self.outbox.append((uid, AuthorisationRequest(t_s, uid, 0, 4, 1)))
+            self.outbox.append((uid, AuthorisationRequest(t_s, uid, 1, 3, 1)))
+            if isinstance(task, FormationCommand) and self.cfg.slot_assignment:
+                better = self._assigned(t_s, task, self._formation_task, force=True)
+                if better is not None and uid in {u for u, _, _ in better.slots}:
+                    self._fly_slots(better)  # the others get their new slots too
+                    continue
+            self.outbox.append((uid, task))
+
+    def _task_anew(self, t_s: float, ph: PhaseRecord, uid: int, cmd) -> Message | None:
+        kind = ph.spec.kind
+        if kind == "search" and isinstance(cmd, SearchCommand) and uid not in self.tours_done:
+            left = tuple(w for w in cmd.waypoints_m if not self._searched(w))
+            return dataclasses.replace(cmd, t_s=t_s, waypoints_m=left)
+        if kind == "loiter" and isinstance(cmd, LoiterCommand) and cmd.t_s >= ph.started_s:
+            return dataclasses.replace(cmd, t_s=t_s)
+        in_formation = self._formation_task is not None and uid in self._formation_members
+        if kind == "formation" and in_formation and uid not in self.released:
+            return self.formation_command
+        return None
+
+    def _searched(self, waypoint: tuple[float, float]) -> bool:
+        """Whether the search centre at ``waypoint`` has been passed by some UAV's report."""
+        d2 = ((self.search_centres - np.asarray(waypoint)) ** 2).sum(axis=1)
+        return bool(len(d2)) and bool(self.search_visited[int(np.argmin(d2))])
 
     def _beacons(self, t_s: float) -> None:
         """The virtual leader tells the UAVs with b_i(t) = 1 that they hold the reference of

@@ -264,7 +264,8 @@ class AgentTick:
     """Simulator → a UAV agent running in its own process: its vehicle's state; act now.
 
     ``expected`` is how many datagrams the simulator sent the agent since the previous tick, so
-    the agent can wait for all of them before it acts (lockstep across processes)."""
+    the agent can wait for all of them before it acts (lockstep across processes). ``agent_key``
+    names the agent process the simulator admitted for the UAV (the key it chose at start)."""
 
     t_s: float
     tick: int
@@ -274,6 +275,7 @@ class AgentTick:
     speed_mps: float
     turn_rate_rps: float
     expected: int
+    agent_key: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -288,6 +290,7 @@ class AgentTickDone:
     sent: int
     fallbacks: int
     alt_m: float = 1000.0  # the agent's altitude hold, for the state reports made for it
+    agent_key: int = 0  # the agent process's own key (tick 0: it asks to fly the UAV)
 
 
 Message = (

@@ -266,6 +266,8 @@ class Simulation:
                 float(self._v1[k]),
                 float(self._v2[k]),
             )
+            if rep is None:  # an agent process that is gone reports nothing (comms.remote)
+                continue
             rep = dataclasses.replace(  # the vehicle's own gauges
                 rep,
                 energy_pct=float(self.world.energy_pct[k]),
@@ -303,7 +305,13 @@ class Simulation:
         if tr is not None:
             ph = self.gcs.phases[self._formation_phase]
             task = ph.detail["task"]
-            rows = [k for k, uid in enumerate(self.uav_ids) if w.uav.alive[k] and uid in task.slots]
+            rows = [
+                k
+                for k, uid in enumerate(self.uav_ids)
+                if w.uav.alive[k]
+                and uid in task.slots
+                and self.agents[k].mode is not FlightMode.LOST  # (an agent process gone)
+            ]
             want = task.slot_positions_at(t, [self.uav_ids[k] for k in rows])
             errs = np.hypot(*(w.positions()[rows] - want).T)
             joined = all(

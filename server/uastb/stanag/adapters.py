@@ -360,7 +360,12 @@ class WireAdapter:
             0, m.t_s, m.x_m, m.y_m, m.theta_rad, m.speed_mps, m.turn_rate_rps, FlightMode.IDLE
         )
         inertial = self._enc_StateReport(own)[0]
-        tick = {"time_stamp_s": self._ts(m.t_s), "tick": m.tick, "expected_datagrams": m.expected}
+        tick = {
+            "time_stamp_s": self._ts(m.t_s),
+            "tick": m.tick,
+            "expected_datagrams": m.expected,
+            "agent_key": m.agent_key,
+        }
         return [(50010, tick), inertial]
 
     def _enc_AgentTickDone(self, m: AgentTickDone) -> list[tuple[int, dict]]:
@@ -373,6 +378,7 @@ class WireAdapter:
                     "tick": m.tick,
                     "datagrams_sent": m.sent,
                     "planner_fallbacks": m.fallbacks,
+                    "agent_key": m.agent_key,
                 },
             ),
             (
@@ -530,6 +536,7 @@ class WireAdapter:
                 math.hypot(v4["u_speed_mps"], v4["v_speed_mps"]),
                 -v4["turn_rate_radps"],
                 v["expected_datagrams"],
+                v["agent_key"],
             )
         if kind == 50011:
             steer = next(e.values for e in envs if e.number == 43)
@@ -543,6 +550,7 @@ class WireAdapter:
                 v["datagrams_sent"],
                 v["planner_fallbacks"],
                 steer.get("commanded_altitude_m", 1000.0),
+                v["agent_key"],
             )
         if kind == 43:
             heading = None

@@ -38,9 +38,9 @@ Every message is encoded the Ed 3 way (presence vector first, field 1 = Time Sta
   50007  Reference Beacon    (time stamp only)
   50008  Search Parameters   accept_radius_m U3×0.02, waypoint_count U2 (leads a search tour upload)
   50009  Obstacle Track Set  track_count U2 (leads a full set of 50004 tracks; 0 = none in range)
-  50010  Agent Tick          tick U4, expected_datagrams U2 (simulator → remote agent, after #4000)
-  50011  Agent Tick Done     tick U4, datagrams_sent U2, planner_fallbacks U4 (agent → simulator,
-                             with #43 commanded speed/turn rate and #3002 mode)
+  50010  Agent Tick          tick U4, expected_datagrams U2, agent_key U4 (simulator → remote agent)
+  50011  Agent Tick Done     tick U4, datagrams_sent U2, planner_fallbacks U4, agent_key U4 (agent →
+                             simulator, with #43 commanded speed/turn rate and #3002 mode)
   =====  ==================  ======================================================================
 
 Angles named ``heading``/``course``/``bearing`` are bearings (clockwise from true north) as on
@@ -613,6 +613,7 @@ AGENT_TICK = _msg(
     PRIV,
     integer("tick", U4),
     integer("expected_datagrams", U2),
+    integer("agent_key", U4),
     doc="Simulator → an agent in its own process: act now (its own state came in the #4000).",
 )
 
@@ -623,6 +624,7 @@ AGENT_TICK_DONE = _msg(
     integer("tick", U4),
     integer("datagrams_sent", U2),
     integer("planner_fallbacks", U4),
+    integer("agent_key", U4),
     doc="Agent → simulator: its command (#43) for the tick and how many datagrams it sent.",
 )
 
