@@ -124,7 +124,10 @@ def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
     external = None
     if transport == "xmpp" and args.xmpp_host:
         external = ExternalXmpp(
-            args.xmpp_host, args.xmpp_port, args.xmpp_domain, args.xmpp_password or ""
+            args.xmpp_host,
+            args.xmpp_port,
+            args.xmpp_domain,
+            args.xmpp_password or os.environ.get("UASTB_XMPP_PASSWORD", ""),
         )
     elif transport == "xmpp":
         transport = _xmpp_or_inproc("using the in-process bus instead")
@@ -401,7 +404,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--xmpp-host", help="use this external XMPP server instead of a managed one")
     sim.add_argument("--xmpp-port", type=int, default=5222)
     sim.add_argument("--xmpp-domain", default="localhost")
-    sim.add_argument("--xmpp-password", help="password of every entity account (uav1…, gcs, env)")
+    sim.add_argument(
+        "--xmpp-password",
+        help="password of every entity account (uav1…, gcs, env; or env UASTB_XMPP_PASSWORD)",
+    )
     sim.add_argument(
         "--remote-agents",
         default="",
