@@ -82,6 +82,7 @@ class WireMission:
         self.capture, self.run_dir, self.external = capture, run_dir, external
         self.stations, self.remote_agents = stations, remote_agents
         self._checkpoint = checkpoint
+        self.ticking = False  # inside tick(): the world is between two phases of a tick
         self.info: dict = {"transport": transport}
         self.sim: Simulation | None = None
         self.transports: dict = {}
@@ -146,6 +147,8 @@ class WireMission:
 
     def checkpoint(self, extra: dict | None = None, *, tracks: bool = True) -> bytes:
         """A checkpoint of the simulation between ticks (uastb.sim.checkpoint.dumps)."""
+        if self.ticking:
+            raise RuntimeError("a checkpoint is taken between ticks, not inside one")
         return checkpoint_dumps(self.sim, extra, tracks=tracks)
 
     @property
@@ -155,12 +158,14 @@ class WireMission:
     async def tick(self) -> None:
         """One lockstep tick: sense, deliver, tick agent processes, act, deliver what was sent."""
         sim, links = self.sim, self.links
+        self.ticking = True  # stays so if the tick is cancelled or fails: no checkpoint then
         sim.sense()
         await links.flush(sim.t_s)
         sim.deliver()
         await links.exchange(sim)
         sim.act()
         await links.flush(sim.t_s)
+        self.ticking = False
 
     def wire_metrics(self) -> dict:
         links = self.links

@@ -242,7 +242,7 @@ def test_restart_keeps_users_and_session_records(tmp_path: Path):
         assert auth(c, "newbie")  # the account survived
         history = c.get("/api/sessions/history", headers=h).json()
         assert [(r["id"], r["scenario"], r["state"]) for r in history] == [
-            (sid, "crossing", "stopped")
+            (sid, "crossing", "interrupted")
         ]
         assert history[0]["params"]["time_scale"] == 50
         nxt = c.post("/api/sessions", headers=h, json={"scenario": "crossing"}).json()["id"]

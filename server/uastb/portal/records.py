@@ -1,7 +1,8 @@
 """Durable records of training sessions (who ran what, with which parameters, how it ended).
 
-The worlds themselves live in memory; a restarted server lists the sessions it ran before as
-records (state "stopped" if they were still running when it went down) and numbers new sessions
+The worlds themselves live in memory (and in their recordings' checkpoints); a restarted server
+lists the sessions it ran before as records — "interrupted" at their last checkpoint's sim time if
+they were still flying when it went down, so they can be resumed — and numbers new sessions
 after them.
 """
 
@@ -70,12 +71,25 @@ class SessionRecords:
                 for r in rows
             ]
 
-    def mark_interrupted(self) -> None:
-        """Sessions that were running when the server went down are over."""
+    def mark_interrupted(self, last_checkpoint_t=lambda session_id: None) -> None:
+        """After a restart: sessions that were flying when the server went down are
+        "interrupted", at the sim time of their last checkpoint (``last_checkpoint_t(id)``, None
+        when there is none); sessions created but never started are "stopped"."""
         with self.db.session() as s:
             for r in s.scalars(
                 select(SessionRecord).where(
                     SessionRecord.state.in_(("created", "running", "paused"))
                 )
             ):
-                r.state = "stopped"
+                if r.state == "created":
+                    r.state = "stopped"
+                    continue
+                r.state = "interrupted"
+                t = last_checkpoint_t(r.id)
+                if t is not None:
+                    r.sim_time_s = float(t)
+                r.updated_at = datetime.now(UTC)
+
+    def get(self, session_id: int) -> dict | None:
+        """The record of one session (None if there is none)."""
+        return next((r for r in self.all() if r["id"] == session_id), None)

@@ -31,10 +31,11 @@ from uastb.portal.control import SENSOR_SEAT, VEHICLE_SEAT, ControlDesk, slot_of
 from uastb.portal.roles import Role, can_take
 from uastb.portal.simthread import SimulationThread
 from uastb.record.frames import truth_frame
-from uastb.record.store import DatagramTap, Recorder
+from uastb.record.store import DatagramTap, Recorder, Recording, RecordingError
 from uastb.runtime import WireMission
 from uastb.scenario.schema import Scenario
-from uastb.sim import injects
+from uastb.sim import checkpoint, injects
+from uastb.sim.checkpoint import Checkpoint, CheckpointError
 from uastb.sim.injects import Inject
 from uastb.sim.messages import GCS_ID, CommandAck
 from uastb.sim.snapshot import Snapshot
@@ -193,6 +194,13 @@ class TrainingSession:
     _task: asyncio.Task | None = None
     _reconciler: asyncio.Future | None = None
     _running: asyncio.Event | None = None  # created on the simulation loop
+    checkpoint_every_s: float = 10.0  # sim time between checkpoints in the recording [PROP]
+    parent: dict | None = None  # a branch's origin: {"session": id, "t_s": sim time}
+    _next_checkpoint_t: float = 0.0
+    _restore: Checkpoint | None = None  # start from this checkpoint (resume or branch)
+    _resumed_at: float | None = None  # sim time of the checkpoint it started from
+    _origin: str = "resume"  # what starting from ``_restore`` is: "resume" or "branch"
+    _last_checkpoint_t: float | None = None
 
     def __post_init__(self) -> None:
         if self.desk is None:
@@ -236,7 +244,10 @@ class TrainingSession:
             "params": dataclasses.asdict(self.params),
             "frame_period_s": self.frame_period_s,
         }
+        if self.parent is not None:
+            meta["parent"] = self.parent
         self._recorder = Recorder(self.recording_path, meta)
+        self._recording_opened()
         links = self.mission.links
         links.capture = DatagramTap(self._recorder, entity_id, links.capture)
 
@@ -251,6 +262,7 @@ class TrainingSession:
                 self._publish()
             rec.frame(sim.t_s, self.picture_json(Role.INSTRUCTOR), truth_frame(sim))
             self._next_frame_t = sim.t_s + self.frame_period_s
+        self._maybe_checkpoint(final)
         new = sim.events[self._sim_events_seen :]
         self._sim_events_seen += len(new)
         wall = time.time()
@@ -270,6 +282,75 @@ class TrainingSession:
                 self._record(final=True)
             self._recorder.close()
 
+    # -- checkpoints, resume and branch (uastb.sim.checkpoint) ----------------------------------
+    def _new_mission(self) -> WireMission:
+        """The session's mission: a new one, or the one its checkpoint holds (resume, branch)."""
+        ckpt, self._restore = self._restore, None
+        if ckpt is None:
+            return WireMission(
+                self.scenario, transport=self.params.transport, stations=self.desk.authorised()
+            )
+        self._sim_events_seen = len(ckpt.sim.events)  # recorded before (or in the parent's)
+        self._resumed_at = ckpt.sim.t_s
+        return WireMission(ckpt.sim.scenario, transport=self.params.transport, checkpoint=ckpt)
+
+    def _recording_opened(self) -> None:
+        """Note in the recording where a resumed session or a branch goes on from."""
+        t = self._resumed_at
+        if t is None:
+            return
+        self._next_frame_t, self._last_checkpoint_t = t, t
+        self._next_checkpoint_t = t + self.checkpoint_every_s
+        if self._origin == "branch":
+            self.note("branch", None, parent=self.parent)
+        else:
+            self._recorder.note_resume(t)
+            self.note("resume", None, from_t_s=t)
+
+    def _maybe_checkpoint(self, final: bool) -> None:
+        """Store a checkpoint every ``checkpoint_every_s`` of sim time and when the session ends
+        (never inside a tick: a tick cut short leaves the last periodic checkpoint)."""
+        sim = self.mission.sim
+        due = final or sim.t_s + 1e-9 >= self._next_checkpoint_t
+        if self.mission.ticking or not due or sim.t_s == self._last_checkpoint_t:
+            return
+        self._next_checkpoint_t = sim.t_s + self.checkpoint_every_s
+        try:
+            blob = self.mission.checkpoint({"session": self.checkpoint_state()}, tracks=False)
+        except Exception:  # a checkpoint that fails must not stop the session
+            log.exception("session %s: no checkpoint at t = %.1f s", self.id, sim.t_s)
+            return
+        self._recorder.checkpoint(sim.t_s, checkpoint.FORMAT_VERSION, blob)
+        self._last_checkpoint_t = sim.t_s
+
+    def checkpoint_state(self) -> dict:
+        """The session's own state for a checkpoint, as plain data (seats, handoff queue,
+        operators' stations, injects, time scale, counters)."""
+        return {
+            "id": self.id,
+            "owner": self.owner,
+            "params": dataclasses.asdict(self.params),
+            "state": self.state.value,
+            "time_scale": self.time_scale,
+            "positions": dict(self.positions),
+            "handoff_requests": {k: list(v) for k, v in self.handoff_requests.items()},
+            "stations": dict(self.desk.stations),
+            "pool_size": self.desk.pool_size,
+            "injects": [dataclasses.asdict(i) for i in self.injects],
+            "parent": self.parent,
+            "seq": self._seq,
+        }
+
+    def restore_state(self, state: dict) -> None:
+        """Take back the session's own state from a checkpoint (before ``start``)."""
+        self.time_scale = float(state["time_scale"])
+        self.positions = dict(state["positions"])
+        self.handoff_requests = {k: list(v) for k, v in state["handoff_requests"].items()}
+        self.desk.stations = dict(state["stations"])
+        self.desk.pool_size = int(state["pool_size"])
+        self.injects = [Inject(**i) for i in state["injects"]]
+        self._seq = int(state["seq"])
+
     async def _on_sim(self, coro):
         """Run ``coro`` where the world lives: the simulation thread's loop, if there is one."""
         if self.sim_thread is None:
@@ -287,9 +368,7 @@ class TrainingSession:
             raise SessionError(self.error) from exc
 
     async def _start_here(self) -> None:
-        self.mission = WireMission(
-            self.scenario, transport=self.params.transport, stations=self.desk.authorised()
-        )
+        self.mission = self._new_mission()
         await self.mission.__aenter__()
         self._map = FastLocalMap(self.mission.sim.frame)
         self._publish()
@@ -332,6 +411,16 @@ class TrainingSession:
             return
         await self._on_sim(self._stop_here())
 
+    async def interrupt(self) -> None:
+        """The server goes down under the session (Ctrl-C, SIGTERM): a flying one stores a last
+        checkpoint and becomes interrupted (it can be resumed after a restart); others stop."""
+        if self.state not in (SessionState.RUNNING, SessionState.PAUSED):
+            return await self.stop()
+        self._move(SessionState.INTERRUPTED)
+        await self._on_sim(self._stop_here())
+        if callable(self.on_change):  # its record: the sim time of the last checkpoint
+            self.on_change(self)
+
     async def _stop_here(self) -> None:
         if self._running is not None:
             self._running.set()  # let a paused loop notice
@@ -357,7 +446,7 @@ class TrainingSession:
                     self._publish()
                     await self._running.wait()
                     anchor_wall, anchor_sim = time.monotonic(), sim.t_s
-                if self.state is SessionState.STOPPED:
+                if self.state in ENDED:  # stopped or interrupted (also if a cancel was lost)
                     return
                 if scale != self.time_scale:
                     scale = self.time_scale
@@ -836,7 +925,7 @@ class SessionManager:
         self.records = records
         first = 1
         if records is not None:
-            records.mark_interrupted()
+            records.mark_interrupted(self.last_checkpoint_t)
             first = max((r["id"] for r in records.all()), default=0) + 1
         self._ids = itertools.count(first)
 
@@ -884,7 +973,98 @@ class SessionManager:
         except KeyError:
             raise SessionError(f"no session {session_id}") from None
 
+    # -- resume and branch from the checkpoints of a recording ----------------------------------
+    def last_checkpoint_t(self, session_id: int) -> float | None:
+        """Sim time of the last checkpoint in session ``session_id``'s recording (None: none)."""
+        path = self.recording_path(session_id)
+        if path is None or not path.is_file():
+            return None
+        try:
+            with Recording(path) as rec:
+                got = rec.checkpoints()
+        except RecordingError:
+            return None
+        return got[-1]["t_s"] if got else None
+
+    def _checkpoint_of(self, session_id: int, t_s: float = math.inf) -> Checkpoint:
+        """The checkpoint at or before ``t_s`` in session ``session_id``'s recording, restored;
+        SessionError (saying why) when there is none or it cannot be read."""
+        path = self.recording_path(session_id)
+        if path is None or not path.is_file():
+            raise SessionError(f"session {session_id} has no recording to go on from")
+        try:
+            with Recording(path) as rec:
+                got = rec.checkpoint_at(t_s)
+        except RecordingError as exc:
+            raise SessionError(str(exc)) from None
+        if got is None:
+            raise SessionError(
+                f"session {session_id}'s recording holds no checkpoint at or before t = {t_s:g} s"
+            )
+        try:
+            return checkpoint.loads(got[1])
+        except CheckpointError as exc:
+            raise SessionError(
+                f"session {session_id}'s checkpoint at {got[0]:.1f} s: {exc}"
+            ) from None
+
+    def _from_checkpoint(
+        self, session_id: int, owner: str, ckpt: Checkpoint, origin: str
+    ) -> TrainingSession:
+        state = ckpt.extra.get("session")
+        if not isinstance(state, dict):
+            raise SessionError("the checkpoint holds no session state")
+        params = SessionParams(**state["params"])
+        sess = TrainingSession(session_id, owner, params, ckpt.sim.scenario)
+        sess.restore_state(state)
+        sess.parent = state.get("parent")
+        sess._restore, sess._origin = ckpt, origin
+        sess.on_change = self.record
+        sess.sim_thread = self.sim_thread
+        sess.recording_path = self.recording_path(session_id)
+        return sess
+
+    async def resume_interrupted(self, session_id: int) -> TrainingSession:
+        """Resume an interrupted session from its last checkpoint: the same id, its seats, its
+        recording appended to (the resume noted in it); it runs on from there."""
+        rec = self.records.get(session_id) if self.records is not None else None
+        live = self.sessions.get(session_id)
+        state = live.state.value if live is not None else (rec or {}).get("state")
+        if state != SessionState.INTERRUPTED.value:
+            raise SessionError(f"session {session_id} is {state or 'unknown'}, not interrupted")
+        ckpt = await asyncio.to_thread(self._checkpoint_of, session_id)
+        owner = live.owner if live is not None else rec["owner"]
+        sess = self._from_checkpoint(session_id, owner, ckpt, "resume")
+        self.sessions[session_id] = sess
+        try:
+            await sess.start()
+        except SessionError:  # it stays interrupted: it may be resumed again
+            sess.state = SessionState.INTERRUPTED
+            self.record(sess)
+            raise
+        return sess
+
+    async def branch(self, session_id: int, t_s: float, owner: str) -> TrainingSession:
+        """A new live session from session ``session_id``'s checkpoint at or before ``t_s``
+        (take over from there): the seats as they were, its recording naming its parent."""
+        ckpt = await asyncio.to_thread(self._checkpoint_of, session_id, t_s)
+        sess = self._from_checkpoint(next(self._ids), owner, ckpt, "branch")
+        t = ckpt.sim.t_s
+        sess.parent = {"session": session_id, "t_s": t}
+        base = sess.params.name or f"{sess.scenario.name} #{session_id}"
+        sess.params = dataclasses.replace(
+            sess.params, name=f"{base} — branch at {int(t // 60):02d}:{int(t % 60):02d}"[:80]
+        )
+        self.sessions[sess.id] = sess
+        self.record(sess)
+        await sess.start()
+        return sess
+
     async def shutdown(self) -> None:
-        await asyncio.gather(*(s.stop() for s in self.sessions.values()), return_exceptions=True)
+        """The server stops: flying sessions become interrupted (a last checkpoint each, to be
+        resumed after a restart), the others stop."""
+        await asyncio.gather(
+            *(s.interrupt() for s in self.sessions.values()), return_exceptions=True
+        )
         if self.sim_thread is not None:
             self.sim_thread.stop()

@@ -4,7 +4,11 @@ Tables: ``meta`` (what was recorded: session, scenario, parameters, format), ``f
 fixed sim-time rate: the full GCS picture — as instructors saw it, ground truth included — and
 the truth in local metres for review), ``stanag`` (every datagram that crossed the data link),
 ``events`` (life cycle, seats and handoffs, operator commands with their acknowledgements,
-injects, detections and phases, chat, bookmarks). Rows are only ever inserted.
+injects, detections and phases, chat, bookmarks), ``checkpoints`` (the whole simulation and the
+session's own state every few seconds of sim time, uastb.sim.checkpoint) and ``resumes`` (a
+session resumed from a checkpoint after a crash). Rows are only ever inserted: the frames and
+datagrams recorded after a resume's checkpoint before the crash stay in the file, but readers
+see the timeline the session went on with (the one resumed).
 
 Durability: WAL journal, ``synchronous=NORMAL``; the writer commits at least every
 ``commit_every_s`` of wall time, so a server killed mid-session (kill -9) loses at most that
@@ -37,6 +41,12 @@ CREATE TABLE IF NOT EXISTS events (
     seq INTEGER PRIMARY KEY, t_s REAL NOT NULL, wall REAL NOT NULL, kind TEXT NOT NULL,
     actor TEXT, data TEXT NOT NULL);
 CREATE INDEX IF NOT EXISTS events_t ON events (t_s);
+CREATE TABLE IF NOT EXISTS checkpoints (
+    seq INTEGER PRIMARY KEY, t_s REAL NOT NULL, wall REAL NOT NULL,
+    format_version INTEGER NOT NULL, blob BLOB NOT NULL);
+CREATE TABLE IF NOT EXISTS resumes (
+    seq INTEGER PRIMARY KEY, from_t_s REAL NOT NULL, wall REAL NOT NULL,
+    frame_seq INTEGER NOT NULL, stanag_seq INTEGER NOT NULL, checkpoint_seq INTEGER NOT NULL);
 """
 
 
@@ -96,6 +106,28 @@ class Recorder:
             (t_s, wall, kind, actor, json.dumps(data, separators=(",", ":"), default=str)),
         )
         self._pending += 1
+
+    def checkpoint(self, t_s: float, format_version: int, blob: bytes) -> None:
+        """Store a checkpoint and commit at once (with everything recorded before it)."""
+        self._db.execute(
+            "INSERT INTO checkpoints (t_s, wall, format_version, blob) VALUES (?, ?, ?, ?)",
+            (t_s, time.time(), format_version, blob),
+        )
+        self.commit()
+
+    def note_resume(self, from_t_s: float) -> None:
+        """The session goes on from its checkpoint at ``from_t_s``: frames, datagrams and
+        checkpoints recorded so far after that time belong to the abandoned run."""
+        last = [
+            self._db.execute(f"SELECT COALESCE(MAX(seq), 0) FROM {table}").fetchone()[0]
+            for table in ("frames", "stanag", "checkpoints")
+        ]
+        self._db.execute(
+            "INSERT INTO resumes (from_t_s, wall, frame_seq, stanag_seq, checkpoint_seq)"
+            " VALUES (?, ?, ?, ?, ?)",
+            (from_t_s, time.time(), *last),
+        )
+        self.commit()
 
     def set_meta(self, key: str, value) -> None:
         self._db.execute(
@@ -171,6 +203,19 @@ class Recording:
         if meta.get("format") != FORMAT:
             raise RecordingError(f"{self.path}: format {meta.get('format')!r}, not {FORMAT}")
         self.meta = {k: _maybe_json(v) for k, v in meta.items()}
+        tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master")}
+        self._resumable = {"checkpoints", "resumes"} <= tables  # older recordings have neither
+
+    def _kept(self, table: str) -> str:
+        """SQL condition: a row of ``table`` on the timeline the session went on with (not one
+        recorded after a resume's checkpoint by the run that crashed)."""
+        if not self._resumable:
+            return "1"
+        col = {"frames": "frame_seq", "stanag": "stanag_seq", "checkpoints": "checkpoint_seq"}
+        return (
+            f"NOT EXISTS (SELECT 1 FROM resumes r WHERE {table}.t_s > r.from_t_s"
+            f" AND {table}.seq <= r.{col[table]})"
+        )
 
     def close(self) -> None:
         self._db.close()
@@ -184,22 +229,28 @@ class Recording:
     # -- time axis -------------------------------------------------------------------------------
     def span(self) -> tuple[float, float]:
         """(first, last) sim time of the frames; (0, 0) when none yet."""
-        row = self._db.execute("SELECT MIN(t_s), MAX(t_s) FROM frames").fetchone()
+        row = self._db.execute(
+            f"SELECT MIN(t_s), MAX(t_s) FROM frames WHERE {self._kept('frames')}"
+        ).fetchone()
         return (row[0] or 0.0, row[1] or 0.0)
 
     def frame_count(self) -> int:
-        return self._db.execute("SELECT COUNT(*) FROM frames").fetchone()[0]
+        return self._db.execute(
+            f"SELECT COUNT(*) FROM frames WHERE {self._kept('frames')}"
+        ).fetchone()[0]
 
     def frame_at(self, t_s: float) -> tuple[float, dict, dict] | None:
         """The last frame at or before ``t_s`` (the first frame before the recording starts):
         (its sim time, the picture, the truth)."""
         row = self._db.execute(
-            "SELECT t_s, picture, truth FROM frames WHERE t_s <= ? ORDER BY t_s DESC LIMIT 1",
+            f"SELECT t_s, picture, truth FROM frames WHERE t_s <= ? AND {self._kept('frames')}"
+            " ORDER BY t_s DESC LIMIT 1",
             (t_s,),
         ).fetchone()
         if row is None:
             row = self._db.execute(
-                "SELECT t_s, picture, truth FROM frames ORDER BY t_s LIMIT 1"
+                f"SELECT t_s, picture, truth FROM frames WHERE {self._kept('frames')}"
+                " ORDER BY t_s LIMIT 1"
             ).fetchone()
         if row is None:
             return None
@@ -207,7 +258,9 @@ class Recording:
 
     def truth(self, t0_s: float = -1e18, t1_s: float = 1e18) -> Iterator[tuple[float, dict]]:
         for row in self._db.execute(
-            "SELECT t_s, truth FROM frames WHERE t_s BETWEEN ? AND ? ORDER BY t_s", (t0_s, t1_s)
+            f"SELECT t_s, truth FROM frames WHERE t_s BETWEEN ? AND ? AND {self._kept('frames')}"
+            " ORDER BY t_s",
+            (t0_s, t1_s),
         ):
             yield row["t_s"], json.loads(row["truth"])
 
@@ -227,13 +280,40 @@ class Recording:
         return [
             (r["t_s"], r["src"], r["dst"], bytes(r["datagram"]))
             for r in self._db.execute(
-                "SELECT t_s, src, dst, datagram FROM stanag WHERE t_s BETWEEN ? AND ? ORDER BY seq",
+                "SELECT t_s, src, dst, datagram FROM stanag WHERE t_s BETWEEN ? AND ?"
+                f" AND {self._kept('stanag')} ORDER BY seq",
                 (t0_s, t1_s),
             )
         ]
 
     def datagram_count(self) -> int:
-        return self._db.execute("SELECT COUNT(*) FROM stanag").fetchone()[0]
+        return self._db.execute(
+            f"SELECT COUNT(*) FROM stanag WHERE {self._kept('stanag')}"
+        ).fetchone()[0]
+
+    # -- checkpoints -----------------------------------------------------------------------------
+    def checkpoints(self) -> list[dict]:
+        """The checkpoints on the session's timeline: sim time, wall time, format, size."""
+        if not self._resumable:
+            return []
+        return [
+            {"t_s": r[0], "wall": r[1], "format_version": r[2], "bytes": r[3]}
+            for r in self._db.execute(
+                "SELECT t_s, wall, format_version, LENGTH(blob) FROM checkpoints"
+                f" WHERE {self._kept('checkpoints')} ORDER BY t_s, seq"
+            )
+        ]
+
+    def checkpoint_at(self, t_s: float = 1e18) -> tuple[float, bytes] | None:
+        """The last checkpoint at or before ``t_s`` (default: the last one): (sim time, blob)."""
+        if not self._resumable:
+            return None
+        row = self._db.execute(
+            "SELECT t_s, blob FROM checkpoints WHERE t_s <= ?"
+            f" AND {self._kept('checkpoints')} ORDER BY t_s DESC, seq DESC LIMIT 1",
+            (t_s,),
+        ).fetchone()
+        return None if row is None else (row[0], bytes(row[1]))
 
 
 def _maybe_json(value: str):

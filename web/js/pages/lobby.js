@@ -104,13 +104,33 @@ async function refreshPast(current) {
   }
   box.hidden = !past.length;
   box.replaceChildren(el("h2", {}, "Past sessions"),
-    el("p.meta", {}, "Sessions of before the server restarted: their recordings can be replayed."),
+    el("p.meta", {}, "Sessions of before the server restarted: their recordings can be replayed;"
+      + " an interrupted one can be resumed from its last checkpoint."),
     el("table.list", { "aria-label": "past sessions" },
       el("thead", {}, el("tr", {}, el("th", {}, "#"), el("th", {}, "Name"), el("th", {}, "Scenario"), el("th", {}, "State"), el("th", {}, "Sim time"), el("th", {}, ""))),
       el("tbody", {}, past.map((r) => el("tr", { dataset: { sessionId: r.id, state: r.state } },
         el("td", {}, r.id), el("td", {}, r.name), el("td", {}, r.scenario),
         el("td", {}, el("span.state", { dataset: { state: r.state } }, r.state)), el("td", {}, clock(r.sim_time_s)),
-        el("td", {}, replayLink(r)))))));
+        el("td", {}, resumeButton(r), replayLink(r)))))));
+}
+
+/** An interrupted session (the server went down under it) resumes from its last checkpoint. */
+function resumeButton(r) {
+  if (r.state !== "interrupted") return null;
+  if (!has(user.role, "control_session") && !(r.params?.practice && r.owner === user.name)) return null;
+  return el("button.primary", { type: "button", dataset: { resume: r.id },
+    "aria-label": `Resume session ${r.id} (${r.name}) from its last checkpoint at ${clock(r.sim_time_s)}`,
+    onclick: async () => {
+      const msg = $("#lobby-message");
+      try {
+        await post(`/api/sessions/${r.id}/resume`);
+        shownPast = "";
+        refresh();
+      } catch (err) {
+        msg.textContent = `Cannot resume: ${err.reason}`;
+        msg.hidden = false;
+      }
+    } }, "Resume");
 }
 
 async function refresh() {

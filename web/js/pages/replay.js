@@ -175,6 +175,27 @@ async function main() {
   if (may("control_session")) markBox.prepend(bookmarkForm());
   side.append(panel("Bookmarks", "bookmarks-panel", markBox));
   if (may("view_truth")) side.append(panel("After-action review", "review-panel", reviewBox(), false));
+  if (may("control_session")) side.append(panel("Take over from here", "branch-panel", branchBox(), false));
+
+  /** "Branch from here": a new live session from the checkpoint at or before the replay time. */
+  function branchBox() {
+    const out = el("p#branch-message.hint", { "aria-live": "polite" });
+    const go = el("button#branch", { type: "button", onclick: async () => {
+      const t_s = Math.round(player.state.t_s * 1000) / 1000;
+      go.disabled = true;
+      try {
+        const s = await post(`${base}/recording/branch`, { t_s });
+        out.textContent = `Session ${s.id} flies on from ${clockTenths(s.sim_time_s)}.`;
+        location.assign(`/hci/${s.id}`);
+      } catch (err) {
+        out.textContent = `Cannot branch: ${err.reason || err.message}`;
+        go.disabled = false;
+      }
+    } }, "Branch a live session from here");
+    return el("div", {},
+      el("p.hint", {}, "The world as it was at the checkpoint at or before the replay time (one every 10 s"
+        + " of sim time), with the seats as they were; the trainees fly on from there."), go, out);
+  }
 
   function bookmarkForm() {
     const label = el("input#bookmark-label", { maxlength: 200, placeholder: "e.g. late turn of UAV 2", required: true });

@@ -25,6 +25,8 @@ from starlette.websockets import WebSocketDisconnect
 from uastb.portal import picture
 from uastb.portal.deps import ApiModel, AuthUser, require, websocket_user
 from uastb.portal.roles import Perm, Role, has_perm
+from uastb.portal.routers.sessions import SessionOut
+from uastb.portal.sessions import SessionError
 from uastb.record import aar
 from uastb.record.store import Recorder, Recording, RecordingError
 
@@ -54,6 +56,10 @@ class RecordingOut(ApiModel):
     datagrams: int
     live: bool = Field(description="the session is still running (the recording grows)")
     events: list[EventOut]
+    checkpoints: list[float] = Field(
+        default_factory=list, description="sim times a live session can be branched from"
+    )
+    parent: dict | None = Field(None, description="a branch's origin: session and sim time")
 
 
 class BookmarkIn(ApiModel):
@@ -125,6 +131,8 @@ def recording(
             "events": [
                 e.as_dict() for e in rec.events() if _may_see(Role(user.role), e.kind, e.data)
             ],
+            "checkpoints": [c["t_s"] for c in rec.checkpoints()],
+            "parent": rec.meta.get("parent"),
         }
 
 
@@ -164,6 +172,29 @@ def add_bookmark(
     with Recording(path) as rec:
         mine = [e for e in rec.events(("bookmark",)) if e.wall == wall and e.actor == user.name]
     return mine[-1].as_dict()
+
+
+class BranchIn(ApiModel):
+    t_s: float = Field(
+        ge=0, description="sim time; the branch starts at the checkpoint at or before"
+    )
+
+
+@router.post("/{session_id}/recording/branch", response_model=SessionOut, status_code=201)
+async def branch(
+    session_id: int,
+    body: BranchIn,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.CONTROL_SESSION))],
+):
+    """Take over from here: a new live session from the recording's checkpoint at or before
+    ``t_s`` (the world as it was, the seats as they were); its recording names its parent."""
+    _path(request, session_id)
+    try:
+        sess = await request.app.state.sessions.branch(session_id, body.t_s, user.name)
+    except SessionError as exc:
+        raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+    return sess.summary()
 
 
 @router.get("/{session_id}/recording/aar")

@@ -34,7 +34,13 @@ from uastb.portal.deps import (
 )
 from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
 from uastb.portal.roles import Perm, Role, has_perm
-from uastb.portal.sessions import SessionError, SessionManager, SessionParams, TrainingSession
+from uastb.portal.sessions import (
+    SessionError,
+    SessionManager,
+    SessionParams,
+    SessionState,
+    TrainingSession,
+)
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -51,6 +57,16 @@ class CreateSession(ApiModel):
     telemetry_rate_hz: float | None = Field(None, gt=0.1, le=20, description="GCS link rate")
     link_latency_s: float | None = Field(None, ge=0, le=5)
     link_loss: float | None = Field(None, ge=0, lt=1)
+
+
+class DataLinkOut(ApiModel):
+    """The session's data link: down while an endpoint has no XMPP session (its server died
+    and is being restarted); commands then answer no_answer with ``reason``."""
+
+    up: bool
+    down_since_s: float | None = Field(None, description="sim time it went down")
+    endpoints_down: list[str] = Field(default_factory=list, description='e.g. ["gcs", "uav2"]')
+    reason: str | None = Field(None, description='"data link down since mm:ss"')
 
 
 class SessionOut(ApiModel):
@@ -71,6 +87,7 @@ class SessionOut(ApiModel):
         default_factory=dict, description='seat ("vehicle_operator:3") → users asking for it'
     )
     error: str | None = None
+    data_link: DataLinkOut | None = None
 
 
 class ControlOut(ApiModel):
@@ -295,7 +312,35 @@ async def pause_session(
 async def resume_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
-    return await _control(request, session_id, user, lambda s: s.resume())
+    """A paused session runs on; an interrupted one (the server went down under it) goes on
+    from its last checkpoint, with its seats."""
+    manager = manager_of(request)
+    live = manager.sessions.get(session_id)
+    if live is not None and live.state is not SessionState.INTERRUPTED:
+        return await _control(request, session_id, user, lambda s: s.resume())
+    return await _resume_interrupted(manager, session_id, user)
+
+
+async def _resume_interrupted(manager: SessionManager, session_id: int, user: AuthUser) -> dict:
+    record = manager.records.get(session_id) if manager.records is not None else None
+    if record is None:
+        raise HTTPException(
+            404, detail={"error": "not_found", "reason": f"no session {session_id}"}
+        )
+    practice_of_own = record["params"].get("practice") and record["owner"] == user.name
+    if not (has_perm(Role(user.role), Perm.CONTROL_SESSION) or practice_of_own):
+        raise HTTPException(
+            403,
+            detail={
+                "error": "forbidden",
+                "reason": f"a {user.role} may resume only practice sessions of their own",
+            },
+        )
+    try:
+        sess = await manager.resume_interrupted(session_id)
+    except SessionError as exc:
+        _refuse(exc)
+    return sess.summary()
 
 
 @router.post("/{session_id}/stop", response_model=SessionOut)
