@@ -112,8 +112,11 @@ def bench_agent_kills(kills: int = 5, scenario_name: str = "crossing") -> dict:
                     )
                 finally:
                     for p in procs:
-                        if p.returncode is None:
-                            p.kill()
+                        if p.returncode is None:  # told to stop: give it a moment to exit
+                            try:
+                                await asyncio.wait_for(p.wait(), 10)
+                            except TimeoutError:
+                                p.kill()
                         await p.wait()
                 return {
                     "agent1_exit": agent1.returncode,
@@ -221,6 +224,8 @@ def simulate_with_agent_killed(scenario_name: str = "kabul", kill_at_s: float = 
                     "min_obstacle_clearance_at",
                     "targets_found",
                     "formations_converged",
+                    "formations",
+                    "coverage_fraction_mission",
                     "formation_rms_error_m",
                     "formation_converge_s",
                     "mission_complete",
