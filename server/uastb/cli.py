@@ -214,7 +214,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from uastb.portal.app import create_app, tune_interpreter
+    from uastb.comms.supervisor import reap_orphans
+    from uastb.portal.app import create_app, pid_dir, sessions_scratch_dir, tune_interpreter
     from uastb.portal.db import DB_FILENAME, Database
     from uastb.portal.deps import PortalSettings
     from uastb.portal.sessions import SessionError, SessionParams
@@ -237,6 +238,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    # the children of a crashed run of this data dir (checked to be ours), its stale folders
+    reap_orphans(pid_dir(data_dir), data_dir, [sessions_scratch_dir(data_dir)])
     key_file = data_dir / "secret.key"
     if not key_file.exists():
         key_file.write_text(secrets.token_hex(32))

@@ -19,6 +19,7 @@ from pathlib import Path
 from uastb.comms.inproc import InProcessBus
 from uastb.comms.prosody import ManagedProsody, prosody_available
 from uastb.comms.remote import RemoteAgent
+from uastb.comms.supervisor import ChildEvent, Supervisor
 from uastb.comms.wire import WireLinks, entity_name
 from uastb.comms.xmpp import XmppSettings, XmppTransport
 from uastb.scenario.schema import Scenario
@@ -64,6 +65,8 @@ class WireMission:
         seed: int | None = None,
         capture: Path | None = None,
         run_dir: Path | None = None,
+        supervisor: Supervisor | None = None,
+        on_server_event: Callable[[ChildEvent], None] | None = None,
         external: ExternalXmpp | None = None,
         stations: dict[int, tuple[int, bool]] | None = None,
         remote_agents: set[int] | frozenset[int] = frozenset(),
@@ -80,6 +83,7 @@ class WireMission:
             raise ValueError(f"unknown transport {transport!r}")
         self.scenario, self.transport, self.seed = scenario, transport, seed
         self.capture, self.run_dir, self.external = capture, run_dir, external
+        self.supervisor, self.on_server_event = supervisor, on_server_event
         self.stations, self.remote_agents = stations, remote_agents
         self._checkpoint = checkpoint
         self.ticking = False  # inside tick(): the world is between two phases of a tick
@@ -107,7 +111,9 @@ class WireMission:
         scenario, remote = self.scenario, self.remote_agents
         ids = [e for e in entities(scenario) if e not in remote] + sorted(self.stations or {})
         if self.transport == "xmpp":
-            settings = await _xmpp_settings(stack, ids, self.run_dir, self.external, self.info)
+            settings = await _xmpp_settings(
+                stack, ids, self.run_dir, self.external, self.info, self._supervised
+            )
             transports = {e: XmppTransport(entity_name(e), settings) for e in ids}
         else:
             bus = InProcessBus()
@@ -167,6 +173,11 @@ class WireMission:
         await links.flush(sim.t_s)
         self.ticking = False
 
+    @property
+    def _supervised(self) -> dict:
+        """ManagedProsody's supervision arguments (comms.supervisor)."""
+        return {"supervisor": self.supervisor, "on_event": self.on_server_event}
+
     def wire_metrics(self) -> dict:
         links = self.links
         return {
@@ -213,7 +224,7 @@ async def run_mission(
         return sim, summary, mission.info
 
 
-async def _xmpp_settings(stack, ids, run_dir, external, info) -> XmppSettings:
+async def _xmpp_settings(stack, ids, run_dir, external, info, supervised) -> XmppSettings:
     names = [entity_name(e) for e in ids]
     if external is not None:
         info.update(server=f"{external.host}:{external.port}", managed=False)
@@ -230,7 +241,7 @@ async def _xmpp_settings(stack, ids, run_dir, external, info) -> XmppSettings:
         )
     if run_dir is None:
         run_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="uastb-xmpp-")))
-    server = ManagedProsody(Path(run_dir))
+    server = ManagedProsody(Path(run_dir), **supervised)
     passwords = {n: secrets.token_urlsafe(12) for n in names}
     await server.register_many(passwords)
     await stack.enter_async_context(server)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from fastapi import FastAPI
 
+from uastb.comms.supervisor import Supervisor
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.deps import PortalSettings, install
 from uastb.portal.routers import commands as commands_router
@@ -21,6 +22,16 @@ from uastb.portal.sessions import SessionManager
 from uastb.portal.web import router as web_router
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+def pid_dir(data_dir: Path) -> Path:
+    """Where the portal's supervisor keeps the pid files of its children."""
+    return Path(data_dir) / "run" / "pids"
+
+
+def sessions_scratch_dir(data_dir: Path) -> Path:
+    """Where the sessions' data-link servers live while they run (stale after a crash)."""
+    return Path(data_dir) / "run" / "sessions"
 
 
 def tune_interpreter() -> None:
@@ -43,21 +54,29 @@ def create_app(
     scenarios_dir: Path | None = None,
     comms: CommsSettings | None = None,
 ) -> FastAPI:
-    """Build the portal; sessions are stopped (their worlds and data links torn down) on exit."""
-    db = Database(Path(settings.data_dir) / DB_FILENAME)
+    """Build the portal; sessions are stopped (their worlds and data links torn down) on exit.
+
+    One Supervisor (comms.supervisor) watches every child process the portal starts (the chat
+    Prosody, the sessions' Prosody), with its pid files in ``DATA/run/pids``."""
+    data_dir = Path(settings.data_dir)
+    db = Database(data_dir / DB_FILENAME)
+    supervisor = Supervisor(pid_dir(data_dir))
     if manager is None:
         from uastb.portal.records import SessionRecords
 
         manager = SessionManager(
             scenarios_dir or REPO_ROOT / "scenarios",
             SessionRecords(db),
-            recordings_dir=Path(settings.data_dir) / "recordings",
+            recordings_dir=data_dir / "recordings",
+            supervisor=supervisor,
+            link_dir=sessions_scratch_dir(data_dir),
         )
 
     @contextlib.asynccontextmanager
     async def lifespan(_app: FastAPI):
         yield
         await manager.shutdown()
+        supervisor.close()  # after every child's owner has stopped it
 
     app = FastAPI(
         title="UAS Cooperative Control Test Bed",
@@ -65,6 +84,7 @@ def create_app(
         lifespan=lifespan,
     )
     install(app, settings, db)
+    app.state.supervisor = supervisor
     app.state.sessions = manager
     app.include_router(sessions_router.router)
     app.include_router(commands_router.router)

@@ -20,6 +20,7 @@ import enum
 import itertools
 import logging
 import math
+import shutil
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -70,6 +71,8 @@ TRANSITIONS: dict[SessionState, frozenset[SessionState]] = {
     SessionState.INTERRUPTED: frozenset({SessionState.STOPPED}),
 }
 ENDED = frozenset({SessionState.FINISHED}) | _ENDS
+RESUMABLE = frozenset({SessionState.INTERRUPTED.value, SessionState.ERROR.value})
+"""States from which a session goes on from its last checkpoint."""
 """States in which the world no longer runs."""
 
 
@@ -201,6 +204,12 @@ class TrainingSession:
     _resumed_at: float | None = None  # sim time of the checkpoint it started from
     _origin: str = "resume"  # what starting from ``_restore`` is: "resume" or "branch"
     _last_checkpoint_t: float | None = None
+    supervisor: object = None  # comms.supervisor.Supervisor of its data-link server (xmpp)
+    link_run_dir: Path | None = None  # where its data-link Prosody lives (None: a temp dir)
+    link_down_since_s: float | None = None  # sim time the data link went down (None: it is up)
+    link_down_endpoints: tuple[str, ...] = ()  # the endpoints without a session then
+    _loop: asyncio.AbstractEventLoop | None = None  # the loop the world runs on
+    _ending: asyncio.Future | None = None  # the stop after a data-link failure
 
     def __post_init__(self) -> None:
         if self.desk is None:
@@ -288,11 +297,16 @@ class TrainingSession:
         ckpt, self._restore = self._restore, None
         if ckpt is None:
             return WireMission(
-                self.scenario, transport=self.params.transport, stations=self.desk.authorised()
+                self.scenario,
+                transport=self.params.transport,
+                stations=self.desk.authorised(),
+                **self._link_kw(),
             )
         self._sim_events_seen = len(ckpt.sim.events)  # recorded before (or in the parent's)
         self._resumed_at = ckpt.sim.t_s
-        return WireMission(ckpt.sim.scenario, transport=self.params.transport, checkpoint=ckpt)
+        return WireMission(
+            ckpt.sim.scenario, transport=self.params.transport, checkpoint=ckpt, **self._link_kw()
+        )
 
     def _recording_opened(self) -> None:
         """Note in the recording where a resumed session or a branch goes on from."""
@@ -351,6 +365,55 @@ class TrainingSession:
         self.injects = [Inject(**i) for i in state["injects"]]
         self._seq = int(state["seq"])
 
+    # -- the data link: its supervised Prosody (comms.supervisor), up or down ------------------
+    def _link_kw(self) -> dict:
+        """WireMission's arguments for a supervised data-link server (xmpp sessions)."""
+        if self.params.transport != "xmpp":
+            return {}
+        return {
+            "run_dir": self.link_run_dir,
+            "supervisor": self.supervisor,
+            "on_server_event": self._on_link_server,
+        }
+
+    def _on_link_server(self, event) -> None:
+        """The supervisor's news of the data-link Prosody (on the supervisor's thread)."""
+        self.note("data_link_server", None, event=event.kind, detail=event.detail)
+        if event.kind == "failed" and self._loop is not None:
+            reason = f"the data-link server could not be restarted ({event.detail})"
+            self._loop.call_soon_threadsafe(self._link_failed, reason)
+
+    def _link_failed(self, reason: str) -> None:
+        """Its data-link server is gone for good: the session ends in ``error`` (on the sim
+        loop; the recording keeps a last checkpoint, from which it can be resumed)."""
+        if self.state not in (SessionState.RUNNING, SessionState.PAUSED):
+            return
+        log.error("session %s: %s", self.id, reason)
+        self.error = reason
+        self._move(SessionState.ERROR)
+        self._ending = asyncio.ensure_future(self._stop_here())  # held: not collected early
+
+    def _watch_link(self) -> None:
+        """After a tick: note when the data link goes down (an endpoint lost its session) and
+        when it is whole again."""
+        down = self.mission.links.endpoints_down()
+        t = self.mission.sim.t_s
+        if down and self.link_down_since_s is None:
+            self.link_down_since_s, self.link_down_endpoints = t, tuple(down)
+            self.note("data_link", None, state="down", endpoints=down)
+            self._publish()
+        elif not down and self.link_down_since_s is not None:
+            self.note("data_link", None, state="up", down_s=round(t - self.link_down_since_s, 2))
+            self.link_down_since_s, self.link_down_endpoints = None, ()
+            self._publish()
+
+    def link_down_reason(self) -> str | None:
+        """'data link down since mm:ss' (sim time) while it is down, else None."""
+        t = self.link_down_since_s
+        if t is None:
+            return None
+        return f"data link down since {int(t // 60):02d}:{int(t % 60):02d}"
+
     async def _on_sim(self, coro):
         """Run ``coro`` where the world lives: the simulation thread's loop, if there is one."""
         if self.sim_thread is None:
@@ -368,6 +431,7 @@ class TrainingSession:
             raise SessionError(self.error) from exc
 
     async def _start_here(self) -> None:
+        self._loop = asyncio.get_running_loop()
         self.mission = self._new_mission()
         await self.mission.__aenter__()
         self._map = FastLocalMap(self.mission.sim.frame)
@@ -432,6 +496,8 @@ class TrainingSession:
         if self.mission is not None:
             with contextlib.suppress(Exception):
                 await self.mission.__aexit__(None, None, None)
+        if self.link_run_dir is not None:  # its data-link server's folder: not needed again
+            shutil.rmtree(self.link_run_dir, ignore_errors=True)
 
     async def _run(self) -> None:
         """Pace lockstep ticks: sim time advances at wall time × time_scale (simulation loop)."""
@@ -452,6 +518,7 @@ class TrainingSession:
                     scale = self.time_scale
                     anchor_wall, anchor_sim = time.monotonic(), sim.t_s
                 await mission.tick()
+                self._watch_link()
                 now = time.monotonic()
                 if now - reconciled >= 1.0:  # seats whose control has not followed yet
                     reconciled = now
@@ -720,6 +787,10 @@ class TrainingSession:
                     "reason": f"UAV {uid}'s {what} is held by {self._name(holder)}",
                 }
                 continue
+            down = self.link_down_reason()
+            if down is not None:  # nothing would reach it: say why at once
+                answers[uid] = {"result": "no_answer", "reason": down}
+                continue
             sim.gcs.note_command(uid, msg)
             sim.links.send(t, source, uid, msg)
             sent[uid] = source
@@ -768,6 +839,9 @@ class TrainingSession:
         """The outcome of a command the UAV has not acknowledged in time."""
         if self.state is SessionState.PAUSED:
             return {"result": "pending", "reason": "session paused: the UAV answers on resume"}
+        down = self.link_down_reason()
+        if down is not None:
+            return {"result": "no_answer", "reason": down}
         return {
             "result": "no_answer",
             "reason": f"UAV {uid} did not answer in {timeout_s:g} s (link or UAV lost?)",
@@ -846,6 +920,12 @@ class TrainingSession:
             "positions": dict(self.positions),
             "handoff_requests": {k: list(v) for k, v in self.handoff_requests.items() if v},
             "error": self.error,
+            "data_link": {
+                "up": self.link_down_since_s is None,
+                "down_since_s": self.link_down_since_s,
+                "endpoints_down": list(self.link_down_endpoints),
+                "reason": self.link_down_reason(),
+            },
         }
 
     def _publish(self) -> None:
@@ -914,10 +994,16 @@ class SessionManager:
         records=None,
         threaded: bool = True,
         recordings_dir: Path | None = None,
+        supervisor=None,
+        link_dir: Path | None = None,
     ) -> None:
         """``records`` (portal.records.SessionRecords) keeps sessions' records across restarts;
         ``threaded``: worlds run on the simulation thread's loop, not the caller's;
-        ``recordings_dir``: every session records there (``session-ID.sqlite3``)."""
+        ``recordings_dir``: every session records there (``session-ID.sqlite3``);
+        ``supervisor`` (comms.supervisor) watches the sessions' data-link servers, which live
+        in ``link_dir``/session-ID-xmpp (a temp dir when None)."""
+        self.supervisor = supervisor
+        self.link_dir = Path(link_dir) if link_dir is not None else None
         self.scenarios_dir = Path(scenarios_dir)
         self.recordings_dir = Path(recordings_dir) if recordings_dir is not None else None
         self.sim_thread = SimulationThread() if threaded else None
@@ -932,6 +1018,12 @@ class SessionManager:
     def record(self, sess: TrainingSession) -> None:
         if self.records is not None:
             self.records.save(sess.summary(), dataclasses.asdict(sess.params))
+
+    def supervise(self, sess: TrainingSession) -> None:
+        """Give ``sess`` its data-link supervision: the supervisor and its server's folder."""
+        sess.supervisor = self.supervisor
+        if self.link_dir is not None:
+            sess.link_run_dir = self.link_dir / f"session-{sess.id}-xmpp"
 
     def recording_path(self, session_id: int) -> Path | None:
         """Where session ``session_id`` records (also for sessions of before a restart)."""
@@ -961,6 +1053,7 @@ class SessionManager:
         sess.set_time_scale(params.time_scale)
         sess.on_change = self.record
         sess.sim_thread = self.sim_thread
+        self.supervise(sess)
         if self.recordings_dir is not None:
             sess.recording_path = self.recording_path(sess.id)
         self.sessions[sess.id] = sess
@@ -1021,17 +1114,21 @@ class SessionManager:
         sess._restore, sess._origin = ckpt, origin
         sess.on_change = self.record
         sess.sim_thread = self.sim_thread
+        self.supervise(sess)
         sess.recording_path = self.recording_path(session_id)
         return sess
 
     async def resume_interrupted(self, session_id: int) -> TrainingSession:
-        """Resume an interrupted session from its last checkpoint: the same id, its seats, its
-        recording appended to (the resume noted in it); it runs on from there."""
+        """Resume an interrupted session — or one in error (its data-link server could not be
+        brought back) — from its last checkpoint: the same id, its seats, its recording
+        appended to (the resume noted in it); it runs on from there."""
         rec = self.records.get(session_id) if self.records is not None else None
         live = self.sessions.get(session_id)
         state = live.state.value if live is not None else (rec or {}).get("state")
-        if state != SessionState.INTERRUPTED.value:
-            raise SessionError(f"session {session_id} is {state or 'unknown'}, not interrupted")
+        if state not in RESUMABLE:
+            raise SessionError(
+                f"session {session_id} is {state or 'unknown'}, not interrupted or in error"
+            )
         ckpt = await asyncio.to_thread(self._checkpoint_of, session_id)
         owner = live.owner if live is not None else rec["owner"]
         sess = self._from_checkpoint(session_id, owner, ckpt, "resume")

@@ -34,10 +34,13 @@ async function join(s, position, uavId) {
   }
 }
 
+/** Session states in which seats can be taken (the world is or will be flying). */
+const FLYING = new Set(["created", "running", "paused"]);
+
 function seat(s, position, uavId) {
   const key = `${position}:${uavId}`;
   const holder = s.positions[key];
-  const open = s.state !== "stopped" && s.state !== "finished";
+  const open = FLYING.has(s.state);
   if (holder && holder !== user.name) return el("td.taken", { dataset: { position: key } }, holder);
   if (holder === user.name) {
     return el("td.mine", { dataset: { position: key } }, "you · ",
@@ -51,7 +54,7 @@ function seat(s, position, uavId) {
 }
 
 function card(s) {
-  const open = s.state !== "stopped" && s.state !== "finished";
+  const open = FLYING.has(s.state);
   const others = Object.entries(s.positions).filter(([k]) => !PER_UAV.includes(k.split(":")[0]))
     .map(([k, v]) => `${v} (${label(k.split(":")[0])})`);
   const joinOther = ["observer", "planner"].filter((p) => canTake(user.role, p) && open).map((p) =>
@@ -70,7 +73,7 @@ function card(s) {
     el("p.meta", {}, others.length ? `Also here: ${others.join(", ")}` : ""),
     el("div.row", {}, joinOther,
       isCommand(user.role) && open ? el("a.button.primary", { href: `/hci/${s.id}` }, "Open mission command") : null,
-      replayLink(s)));
+      resumeButton(s), replayLink(s)));
 }
 
 /** Every session that was started has a recording (also after a restart of the server). */
@@ -114,10 +117,12 @@ async function refreshPast(current) {
         el("td", {}, resumeButton(r), replayLink(r)))))));
 }
 
-/** An interrupted session (the server went down under it) resumes from its last checkpoint. */
+/** An interrupted session (the server went down under it) or one in error (its data-link server
+ * could not be restarted) resumes from its last checkpoint. */
 function resumeButton(r) {
-  if (r.state !== "interrupted") return null;
-  if (!has(user.role, "control_session") && !(r.params?.practice && r.owner === user.name)) return null;
+  if (r.state !== "interrupted" && r.state !== "error") return null;
+  const practice = r.params?.practice ?? r.practice;
+  if (!has(user.role, "control_session") && !(practice && r.owner === user.name)) return null;
   return el("button.primary", { type: "button", dataset: { resume: r.id },
     "aria-label": `Resume session ${r.id} (${r.name}) from its last checkpoint at ${clock(r.sim_time_s)}`,
     onclick: async () => {

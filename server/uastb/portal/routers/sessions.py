@@ -35,10 +35,10 @@ from uastb.portal.deps import (
 from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import (
+    RESUMABLE,
     SessionError,
     SessionManager,
     SessionParams,
-    SessionState,
     TrainingSession,
 )
 
@@ -312,11 +312,12 @@ async def pause_session(
 async def resume_session(
     session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
 ):
-    """A paused session runs on; an interrupted one (the server went down under it) goes on
-    from its last checkpoint, with its seats."""
+    """A paused session runs on; an interrupted one (the server went down under it) or one in
+    error (its data-link server could not be restarted) goes on from its last checkpoint, with
+    its seats."""
     manager = manager_of(request)
     live = manager.sessions.get(session_id)
-    if live is not None and live.state is not SessionState.INTERRUPTED:
+    if live is not None and live.state.value not in RESUMABLE:
         return await _control(request, session_id, user, lambda s: s.resume())
     return await _resume_interrupted(manager, session_id, user)
 
