@@ -21,6 +21,7 @@ from uastb.autonomy.formation import (
     is_lower_triangularly_complete,
     is_sequentially_complete,
     slot_reference,
+    unreached_from_leader,
 )
 from uastb.autonomy.path import PathFrame, ReferencePath
 
@@ -253,6 +254,28 @@ def test_ltc_facts_of_section_5_5() -> None:
     assert is_lower_triangularly_complete(np.ones((3, 3)))
     assert is_lower_triangularly_complete(np.tril(np.ones((4, 4))))
     assert not is_lower_triangularly_complete(np.eye(2))
+
+
+def test_lost_relays_cut_off_the_uavs_only_they_reached() -> None:
+    """§5.5's S1–S3 with the leader at UAV 1: UAV 4 hears only UAV 2 (S1), so losing UAV 2
+    cuts 4 off; losing 3 cuts nobody off (5 hears 4 in S2, 6 hears 5); losing UAV 1, which
+    alone has leader access, cuts everyone off."""
+
+    def cut(*lost: int) -> list[int]:
+        alive = [i not in lost for i in range(1, 7)]
+        mask = unreached_from_leader([S1, S2, S3], [B1], alive)
+        return [i + 1 for i in np.flatnonzero(mask)]
+
+    assert cut() == []
+    assert cut(2) == [4]
+    assert cut(3) == []  # 5 still hears 4 (S2), 4 hears 2, 2 hears 1
+    assert cut(2, 3) == [4, 5, 6]
+    assert cut(1) == [2, 3, 4, 5, 6]
+    assert cut(6) == []
+    sched = SensingSchedule([S1, S2, S3], [B1], period_s=1.0)
+    np.testing.assert_array_equal(
+        sched.cut_off([True, False, True, True, True, True]), [0, 0, 0, 1, 0, 0]
+    )
 
 
 def test_sequential_completeness_with_and_without_leader() -> None:

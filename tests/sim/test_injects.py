@@ -137,3 +137,15 @@ def test_wind_drifts_a_uav_and_its_guidance_still_reaches_the_waypoints():
     with pytest.raises(injects.InjectError):
         injects.set_wind(sim, 70.0, 0.0)
     assert injects.set_wind(sim, 0.0, 0.0).detail == "calm"
+
+
+def test_a_formation_re_forms_without_a_lost_uav_that_relayed_the_reference():
+    """Kabul's S(t) reaches UAV 4 only through UAV 2: with UAV 2 lost, the GCS gives UAV 4 the
+    reference itself, and both formations converge without UAV 2 (they did not before)."""
+    sim = Simulation(KABUL)
+    step_for(sim, 60)
+    injects.lose_uav(sim, 2)
+    m = sim.run().metrics
+    assert 2 in sim.gcs.lost
+    assert m["formations_converged"] == "2/2", m["formations"]
+    assert m["formation_rms_error_m"] < 25.0

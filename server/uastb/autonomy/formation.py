@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_array
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from uastb.autonomy.path import PathFrame
 
@@ -230,6 +230,36 @@ class SensingSchedule:
         """Sources j ≠ i whose output UAV i receives at t_s (s_ij = 1)."""
         row = self.matrix_at(t_s)[i]
         return [j for j in np.flatnonzero(row).tolist() if j != i]
+
+    def cut_off(self, alive: ArrayLike) -> NDArray[np.bool_]:
+        """The UAVs of ``alive`` (boolean (n,)) that the reference can no longer reach: no
+        path of the switching graph (the union of every S and b, §2.3: consensus needs a
+        spanning tree rooted at the virtual leader in it) leads from the leader to them
+        through UAVs alive. Losing a relay UAV cuts off those it relayed to."""
+        return unreached_from_leader(self._mats, self._leaders, alive)
+
+
+def unreached_from_leader(
+    matrices: Sequence[ArrayLike], leaders: Sequence[ArrayLike], alive: ArrayLike
+) -> NDArray[np.bool_]:
+    """Alive UAVs that no path from the virtual leader (node n) reaches in the union graph of
+    ``matrices`` (s_ij = 1: an edge j → i) and ``leaders`` (b_i = 1: an edge leader → i), using
+    only alive UAVs; boolean (n,)."""
+    up = np.asarray(alive, dtype=bool)
+    n = up.shape[0]
+    union = np.zeros((n, n), dtype=bool)
+    for m in matrices:
+        union |= np.asarray(m, dtype=bool)
+    led = np.zeros(n, dtype=bool)
+    for b in leaders:
+        led |= np.asarray(b, dtype=bool).reshape(n)
+    edges = np.zeros((n + 1, n + 1), dtype=np.int8)  # edges[j, i] = 1: j → i
+    edges[:n, :n] = (union & up[:, None] & up[None, :]).T
+    edges[n, :n] = led & up
+    order = breadth_first_order(csr_array(edges), n, directed=True, return_predecessors=False)
+    reached = np.zeros(n + 1, dtype=bool)
+    reached[order] = True
+    return up & ~reached[:n]
 
 
 def _source_components(adjacency_in: NDArray[np.bool_]) -> tuple[int, NDArray, NDArray]:

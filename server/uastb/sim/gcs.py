@@ -120,6 +120,8 @@ class MissionController:
         self._formation_phase: PhaseRecord | None = None  # its mission phase (None: an operator's)
         self._formation_members: tuple[int, ...] = ()  # the UAVs it was commanded to
         self._told_s: dict[int, float] = {}  # when each UAV was last given its task anew
+        self._cut_off_for: set[int] = set()  # the lost UAVs _cut_off was computed for
+        self._cut_off = np.zeros(len(self.uav_ids), dtype=bool)  # UAVs they cut off
         self.outbox: list[tuple[int, Message]] = []
         self.finished_s: float | None = None
         self.lost: set[int] = set()
@@ -494,10 +496,19 @@ class MissionController:
 
     def _beacons(self, t_s: float) -> None:
         """The virtual leader tells the UAVs with b_i(t) = 1 that they hold the reference of
-        the formation being flown."""
+        the formation being flown — and, while UAVs are lost, also those that the lost ones
+        cut off from it (no path of the switching graph reaches them any more,
+        SensingSchedule.cut_off): the GCS re-roots the graph so that the formation re-forms
+        without the lost UAVs instead of leaving the cut-off ones to drift."""
         if self._formation_task is None or self.schedule is None:
             return
         b = self.schedule.leader_at(t_s)
+        if self.lost:
+            if self._cut_off_for != self.lost:
+                alive = [uid not in self.lost for uid in self.uav_ids]
+                self._cut_off_for = set(self.lost)
+                self._cut_off = self.schedule.cut_off(alive)
+            b = b | self._cut_off
         for k, uid in enumerate(self.uav_ids):
             if b[k] and uid not in self.lost:
                 self.outbox.append((uid, ReferenceBeacon(t_s)))

@@ -318,8 +318,8 @@ class Simulation:
                 a.mode in (FlightMode.FORMATION, FlightMode.AVOID)
                 and a.formation is not None
                 and same_formation(a.formation.command, task.command)
-                for a in self.agents
-                if a.mode is not FlightMode.LOST
+                for k, a in enumerate(self.agents)
+                if w.uav.alive[k] and a.mode is not FlightMode.LOST  # (crashed, or its agent gone)
             )
             if joined and len(errs):
                 self.metrics.observe_formation(tr, t, errs)
