@@ -1,6 +1,6 @@
 """Recovery times of a running test bed when its parts are killed with SIGKILL.
 
-Run: python benchmarks/bench_faults.py [--kills 5] [--kind session --kind chat --kind server]
+Run: python benchmarks/bench_faults.py [--kills 5] [--kind session|chat|server|agent ...]
 
 A real `uastb serve --transport xmpp` (the crossing scenario at 2x real time, chat server on) is
 started in a scratch data dir; then, ``--kills`` times for each kind:
@@ -12,6 +12,9 @@ started in a scratch data dir; then, ``--kills`` times for each kind:
   interrupted session, resumed through the API, runs again; the sim time lost (last sim time
   seen before the kill minus the sim time it resumed from) and the recording's last frame
   before the kill against the sim time at the kill.
+- agent: (benchmarks/bench_faults_agents.py) the crossing mission flown by `uastb simulate
+  --remote-agents 1,2`; agent 2 killed with SIGKILL, then restarted once the GCS has marked its
+  UAV lost: time from the restart to the UAV flying in the mission again (wall and sim s).
 While children die, a probe asks GET /api/health every 50 ms: its p50/p99/max and failures are
 printed per kind (the portal must keep answering: p99 < 100 ms).
 """
@@ -29,6 +32,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import bench_faults_agents
 from serve_process import HealthProbe, ServeProcess
 
 ARGS = ["--scenario", "crossing", "--transport", "xmpp", "--time-scale", "2"]
@@ -153,9 +157,9 @@ def bench_server(data_dir: Path, kills: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--kills", type=int, default=5)
-    ap.add_argument("--kind", action="append", choices=["session", "chat", "server"])
+    ap.add_argument("--kind", action="append", choices=["session", "chat", "server", "agent"])
     args = ap.parse_args()
-    kinds = args.kind or ["session", "chat", "server"]
+    kinds = args.kind or ["session", "chat", "server", "agent"]
     with tempfile.TemporaryDirectory(prefix="uastb-bench-faults-") as tmp:
         data = Path(tmp)
         if "session" in kinds or "chat" in kinds:
@@ -169,6 +173,16 @@ def main() -> None:
                     bench_chat(serve, api, args.kills)
         if "server" in kinds:
             bench_server(data, args.kills)
+    if "agent" in kinds:
+        r = bench_faults_agents.bench_agent_kills(args.kills)
+        summarise(
+            "uastb agent killed and restarted (simulate --remote-agents 1,2)",
+            {
+                "agent restart → flying in the mission (wall s)": r["wall_s"],
+                "agent restart → flying in the mission (sim s)": r["sim_s"],
+            },
+            None,
+        )
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ class RunningPortal:
     api: httpx.Client
     app: object = None
     session_id: int = 0
+    data_dir: Path | None = None
 
     def bearer(self, name: str) -> dict[str, str]:
         r = self.api.post(

@@ -57,7 +57,7 @@ def portal(tmp_path_factory) -> Iterator[RunningPortal]:
         add_user(data, name, role, password(name), FAST_HASHER)
         passwords[name] = password(name)
     with serving(create_app(settings)) as url, httpx.Client(base_url=url, timeout=10) as api:
-        p = RunningPortal(url, passwords, api)
+        p = RunningPortal(url, passwords, api, data_dir=data)
         inst = p.bearer("instructor")
         r = api.post(
             "/api/sessions",
