@@ -91,7 +91,7 @@ def test_a_cut_gcs_link_loses_the_uav_to_the_gcs_until_restored():
     assert 2 not in sim.gcs.lost
 
 
-def test_a_lost_uav_stops_and_the_search_completes_without_it():
+def test_a_lost_uav_stops_and_the_others_complete_its_search():
     sim = Simulation(KABUL)
     step_for(sim, 60)
     injects.lose_uav(sim, 3)
@@ -104,6 +104,11 @@ def test_a_lost_uav_stops_and_the_search_completes_without_it():
     assert 3 in sim.gcs.lost
     assert sim.gcs.phase is None or sim.gcs.phase.spec.kind != "search"  # not stuck waiting on 3
     assert (sim.world.uav.x_m[k], sim.world.uav.y_m[k]) == where
+    # the others took over the centres UAV 3 had not reached: the area is still covered
+    # (0.859 when nobody did, on this seed)
+    search = next(p for p in sim.gcs.phases if p.spec.kind == "search")
+    assert search.detail["handed_over"] > 0
+    assert sim.world.coverage.fraction >= 0.98
 
 
 def test_bad_injects_are_refused_and_change_nothing():

@@ -192,7 +192,10 @@ class MissionController:
     # -- the phase machine ---------------------------------------------------------------------
     def tick(self, t_s: float) -> None:
         """Advance the phase machine; queue commands and the virtual-leader beacons."""
+        lost_before = self.lost
         self.lost = {u for u, rep in self.states.items() if t_s - rep.t_s > LOST_AFTER_S}
+        if self.lost - lost_before:
+            self._hand_over_search(t_s, self.lost - lost_before)
         if not self._asked_control:
             self._asked_control = True
             for uid in self.uav_ids:  # control of each UAV (LOI 4) and its payload (LOI 3)
@@ -299,6 +302,52 @@ class MissionController:
                 wps = ()
             ph.detail["per_uav"][uid] = len(wps)
             self.outbox.append((uid, SearchCommand(t_s, wps, self.cfg.accept_fraction * radius)))
+
+    def _hand_over_search(self, t_s: float, newly_lost: set[int]) -> None:
+        """The search centres a UAV just lost had not reached go to the UAVs still searching,
+        each to the nearest (Voronoi), which flies its own unvisited centres and the new ones
+        as one tour (nearest unvisited, 2-opt) from where it is: the area is still covered."""
+        ph = self.phase
+        if ph is None or ph.state is not PhaseState.ACTIVE or ph.spec.kind != "search":
+            return
+        left = [
+            w
+            for uid in sorted(newly_lost)
+            if isinstance(cmd := self.commanded.get(uid), SearchCommand)
+            and uid not in self.tours_done
+            for w in cmd.waypoints_m
+            if not self._searched(w)
+        ]
+        pos = self._positions()
+        takers = [  # searching for the mission (not steered by an operator), GCS in control
+            uid
+            for uid in sorted(pos)
+            if isinstance(cmd := self.commanded.get(uid), SearchCommand)
+            and cmd.t_s >= (ph.started_s or 0.0)
+            and self.in_control.get(uid, True)
+        ]
+        if not left or not takers:
+            return
+        here = np.array([pos[uid] for uid in takers])
+        labels = assign_voronoi(np.array(left), here)
+        for k, uid in enumerate(takers):
+            new = [w for w, lab in zip(left, labels, strict=True) if lab == k]
+            if not new:
+                continue
+            cmd = self.commanded[uid]
+            own = (
+                []
+                if uid in self.tours_done
+                else [w for w in cmd.waypoints_m if not self._searched(w)]
+            )
+            wps = np.array(own + new)
+            order = tour_nearest_unvisited(here[k], wps)
+            if self.cfg.two_opt:
+                order = improve_two_opt(here[k], wps, order)
+            tour = tuple((float(x), float(y)) for x, y in wps[order])
+            self.tours_done.discard(uid)
+            self.outbox.append((uid, dataclasses.replace(cmd, t_s=t_s, waypoints_m=tour)))
+        ph.detail["handed_over"] = ph.detail.get("handed_over", 0) + len(left)
 
     # -- loiter over the found targets ---------------------------------------------------------
     def _command_loiter(self, t_s: float, ph: PhaseRecord) -> None:
