@@ -3,37 +3,23 @@
 from __future__ import annotations
 
 import asyncio
-import os
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from pathlib import Path
 
 import pytest
 import pytest_asyncio
+from xmpp_support import require_prosody, start_xmpp
 
 from uastb.comms import (
     InProcessBus,
     ManagedProsody,
     Transport,
-    XmppSettings,
     XmppTransport,
-    connect_all,
-    prosody_available,
 )
 
-PASSWORD = "pw-test"
 StartXmpp = Callable[[list[str]], Awaitable[list[XmppTransport]]]
 MakeTransports = Callable[[list[str]], Awaitable[dict[str, Transport]]]
-
-
-def require_prosody() -> None:
-    """Skip when Prosody is missing, except under CI (env CI set), where that is a failure."""
-    if prosody_available():
-        return
-    reason = "Prosody is not installed (apt-get install prosody)"
-    if os.environ.get("CI"):
-        pytest.fail(f"{reason}; CI must install it", pytrace=False)
-    pytest.skip(reason)
 
 
 async def _eventually(predicate: Callable[[], bool], timeout_s: float = 5.0) -> float:
@@ -50,15 +36,6 @@ async def _eventually(predicate: Callable[[], bool], timeout_s: float = 5.0) -> 
 def eventually() -> Callable[..., Awaitable[float]]:
     """``await eventually(predicate, timeout_s=5.0)``: poll until true, fail on timeout."""
     return _eventually
-
-
-async def start_xmpp(server: ManagedProsody, names: list[str]) -> list[XmppTransport]:
-    """Register ``names`` on ``server`` and start one connected XmppTransport for each."""
-    await server.register_many(dict.fromkeys(names, PASSWORD))
-    settings = XmppSettings(port=server.port, domain=server.domain, password_for=lambda _: PASSWORD)
-    transports = [XmppTransport(n, settings) for n in names]
-    await connect_all(transports, timeout_s=15.0)
-    return transports
 
 
 @pytest.fixture

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from xmpp_support import require_prosody
 
-from conftest import require_prosody
 from uastb.comms.prosody import ManagedProsody
 from uastb.comms.remote import agent_argv
 from uastb.runtime import ExternalXmpp, run_mission

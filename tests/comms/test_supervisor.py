@@ -11,9 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
+from xmpp_support import require_prosody, start_xmpp
 
 from bounded import bounded
-from conftest import require_prosody, start_xmpp
 from uastb.comms.prosody import ManagedProsody
 from uastb.comms.reconnect import Backoff
 from uastb.comms.supervisor import PidFiles, Supervisor, reap_orphans
@@ -158,3 +158,87 @@ def test_backoff_doubles_up_to_its_bound_and_resets():
     assert b.next_delay_s() == 0.1
     with pytest.raises(ValueError):
         Backoff(first_s=2.0, max_s=1.0)
+
+
+@bounded(30)
+async def test_a_real_prosody_left_running_is_recognised_and_ended(tmp_path, eventually):
+    """The pid file of a running Prosody (a Lua script: its command line starts with the
+    interpreter) matches, so a new server ends what a crashed one left."""
+    require_prosody()
+    sup = Supervisor(tmp_path / "run")
+    server = ManagedProsody(tmp_path / "data" / "xmpp", supervisor=sup)
+    await server.start()
+    try:
+        sup.release(server)  # nobody watches it any more: as after a crash of its server
+        pid = server.pid
+        done = reap_orphans(tmp_path / "run", tmp_path / "data")
+        assert any(f"pid {pid}" in line for line in done), done
+        await eventually(lambda: not server.running, 5)
+    finally:
+        await server.stop()
+        sup.close()
+
+
+class _Child:
+    """A supervised child that is a real process: ``python -c`` living ``life_s``, then exit 1;
+    its readiness takes ``ready_s``."""
+
+    def __init__(self, name: str, life_s: float, ready_s: float = 0.05) -> None:
+        self.name, self.life_s, self.ready_s = name, life_s, ready_s
+        self.proc = self._spawn()
+
+    def _spawn(self) -> subprocess.Popen:
+        code = f"import time, sys; time.sleep({self.life_s}); sys.exit(1)"
+        return subprocess.Popen([sys.executable, "-c", code])
+
+    def exit_status(self):
+        return self.proc.poll()
+
+    def respawn(self) -> None:
+        self.proc = self._spawn()
+
+    def wait_ready_blocking(self) -> None:
+        time.sleep(self.ready_s)
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait(5)
+
+
+def test_a_child_that_keeps_dying_after_its_restarts_is_given_up(tmp_path):
+    sup = Supervisor(backoff=lambda: Backoff(first_s=0.05, max_s=0.1))
+    events = []
+    child = _Child("crashy", life_s=0.4)
+    sup.adopt(child, events.append)
+    try:
+        deadline = time.monotonic() + 15
+        while not any(e.kind == "failed" for e in events) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        kinds = [e.kind for e in events]
+        assert kinds == ["exited", "restarted"] * 3 + ["failed"], kinds
+    finally:
+        child.kill()
+        sup.close()
+
+
+def test_a_slow_restart_does_not_delay_noticing_another_child(tmp_path):
+    sup = Supervisor(backoff=lambda: Backoff(first_s=0.05, max_s=0.1))
+    events = []
+    slow = _Child("slow", life_s=0.1, ready_s=4.0)  # its restart takes 4 s to be ready
+    other = _Child("other", life_s=60)
+    sup.adopt(slow, events.append)
+    sup.adopt(other, events.append)
+    try:
+        time.sleep(0.6)  # slow has died and its restart is under way
+        killed = time.monotonic()
+        other.proc.kill()
+        deadline = killed + 3
+        while not any(e.child == "other" for e in events) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        (seen,) = [e for e in events if e.child == "other"][:1]
+        assert seen.kind == "exited" and seen.at - killed <= 1.0
+        assert not any(e.child == "slow" and e.kind == "restarted" for e in events)
+    finally:
+        slow.kill()
+        other.kill()
+        sup.close()

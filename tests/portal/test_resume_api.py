@@ -97,7 +97,7 @@ def test_interrupted_session_resumes_from_its_last_checkpoint(data_dir):
 
 
 def test_branch_from_a_checkpoint_names_its_parent(data_dir):
-    path, settings, pw, sid = data_dir
+    _path, settings, pw, sid = data_dir
     with TestClient(create_app(settings)) as c:
         h = _auth(c, "instructor", pw["instructor"])
         rec = c.get(f"/api/sessions/{sid}/recording", headers=h).json()
@@ -124,3 +124,21 @@ def test_branch_from_a_checkpoint_names_its_parent(data_dir):
         assert r.status_code == 201  # from the last checkpoint, the seats as they were then
         assert r.json()["positions"] == {"vehicle_operator:1": "op"}
         assert c.post(f"/api/sessions/{r.json()['id']}/stop", headers=h).status_code == 200
+
+
+def test_two_resumes_at_once_start_one_world(data_dir):
+    """A double click on Resume: one request resumes it, the other is refused; one world."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    _path, settings, pw, sid = data_dir
+    with TestClient(create_app(settings)) as c:
+        h = _auth(c, "instructor", pw["instructor"])
+        with ThreadPoolExecutor(2) as pool:
+            answers = list(
+                pool.map(lambda _: c.post(f"/api/sessions/{sid}/resume", headers=h), range(2))
+            )
+        assert sorted(r.status_code for r in answers) == [200, 409], [r.text for r in answers]
+        manager = c.app.state.sessions
+        assert [s.id for s in manager.sessions.values()] == [sid]
+        assert manager.sessions[sid].state.value == "running"
+        c.post(f"/api/sessions/{sid}/stop", headers=h)

@@ -627,12 +627,11 @@ class ChatService:
 
     # -- puppets ----------------------------------------------------------------------------------
     async def acquire(self, user: str) -> Puppet:
-        """The user's connected puppet (made on first use), held until ``release``."""
+        """The user's connected puppet (made on first use), held until ``release``. A puppet
+        whose connection dropped is not made anew: its own reconnect loop brings it back,
+        and this waits for that (ChatError after ``connect_timeout_s``)."""
         async with self._puppet_lock:
             p = self._puppets.get(user)
-            if p is not None and not p.online:
-                await p.close()
-                p = None
             if p is None:
                 creds = await self.provision(user)
                 p = Puppet(creds["jid"], creds["password"], nick=user)
@@ -642,7 +641,12 @@ class ChatService:
             if p.linger is not None:
                 p.linger.cancel()
                 p.linger = None
-            return p
+        try:
+            await p.kept.wait_online(self.settings.connect_timeout_s)
+        except (TimeoutError, ConnectionError):
+            self.release(user)
+            raise ChatError(f"{user}'s XMPP session is not back yet; try again") from None
+        return p
 
     async def hold(self, user: str) -> bool:
         """``acquire`` when the chat server runs, so the user's first message is quick; False

@@ -303,10 +303,13 @@ class ManagedProsody:
             self.returncode = status
         return status
 
-    def respawn_blocking(self) -> None:
-        """Start the server again on the same port with the same data (accounts, rooms) and
-        wait until it accepts; ProsodyError (the process killed) if it does not."""
+    def respawn(self) -> None:
+        """Start the server again on the same port with the same data (accounts, rooms)."""
         self._spawn()
+
+    def wait_ready_blocking(self) -> None:
+        """Wait until the respawned server accepts; ProsodyError (the process killed) if it
+        exits or does not within ``start_timeout_s``."""
         deadline = time.monotonic() + self.start_timeout_s
         while True:
             proc = self._proc
@@ -364,13 +367,16 @@ class ManagedProsody:
 
     async def kill(self) -> None:
         """SIGKILL the server (a crash, for fault tests) and reap it."""
-        if self._proc is None:
+        proc = self._proc
+        if proc is None:
             return
-        if self._proc.poll() is None:
-            self._proc.kill()
+        if proc.poll() is None:
+            proc.kill()
             await self._wait_exit(_STOP_GRACE_S)
-        self.returncode = self._proc.returncode
-        self._proc = None
+        self.returncode = proc.returncode
+        with self._proc_lock:
+            if self._proc is proc:  # not one the supervisor has started meanwhile
+                self._proc = None
 
     async def _wait_exit(self, timeout_s: float) -> bool:
         proc = self._proc

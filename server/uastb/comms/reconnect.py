@@ -103,6 +103,7 @@ class KeptConnection:
         self.last_error = ""
         self._session = asyncio.Event()
         self._lost = asyncio.Event()
+        self._up = asyncio.Event()  # set while a session is up (for wait_online)
         self._first: asyncio.Future | None = None
         self._task: asyncio.Task | None = None
         self._stopping = False
@@ -135,6 +136,17 @@ class KeptConnection:
             raise ConnectionError(
                 f"no XMPP session for {self.client.boundjid} within {timeout_s} s{why}"
             ) from None
+        except BaseException:  # cancelled while waiting: no loop may outlive its caller
+            await asyncio.shield(self.stop())
+            raise
+
+    async def wait_online(self, timeout_s: float) -> None:
+        """Return once a session is up (at once if it is); TimeoutError after ``timeout_s``."""
+        if self.online:
+            return
+        if self._task is None:
+            raise ConnectionError(f"{self.client.boundjid} is not kept connected")
+        await asyncio.wait_for(self._up.wait(), timeout_s)
 
     async def stop(self) -> None:
         """Stop the loop, close the stream, end the client's tasks. Idempotent."""
@@ -152,6 +164,7 @@ class KeptConnection:
         client.abort()
         await finish_filter_task(client)
         self.online = False
+        self._up.clear()
 
     # -- slixmpp events ------------------------------------------------------------------------
     def _on_session(self, _event: object) -> None:
@@ -207,6 +220,7 @@ class KeptConnection:
 
     async def _serve_session(self) -> None:
         self.online = True
+        self._up.set()
         self.sessions += 1
         self.session_started_at = time.monotonic()
         self.backoff.reset()
@@ -224,6 +238,7 @@ class KeptConnection:
         self._call(self.on_up)
         await self._lost.wait()
         self.online = False
+        self._up.clear()
         self.down_since = time.monotonic()
         if not self._stopping:
             log.warning(

@@ -68,8 +68,14 @@ class Supervised(Protocol):
         """The exit status once the process has ended (reaping it), else None."""
         ...
 
-    def respawn_blocking(self) -> None:
-        """Start the process again in place and wait until it serves; raise if it does not."""
+    def respawn(self) -> None:
+        """Start the process again in place (quick: called on the supervisor's thread, which
+        lives as long as the server, so the parent-death signal holds); raise if it cannot."""
+        ...
+
+    def wait_ready_blocking(self) -> None:
+        """Wait until the respawned process serves; raise (having killed it) if it does not.
+        (Called on a short-lived thread of its own.)"""
         ...
 
 
@@ -86,6 +92,11 @@ class ChildEvent:
 Listener = Callable[[ChildEvent], None]
 
 
+STABLE_S = 5.0
+"""A restarted child that stays up this long is well again (failures and back-off reset);
+one that dies sooner counts as a failed restart, so a crash loop ends in "failed"."""
+
+
 @dataclass
 class _Watch:
     child: Supervised
@@ -94,6 +105,9 @@ class _Watch:
     failures: int = 0
     retry_at: float | None = None  # monotonic time of the next restart attempt, while down
     down_since: float | None = None
+    up_since: float | None = None  # when its last restart came up (until it is stable)
+    restarting: threading.Thread | None = None  # the restart under way (a thread of its own)
+    restart_error: Exception | None = None
 
 
 # -- pid files ------------------------------------------------------------------------------------
@@ -150,17 +164,25 @@ class PidFiles:
 
 
 def _is_ours(record: dict, owner_dir: Path) -> bool:
-    """The recorded process still runs, is the same process (start time), and its command line
-    names a file under ``owner_dir`` (its config): never judged by name alone."""
+    """The recorded process still runs, is the same process (start time), runs the recorded
+    command and its command line names a file under ``owner_dir`` (its config): never judged
+    by name alone. The command's arguments must end its command line: a script started
+    through its ``#!`` line runs as ``interpreter script args`` (Prosody is a Lua script)."""
     pid, start, argv = record.get("pid"), record.get("start"), record.get("argv")
-    if not isinstance(pid, int) or pid <= 1 or not isinstance(argv, list):
+    if not isinstance(pid, int) or pid <= 1 or not isinstance(argv, list) or not argv:
         return False
     if start is None or _proc_start_ticks(pid) != start:
         return False
-    if _proc_cmdline(pid) != argv:
+    now = _proc_cmdline(pid)
+    if now is None or len(now) < len(argv):
+        return False
+    program, args = argv[0], argv[1:]
+    if now[len(now) - len(args) :] != args:
+        return False
+    if not any(Path(a).name == Path(program).name for a in now[: len(now) - len(args)]):
         return False
     root = str(owner_dir.resolve()) + os.sep
-    return any(a.startswith(root) for a in argv)
+    return any(a.startswith(root) for a in args)
 
 
 def _end_process(pid: int, grace_s: float = 3.0) -> None:
@@ -283,41 +305,71 @@ class Supervisor:
             return self._watches.get(id(w.child)) is w
 
     def _check(self, w: _Watch) -> None:
-        """One look at a child (on the supervisor's thread; no lock is held while it restarts,
-        so owners adopting or releasing children never wait for a restart)."""
+        """One look at a child (on the supervisor's thread). A restart runs in a thread of its
+        own, so one slow child never delays noticing another; no lock is held meanwhile."""
         if not self._watched(w):
             return
         now = time.monotonic()
+        if w.restarting is not None:
+            if not w.restarting.is_alive():
+                self._restarted(w, now)
+            return
         if w.down_since is None:
             status = w.child.exit_status()
             if status is None:
+                if w.up_since is not None and now - w.up_since >= STABLE_S:
+                    w.failures, w.up_since = 0, None
+                    w.backoff.reset()
                 return
+            if w.up_since is not None:  # died again before it was stable: a failed restart
+                w.up_since = None
+                if self._failed(w, f"exited with status {status} {STABLE_S:g} s after it"):
+                    return
             w.down_since = now
             w.retry_at = now + w.backoff.next_delay_s()
             self._emit(w, "exited", f"exited with status {status}; restarting")
             return
-        if w.retry_at is None or now < w.retry_at:
-            return
-        try:
-            w.child.respawn_blocking()
-        except Exception as exc:
-            if not self._watched(w):
-                return  # stopped by its owner meanwhile
-            w.failures += 1
-            if w.failures >= self.max_failures:
-                with self._lock:
-                    self._watches.pop(id(w.child), None)
-                self._emit(w, "failed", f"{w.failures} restarts failed, giving up; the last: {exc}")
+        if w.retry_at is not None and now >= w.retry_at:
+            w.retry_at, w.restart_error = None, None
+            try:
+                w.child.respawn()  # here: the child's parent-death signal follows this thread
+            except Exception as exc:
+                if not self._failed(w, str(exc)):
+                    w.retry_at = now + w.backoff.next_delay_s()
                 return
-            w.retry_at = time.monotonic() + w.backoff.next_delay_s()
-            log.info("supervisor: restart %d of %s failed: %s", w.failures, w.child.name, exc)
-            return
+            w.restarting = threading.Thread(
+                target=self._wait_ready, args=(w,), name=f"ready-{w.child.name}", daemon=True
+            )
+            w.restarting.start()
+
+    def _wait_ready(self, w: _Watch) -> None:
+        try:
+            w.child.wait_ready_blocking()
+        except Exception as exc:
+            w.restart_error = exc
+
+    def _restarted(self, w: _Watch, now: float) -> None:
+        w.restarting = None
         if not self._watched(w):
+            return  # stopped by its owner meanwhile
+        if w.restart_error is not None:
+            if not self._failed(w, str(w.restart_error)):
+                w.retry_at = now + w.backoff.next_delay_s()
             return
-        down_s = time.monotonic() - w.down_since
-        w.failures, w.down_since, w.retry_at = 0, None, None
-        w.backoff.reset()
+        down_s = now - (w.down_since or now)
+        w.down_since, w.up_since = None, now
         self._emit(w, "restarted", f"back after {down_s:.2f} s")
+
+    def _failed(self, w: _Watch, why: str) -> bool:
+        """Count a failed restart; True when that was the last one allowed (gave up)."""
+        w.failures += 1
+        if w.failures < self.max_failures:
+            log.info("supervisor: restart %d of %s failed: %s", w.failures, w.child.name, why)
+            return False
+        with self._lock:
+            self._watches.pop(id(w.child), None)
+        self._emit(w, "failed", f"{w.failures} restarts failed, giving up; the last: {why}")
+        return True
 
     def _emit(self, w: _Watch, kind: str, detail: str) -> None:
         event = ChildEvent(kind, w.child.name, detail, time.monotonic())

@@ -71,9 +71,13 @@ TRANSITIONS: dict[SessionState, frozenset[SessionState]] = {
     SessionState.INTERRUPTED: frozenset({SessionState.STOPPED}),
 }
 ENDED = frozenset({SessionState.FINISHED}) | _ENDS
+"""States in which the world no longer runs."""
 RESUMABLE = frozenset({SessionState.INTERRUPTED.value, SessionState.ERROR.value})
 """States from which a session goes on from its last checkpoint."""
-"""States in which the world no longer runs."""
+
+
+_WIND_DOWN_S = 1.0
+"""How long a stopping session's loop may take to reach the end of its tick."""
 
 
 class SessionError(ValueError):
@@ -209,7 +213,7 @@ class TrainingSession:
     link_down_since_s: float | None = None  # sim time the data link went down (None: it is up)
     link_down_endpoints: tuple[str, ...] = ()  # the endpoints without a session then
     _loop: asyncio.AbstractEventLoop | None = None  # the loop the world runs on
-    _ending: asyncio.Future | None = None  # the stop after a data-link failure
+    _ending: asyncio.Future | None = None  # the wind-down under way or done (_stop_here)
 
     def __post_init__(self) -> None:
         if self.desk is None:
@@ -391,7 +395,8 @@ class TrainingSession:
         log.error("session %s: %s", self.id, reason)
         self.error = reason
         self._move(SessionState.ERROR)
-        self._ending = asyncio.ensure_future(self._stop_here())  # held: not collected early
+        if self._ending is None:  # the wind-down (later _stop_here calls await it)
+            self._ending = asyncio.ensure_future(self._wind_down_here())
 
     def _watch_link(self) -> None:
         """After a tick: note when the data link goes down (an endpoint lost its session) and
@@ -469,15 +474,24 @@ class TrainingSession:
         self.note("time_scale", None, time_scale=self.time_scale)
 
     async def stop(self) -> None:
-        if self.state not in ENDED:
+        """End the session for good (an interrupted or errored one too: no resume then)."""
+        if self.state not in (SessionState.STOPPED, SessionState.FINISHED):
             self._move(SessionState.STOPPED)
+        await self.wind_down()
+
+    async def wind_down(self) -> None:
+        """Stop the world and close the recording and the data link, leaving the state as it
+        is; returns once that is done (also when it was already under way)."""
         if self.mission is None and self._task is None:
             return
         await self._on_sim(self._stop_here())
 
     async def interrupt(self) -> None:
         """The server goes down under the session (Ctrl-C, SIGTERM): a flying one stores a last
-        checkpoint and becomes interrupted (it can be resumed after a restart); others stop."""
+        checkpoint and becomes interrupted (it can be resumed after a restart); one in error
+        stays so (resumable too); others stop."""
+        if self.state is SessionState.ERROR:
+            return await self.wind_down()
         if self.state not in (SessionState.RUNNING, SessionState.PAUSED):
             return await self.stop()
         self._move(SessionState.INTERRUPTED)
@@ -486,9 +500,18 @@ class TrainingSession:
             self.on_change(self)
 
     async def _stop_here(self) -> None:
+        """Wind the session down once (on the sim loop): a second call awaits the first."""
+        if self._ending is None:
+            self._ending = asyncio.ensure_future(self._wind_down_here())
+        await asyncio.shield(self._ending)
+
+    async def _wind_down_here(self) -> None:
         if self._running is not None:
             self._running.set()  # let a paused loop notice
         if self._task is not None:
+            # the state has ended: the loop returns between two ticks (so the last checkpoint
+            # is taken there); only a loop stuck in a tick is cancelled
+            await asyncio.wait({self._task}, timeout=_WIND_DOWN_S)
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._task
@@ -1004,6 +1027,7 @@ class SessionManager:
         in ``link_dir``/session-ID-xmpp (a temp dir when None)."""
         self.supervisor = supervisor
         self.link_dir = Path(link_dir) if link_dir is not None else None
+        self._resuming: set[int] = set()  # sessions whose resume is under way
         self.scenarios_dir = Path(scenarios_dir)
         self.recordings_dir = Path(recordings_dir) if recordings_dir is not None else None
         self.sim_thread = SimulationThread() if threaded else None
@@ -1129,17 +1153,25 @@ class SessionManager:
             raise SessionError(
                 f"session {session_id} is {state or 'unknown'}, not interrupted or in error"
             )
-        ckpt = await asyncio.to_thread(self._checkpoint_of, session_id)
-        owner = live.owner if live is not None else rec["owner"]
-        sess = self._from_checkpoint(session_id, owner, ckpt, "resume")
-        self.sessions[session_id] = sess
+        if session_id in self._resuming:  # (a second click while the first one works)
+            raise SessionError(f"session {session_id} is being resumed already")
+        self._resuming.add(session_id)
         try:
-            await sess.start()
-        except SessionError:  # it stays interrupted: it may be resumed again
-            sess.state = SessionState.INTERRUPTED
-            self.record(sess)
-            raise
-        return sess
+            if live is not None:
+                await live.wind_down()  # its last checkpoint written, its data link gone
+            ckpt = await asyncio.to_thread(self._checkpoint_of, session_id)
+            owner = live.owner if live is not None else rec["owner"]
+            sess = self._from_checkpoint(session_id, owner, ckpt, "resume")
+            self.sessions[session_id] = sess
+            try:
+                await sess.start()
+            except SessionError:  # it stays interrupted: it may be resumed again
+                sess.state = SessionState.INTERRUPTED
+                self.record(sess)
+                raise
+            return sess
+        finally:
+            self._resuming.discard(session_id)
 
     async def branch(self, session_id: int, t_s: float, owner: str) -> TrainingSession:
         """A new live session from session ``session_id``'s checkpoint at or before ``t_s``
