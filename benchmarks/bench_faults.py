@@ -79,7 +79,7 @@ def bench_session(serve: ServeProcess, api, kills: int) -> None:
     with HealthProbe(serve.url) as probe:
         for k in range(kills):
             until(lambda: session(api)["data_link"]["up"], 15, "data link up")
-            time.sleep(1.0)
+            time.sleep(3.0)  # well after the supervisor's STABLE_S: a new outage, not a loop
             pid = serve.pid_of("prosody-session-1-xmpp")
             t0 = time.monotonic()
             os.kill(pid, signal.SIGKILL)
@@ -96,7 +96,7 @@ def bench_chat(serve: ServeProcess, api, kills: int) -> None:
     with HealthProbe(serve.url) as probe:
         for _ in range(kills):
             until(lambda: chat_available(api), 15, "chat up")
-            time.sleep(1.0)
+            time.sleep(3.0)
             pid = serve.pid_of("prosody-chat-xmpp")
             t0 = time.monotonic()
             os.kill(pid, signal.SIGKILL)

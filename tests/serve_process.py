@@ -50,7 +50,7 @@ class ServeProcess:
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
-    def start(self, timeout_s: float = 60.0) -> ServeProcess:
+    def _popen(self) -> subprocess.Popen:
         env = os.environ | {"PYTHONUNBUFFERED": "1"} | self.env
         cmd = [sys.executable, "-m", "uastb.cli", "serve", "--data-dir", str(self.data_dir)]
         cmd += ["--port", str(self.port), *self.args]
@@ -62,6 +62,16 @@ class ServeProcess:
             text=True,
             start_new_session=True,
         )
+        return self.proc
+
+    def run_to_exit(self, timeout_s: float = 60.0) -> tuple[int, str, str]:
+        """Run it expecting it to end by itself (a refusal): (exit status, stdout, stderr)."""
+        out, err = self._popen().communicate(timeout=timeout_s)
+        return self.proc.returncode, out, err
+
+    def start(self, timeout_s: float = 60.0) -> ServeProcess:
+        """Start it and return once it prints its URL (its password noted on a first run)."""
+        self._popen()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             line = self.proc.stdout.readline()

@@ -6,70 +6,32 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import httpx
 import pytest
 
+from serve_process import ServeProcess
+
 pytestmark = pytest.mark.timeout(120)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _serve(data: Path, port: int) -> subprocess.Popen:
-    env = os.environ | {"UASTB_CHAT_XMPP": "0", "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "uastb.cli", "serve", "--data-dir", str(data)]
-    cmd += ["--port", str(port), "--scenario", "crossing", "--transport", "inproc"]
-    return subprocess.Popen(
-        cmd,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-
-
-def _until_url(proc: subprocess.Popen, timeout_s: float = 60.0) -> list[str]:
-    lines: list[str] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line.rstrip("\n"))
-        if "portal at http://" in line:
-            return lines
-    proc.kill()
-    pytest.fail(f"no URL printed: {lines} {proc.stderr.read()}")
+ARGS = ["--scenario", "crossing", "--transport", "inproc"]
 
 
 @pytest.fixture
 def running(tmp_path):
-    port = _free_port()
-    proc = _serve(tmp_path / "data", port)
+    serve = ServeProcess(tmp_path / "data", ARGS)
     try:
-        lines = _until_url(proc)
-        yield proc, port, tmp_path / "data", lines
+        yield serve.start()
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(10)
+        if serve.proc is not None and serve.proc.poll() is None:
+            os.killpg(serve.proc.pid, signal.SIGKILL)
+            serve.proc.wait(10)
 
 
 def test_first_run_password_url_refusals_and_a_clean_ctrl_c(running, tmp_path):
-    proc, port, data, lines = running
+    proc, port, data, lines = running.proc, running.port, running.data_dir, list(running.lines)
     (first,) = [ln for ln in lines if ln.startswith("first run:")]
     password = first.split("password ")[1].split()[0]
-    base = f"http://127.0.0.1:{port}"
+    base = running.url
     token = httpx.post(
         f"{base}/api/auth/token", data={"username": "instructor", "password": password}
     )
@@ -79,13 +41,11 @@ def test_first_run_password_url_refusals_and_a_clean_ctrl_c(running, tmp_path):
     assert [s["state"] for s in before] == ["running"]
 
     # the same port again, or the same data dir on another port: one line, exit 2, nothing touched
-    busy = _serve(tmp_path / "other", port)
-    out, err = busy.communicate(timeout=60)
-    assert busy.returncode == 2 and "cannot listen" in err and "--port" in err, err
+    code, out, err = ServeProcess(tmp_path / "other", ARGS, port=port).run_to_exit()
+    assert code == 2 and "cannot listen" in err and "--port" in err, err
     assert "Traceback" not in err and "session" not in out
-    twice = _serve(data, _free_port())
-    out, err = twice.communicate(timeout=60)
-    assert twice.returncode == 2 and "another `uastb serve` is using" in err, err
+    code, out, err = ServeProcess(data, ARGS).run_to_exit()
+    assert code == 2 and "another `uastb serve` is using" in err, err
     assert httpx.get(f"{base}/api/sessions/history", headers=h).json() == before
 
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in the terminal

@@ -14,17 +14,10 @@ import pytest
 from xmpp_support import require_prosody, start_xmpp
 
 from bounded import bounded
+from serve_process import pid_alive
 from uastb.comms.prosody import ManagedProsody
 from uastb.comms.reconnect import Backoff
 from uastb.comms.supervisor import PidFiles, Supervisor, reap_orphans
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat[stat.rindex(")") + 2] != "Z"
 
 
 @pytest.fixture
@@ -53,7 +46,7 @@ async def test_a_killed_server_is_restarted_in_place_and_clients_come_back(
         await eventually(lambda: [e.kind for e in events] == ["exited"], 1.5)
         noticed = events[0].at - killed
         await eventually(lambda: [e.kind for e in events] == ["exited", "restarted"], 10)
-        assert not _alive(first_pid)  # reaped, not a zombie
+        assert not pid_alive(first_pid)  # reaped, not a zombie
         assert server.port == port and server.pid != first_pid
         assert PidFiles(tmp_path / "run").records()[0][1]["pid"] == server.pid
         await eventually(lambda: a.online and b.online, 5)  # same accounts: they log in again
@@ -111,13 +104,13 @@ def test_children_die_with_the_server_process(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     try:
         child = int(proc.stdout.readline())
-        assert _alive(child)
+        assert pid_alive(child)
         proc.kill()
         proc.wait(5)
         deadline = time.monotonic() + 5
-        while _alive(child) and time.monotonic() < deadline:
+        while pid_alive(child) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert not _alive(child)
+        assert not pid_alive(child)
     finally:
         proc.kill()
         proc.wait(5)

@@ -92,9 +92,11 @@ class ChildEvent:
 Listener = Callable[[ChildEvent], None]
 
 
-STABLE_S = 5.0
-"""A restarted child that stays up this long is well again (failures and back-off reset);
-one that dies sooner counts as a failed restart, so a crash loop ends in "failed"."""
+STABLE_S = 2.0
+"""[PROP] A restarted child that stays up this long is well again (failures and back-off
+reset); one that dies sooner counts as a failed restart, so a crash loop ends in "failed".
+(Prosody serves ~0.3 s after it starts; 2 s lets a deliberate kill every few seconds, as in
+benchmarks/bench_faults.py, count as separate outages.)"""
 
 
 @dataclass
