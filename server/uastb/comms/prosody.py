@@ -242,11 +242,10 @@ class ManagedProsody:
         self._stopped = False
         self._spawn()
         try:
-            await self._wait_for_port()
+            await asyncio.to_thread(self.wait_ready_blocking)  # (the loop serves meanwhile)
         except BaseException:
             self._kill_now()
             raise
-        await asyncio.sleep(_SIGTERM_SAFE_DELAY_S)
         if self.supervisor is not None:
             self.supervisor.adopt(self, self.on_event)
 
@@ -268,30 +267,6 @@ class ManagedProsody:
             if self.supervisor is not None:
                 self.supervisor.spawned(self.name, self._proc.pid, argv)
 
-    async def _wait_for_port(self) -> None:
-        deadline = time.monotonic() + self.start_timeout_s
-        while True:
-            if self._proc is not None and self._proc.poll() is not None:
-                raise ProsodyError(
-                    f"Prosody exited with {self._proc.returncode} while starting; "
-                    f"see {self.log_path}:\n{self._log_tail()}"
-                )
-            try:
-                _, writer = await asyncio.open_connection(self.host, self.port)
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise ProsodyError(
-                        f"Prosody did not open {self.host}:{self.port} within "
-                        f"{self.start_timeout_s} s; see {self.log_path}:\n{self._log_tail()}"
-                    ) from None
-                await asyncio.sleep(0.02)
-                continue
-            self.ready_at = time.monotonic()
-            writer.close()
-            with contextlib.suppress(OSError):
-                await writer.wait_closed()
-            return
-
     # -- what the supervisor calls (on its thread) ------------------------------------------------
     def exit_status(self) -> int | None:
         """The exit status once the server process has ended (reaped), else None."""
@@ -308,15 +283,17 @@ class ManagedProsody:
         self._spawn()
 
     def wait_ready_blocking(self) -> None:
-        """Wait until the respawned server accepts; ProsodyError (the process killed) if it
-        exits or does not within ``start_timeout_s``."""
+        """Wait until the server process just spawned accepts on its port (plus the SIGTERM-safe
+        delay); ProsodyError, the process killed, if it exits or does not within
+        ``start_timeout_s``. (Blocking: run it in a thread — the supervisor's, or to_thread.)"""
         deadline = time.monotonic() + self.start_timeout_s
         while True:
             proc = self._proc
             if proc is None or proc.poll() is not None:
                 code = None if proc is None else proc.returncode
                 raise ProsodyError(
-                    f"Prosody exited with {code} while restarting:\n{self._log_tail(5)}"
+                    f"Prosody exited with {code} while starting; see {self.log_path}:\n"
+                    f"{self._log_tail()}"
                 )
             try:
                 with socket.create_connection((self.host, self.port), timeout=0.5):
@@ -326,7 +303,7 @@ class ManagedProsody:
                     self._kill_now()
                     raise ProsodyError(
                         f"Prosody did not open {self.host}:{self.port} within "
-                        f"{self.start_timeout_s} s"
+                        f"{self.start_timeout_s} s; see {self.log_path}:\n{self._log_tail()}"
                     ) from None
                 time.sleep(0.02)
                 continue
