@@ -1,6 +1,7 @@
 """What trainees see when the data link's server dies under a session (Chromium at 1366×768):
-a banner on the first screen while it is down, gone when it is back, and the error with its
-reason when it cannot be brought back."""
+a banner on the first screen while it is down, gone when it is back, the error with its reason
+when it cannot be brought back; the instructor resumes it from the HCI and branches a new
+session from its replay."""
 
 from __future__ import annotations
 
@@ -66,6 +67,27 @@ def test_data_link_down_banner_then_back_then_error_with_its_reason(portal, tab,
         assert "error" in ended.inner_text() and "could not be restarted" in ended.inner_text()
         assert banner.is_hidden()  # the session has ended: the ended banner says why
         page.screenshot(path=str(artifacts / "hci-data-link-error.png"))
+
+        # the instructor resumes it from the HCI: its last checkpoint, on a new data link
+        page.click("#resume-session")
+        page.wait_for_function(
+            "document.querySelector('#session-state').textContent === 'running'", timeout=30_000
+        )
+        assert page.locator("#ended-banner").is_hidden()
+        summary = portal.api.get(f"/api/sessions/{sid}", headers=inst).json()
+        assert summary["state"] == "running" and summary["data_link"]["up"]
+
+        # and branches a new live session from its replay (take over from where it stands)
+        page.goto(f"{portal.url}/replay/{sid}")
+        page.wait_for_selector("body[data-ready=true]")
+        page.click("#branch-panel > summary")  # the panel opens (closed by default)
+        page.click("#branch")
+        page.wait_for_url("**/hci/*", timeout=30_000)
+        branch = int(page.url.rstrip("/").split("/")[-1])
+        assert branch != sid
+        rec = portal.api.get(f"/api/sessions/{branch}/recording", headers=inst).json()
+        assert rec["parent"]["session"] == sid
+        portal.api.post(f"/api/sessions/{branch}/stop", headers=inst)
         tab.clean()
     finally:
         portal.api.post(f"/api/sessions/{sid}/stop", headers=inst)

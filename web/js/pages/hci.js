@@ -1,7 +1,7 @@
 // The HCI page of one session: the moving map and displays for everyone who may see them, and
 // the consoles of the caller's position (vehicle, sensor, commander), rebuilt when it changes.
 
-import { get, logout, me, openLive } from "../api.js";
+import { get, logout, me, openLive, post } from "../api.js";
 import { commanderConsole } from "../commander.js";
 import { mountComms } from "../comms.js";
 import { mountSensorCamera, mountView3d } from "../view3d.js";
@@ -18,6 +18,8 @@ import { vehicleConsole } from "../vehicle.js";
 const sid = Number(location.pathname.split("/").filter(Boolean)[1]);
 /** Session states after which no command is taken (SessionState's ENDED). */
 const ENDED = new Set(["stopped", "finished", "interrupted", "error"]);
+/** Ended states an instructor can resume from the last checkpoint (SessionManager). */
+const RESUMABLE = new Set(["interrupted", "error"]);
 /** Consoles whose controls close when the session has ended (display toggles stay). */
 const COMMAND_PANELS = "#commander-console, #vehicle-console, #sensor-console, #handoff-panel";
 
@@ -219,6 +221,7 @@ async function main() {
       const recorded = session.sim_time_s > 0; // a session stopped before it ran has no recording
       const why = session.error ? ` — ${session.error}` : "";
       banner.replaceChildren(`This session has ${session.state === "finished" ? "finished" : `ended (${session.state}${why})`}: commands are closed. `,
+        resumeButton(session),
         recorded ? el("a", { href: `/replay/${sid}` }, "Open its replay") : null, recorded ? " · " : null,
         el("a", { href: "/lobby" }, "Lobby"));
     }
@@ -233,6 +236,23 @@ async function main() {
       }
     }
     showLink();
+  }
+
+  /** An instructor resumes a session in error (or interrupted) from its last checkpoint. */
+  function resumeButton(session) {
+    if (!RESUMABLE.has(session.state) || !has(user.role, "control_session")) return null;
+    const go = el("button#resume-session.primary", { type: "button", dataset: { keepEnabled: "true" },
+      onclick: async () => {
+        go.disabled = true;
+        try {
+          await post(`/api/sessions/${sid}/resume`);
+          location.reload(); // the resumed session is a new world: a new live picture
+        } catch (err) {
+          go.disabled = false;
+          go.after(el("span.error", {}, ` Cannot resume: ${err.reason || err.message}`));
+        }
+      } }, "Resume from the last checkpoint");
+    return el("span", {}, go, " ");
   }
 
   // the link status of the topbar, and a banner while the picture shown is not the latest
