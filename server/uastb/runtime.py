@@ -185,6 +185,7 @@ class WireMission:
             "datagrams_sent": links.sent_datagrams,
             "datagrams_lost": links.lost,
             "datagrams_malformed": links.malformed,
+            "datagrams_forged": sum(links.forged.values()),
             "reconnects": sum(t.stats.reconnects for t in self.transports.values()),
         }
 

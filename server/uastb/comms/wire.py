@@ -13,13 +13,21 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Container
 
 import numpy as np
 
 from uastb.comms.transport import Transport
 from uastb.sim.links import LinkModel, SensingLookup
-from uastb.sim.messages import ENV_ID, GCS_ID, STATION_BASE, AgentTick, AgentTickDone, Message
+from uastb.sim.messages import (
+    ENV_ID,
+    GCS_ID,
+    STATION_BASE,
+    AgentTick,
+    AgentTickDone,
+    Message,
+    StateReport,
+)
 from uastb.stanag.adapters import WireAdapter, stanag_id
 from uastb.stanag.codec import StanagError
 from uastb.stanag.pcap import PcapWriter
@@ -44,6 +52,20 @@ def entity_name(entity: int) -> str:
     if entity > STATION_BASE:
         return f"cucs{entity - STATION_BASE}"
     return f"uav{entity}"
+
+
+def source_bound(account: str, source: int, msg: Message, relayed: Container[int]) -> bool:
+    """Whether the account that sent a datagram may speak for the STANAG source it claims.
+
+    Each entity's ID belongs to one account (``entity_name``: the GCS's is "gcs", UAV 3's
+    "uav3", station 2's "cucs2"); the transport names the authenticated sender (XMPP: the
+    localpart the server stamped on the stanza, which no client can set). The one exception is
+    the simulation's relay: the environment's account ("env", the simulator itself) sends the
+    vehicle state reports of the UAVs in ``relayed`` — those whose agents run in other
+    processes, whose airframes the simulator flies."""
+    if account == entity_name(source):
+        return True
+    return account == entity_name(ENV_ID) and source in relayed and isinstance(msg, StateReport)
 
 
 class WireLinks(LinkModel):
@@ -76,6 +98,7 @@ class WireLinks(LinkModel):
         self._names = {entity: entity_name(entity) for entity in transports}
         self._by_name = {name: entity for entity, name in self._names.items()}
         self._warned: set[str] = set()
+        self.forged: dict[str, int] = {}  # datagrams dropped per sender: a source not its own
         self._arrived: asyncio.Event | None = None
         # UAV agents running in other processes (uastb.comms.remote): their stand-ins by id
         self.remote = dict(remote or {})
@@ -134,6 +157,9 @@ class WireLinks(LinkModel):
                 self._wake()
                 return
             uid = delivered.source
+            if not source_bound(source_name, uid, delivered.message, self.remote.keys()):
+                self._forged(source_name, uid)
+                return
             if uid in self.remote and source_name == entity_name(uid):  # an agent process's
                 if isinstance(delivered.message, AgentTickDone):
                     self._on_tick_done(uid, delivered.message)
@@ -156,6 +182,17 @@ class WireLinks(LinkModel):
             self._wake()
 
         return receive
+
+    def _forged(self, account: str, claimed: int) -> None:
+        """Drop a datagram whose claimed source is not the sender's: counted, logged once."""
+        self.forged[account] = self.forged.get(account, 0) + 1
+        if self.forged[account] == 1:
+            log.warning(
+                "dropping a datagram from %s claiming to be %s (further ones from it are "
+                "dropped silently)",
+                account,
+                entity_name(claimed),
+            )
 
     def _on_tick_done(self, uid: int, done: AgentTickDone) -> None:
         if done.tick == AGENT_HELLO_TICK:
