@@ -32,7 +32,13 @@ import sys
 import time
 
 from uastb.comms.transport import Transport
-from uastb.comms.wire import AGENT_HELLO_TICK, AGENT_REFUSED_TICK, AGENT_STOP_TICK, entity_name
+from uastb.comms.wire import (
+    AGENT_HELLO_TICK,
+    AGENT_REFUSED_TICK,
+    AGENT_STOP_TICK,
+    entity_name,
+    source_bound,
+)
 from uastb.scenario.schema import Scenario, UavLimitsSpec
 from uastb.sim.formation_task import FormationTask
 from uastb.sim.messages import (
@@ -153,6 +159,8 @@ async def run_agent(
     ticks: asyncio.Queue[AgentTick] = asyncio.Queue()
     inbox: list[tuple[int, Message]] = []
     stats = {"ticks": 0, "received": 0, "malformed": 0, "sent": 0, "late_ticks": 0, "joins": 0}
+    stats["forged"] = 0  # datagrams whose claimed source was not their sender's (dropped)
+    uav_ids = {u.id for u in scenario.uavs}  # the simulator's env relays their vehicle states
     arrived = asyncio.Event()
     admitted = False  # its ticks carry our key: what arrives from now on is for this agent
 
@@ -164,6 +172,16 @@ async def run_agent(
             if stats["malformed"] == 1:
                 log.warning(
                     "uav%d: dropping malformed datagram from %s: %s", uav_id, source_name, exc
+                )
+            return
+        if not source_bound(source_name, got.source, got.message, uav_ids):
+            stats["forged"] += 1
+            if stats["forged"] == 1:
+                log.warning(
+                    "uav%d: dropping a datagram from %s claiming to be %s",
+                    uav_id,
+                    source_name,
+                    entity_name(got.source),
                 )
             return
         if isinstance(got.message, AgentTick):
