@@ -125,6 +125,41 @@ def _station(bitmap: int) -> int:
     return 0 if bitmap == 0 else bitmap.bit_length()
 
 
+_SINGLE = frozenset({50003, 50006, 50007, 43, 200, 302, 201, 42, 1, 21, 17000})
+"""Leading messages of domain messages that travel alone in their datagram."""
+_MALFORMED = (IndexError, ValueError, TypeError, ArithmeticError, StopIteration)
+
+
+def _layout(envs: Sequence[Envelope], *runs: tuple[int, int]) -> None:
+    """The datagram must be exactly these runs of (message number, how many), in order."""
+    numbers = [e.number for e in envs]
+    i = 0
+    for number, count in runs:
+        if not 0 <= count <= len(numbers) - i or numbers[i : i + count] != [number] * count:
+            break
+        i += count
+    else:
+        if i == len(numbers):
+            return
+    want = " + ".join(f"{c}×#{n}" for n, c in runs)
+    got = " ".join(f"#{n}" for n in numbers[:8]) + (" …" if len(numbers) > 8 else "")
+    raise StanagDecodeError(f"datagram carries {got} ({len(numbers)}), expected {want}")
+
+
+def _numbered(items: Sequence[dict], key: str, what: str) -> None:
+    """Waypoints / slots must be numbered 1…n in order (as ``encode`` numbers them)."""
+    if [w[key] for w in items] != list(range(1, len(items) + 1)):
+        raise StanagDecodeError(f"{what} not numbered 1…{len(items)} in order")
+
+
+def _mode(av_state: int) -> FlightMode:
+    """#3002 AV State 10 + k → the k-th FlightMode; any other value is refused."""
+    k = av_state - AV_STATE_MODE_BASE
+    if not 0 <= k < len(_MODES):
+        raise StanagDecodeError(f"#3002 AV State {av_state} names no flight mode of the test bed")
+    return _MODES[k]
+
+
 @dataclass(frozen=True)
 class Delivered:
     """A decoded datagram: who sent it, to whom, and the domain message it carried."""
@@ -148,6 +183,8 @@ class WireAdapter:
         return {"latitude_rad": math.radians(lat), "longitude_rad": math.radians(lon)}
 
     def _xy(self, lat_rad: float, lon_rad: float) -> tuple[float, float]:
+        if not -math.pi / 2 <= lat_rad <= math.pi / 2:
+            raise StanagDecodeError(f"latitude {lat_rad!r} rad outside ±π/2")
         x, y = self.map.to_local(math.degrees(lon_rad), math.degrees(lat_rad))
         return float(x), float(y)
 
@@ -470,26 +507,39 @@ class WireAdapter:
 
     # -- decode ---------------------------------------------------------------------------------
     def decode(self, datagram: bytes) -> Delivered:
-        """One STANAG datagram → the domain message it carries; StanagDecodeError otherwise."""
+        """One STANAG datagram → the domain message it carries; StanagDecodeError otherwise.
+
+        Only StanagDecodeError leaves this method for any input: the datagram must have exactly
+        the layout ``encode`` gives its domain message (every companion message present, no
+        extra ones, waypoints and slots numbered 1…n in order), every field it reads present,
+        enumerations in range and latitudes within ±π/2.
+        """
         envs = decode_datagram(datagram)
         src, dst = envs[0].source_id, envs[0].destination_id
         if any(e.source_id != src or e.destination_id != dst for e in envs):
             raise StanagDecodeError("one datagram, one sender and one addressee expected")
         try:
             msg = self._message(envs)
-        except (KeyError, IndexError, ValueError) as exc:
-            raise StanagDecodeError(f"datagram does not form a test-bed message: {exc}") from exc
+        except StanagDecodeError:
+            raise
+        except KeyError as exc:
+            raise StanagDecodeError(f"#{envs[0].number}: field {exc} missing") from None
+        except _MALFORMED as exc:  # safety net: a gap in the checks still reads as malformed
+            raise StanagDecodeError(f"datagram does not form a test-bed message: {exc!r}") from exc
         return Delivered(entity_id(src), entity_id(dst), msg)
 
     def _message(self, envs: Sequence[Envelope]) -> Message:
         first = envs[0]
         v = first.values
         kind = first.number
+        if kind in _SINGLE:
+            _layout(envs, (kind, 1))
         if kind == 4000:
-            op = next(e.values for e in envs if e.number == 3002)
+            _layout(envs, (4000, 1), (3002, 1))
+            op = envs[1].values
             theta = math.remainder(math.pi / 2 - v["heading_rad"], 2 * math.pi)
             x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
-            mode = _MODES[op["av_state"] - AV_STATE_MODE_BASE]
+            mode = _mode(op["av_state"])
             speed = math.hypot(v["u_speed_mps"], v["v_speed_mps"])
             return StateReport(
                 entity_id(first.source_id),
@@ -506,9 +556,8 @@ class WireAdapter:
                 -v["w_speed_mps"],
             )
         if kind == 50009:
-            tracks = [self._track(e.values) for e in envs[1:] if e.number == 50004]
-            if len(tracks) != v["track_count"]:
-                raise StanagDecodeError("obstacle track set incomplete")
+            _layout(envs, (50009, 1), (50004, v["track_count"]))
+            tracks = [self._track(e.values) for e in envs[1:]]
             return ObstacleTracks(self._t(v["time_stamp_s"]), tuple(tracks))
         if kind == 50003:
             x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
@@ -525,7 +574,8 @@ class WireAdapter:
         if kind == 50007:
             return ReferenceBeacon(self._t(v["time_stamp_s"]))
         if kind == 50010:
-            v4 = next(e.values for e in envs if e.number == 4000)
+            _layout(envs, (50010, 1), (4000, 1))
+            v4 = envs[1].values
             x, y = self._xy(v4["latitude_rad"], v4["longitude_rad"])
             return AgentTick(
                 self._t(v["time_stamp_s"]),
@@ -539,14 +589,14 @@ class WireAdapter:
                 v["agent_key"],
             )
         if kind == 50011:
-            steer = next(e.values for e in envs if e.number == 43)
-            op = next(e.values for e in envs if e.number == 3002)
+            _layout(envs, (50011, 1), (43, 1), (3002, 1))
+            steer, op = envs[1].values, envs[2].values
             return AgentTickDone(
                 self._t(v["time_stamp_s"]),
                 v["tick"],
                 steer["commanded_speed_mps"],
                 -steer["commanded_turn_rate_radps"],
-                _MODES[op["av_state"] - AV_STATE_MODE_BASE],
+                _mode(op["av_state"]),
                 v["datagrams_sent"],
                 v["planner_fallbacks"],
                 steer.get("commanded_altitude_m", 1000.0),
@@ -633,31 +683,36 @@ class WireAdapter:
         )
 
     def _points(self, envs: Sequence[Envelope]) -> tuple[tuple[float, float], ...]:
-        wps = sorted(
-            (e.values for e in envs if e.number == 802), key=lambda w: w["waypoint_number"]
-        )
+        wps = [e.values for e in envs if e.number == 802]
+        _numbered(wps, "waypoint_number", "#802 waypoints")
         return tuple(
             self._xy(w["waypoint_to_latitude_rad"], w["waypoint_to_longitude_rad"]) for w in wps
         )
 
     def _mission(self, envs: Sequence[Envelope]) -> Message:
-        t = self._t(envs[0].values["time_stamp_s"])
-        numbers = [e.number for e in envs]
-        points = self._points(envs)
-        if 803 in numbers:
-            lw = next(e.values for e in envs if e.number == 803)
+        head = envs[0].values
+        t = self._t(head["time_stamp_s"])
+        if any(e.number == 803 for e in envs):
+            _layout(envs, (800, 1), (802, 1), (803, 1))
+            lw = envs[2].values
+            radius = lw["loiter_radius_m"]
+            if head["waypoint_number"] != 1 or lw["waypoint_number"] != 1 or not radius > 0:
+                raise StanagDecodeError("loiter upload needs waypoint 1 and a radius > 0")
             direction = 1 if lw.get("loiter_direction") == _COUNTER_CLOCKWISE else -1
-            return LoiterCommand(t, points[0], lw["loiter_radius_m"], direction, None)
-        params = next(e.values for e in envs if e.number == 50008)
-        if len(points) != params["waypoint_count"]:
-            raise StanagDecodeError("search tour upload incomplete")
-        return SearchCommand(t, points, params["accept_radius_m"])
+            return LoiterCommand(t, self._points(envs)[0], radius, direction, None)
+        params = envs[1].values if len(envs) > 1 else {}
+        n = params.get("waypoint_count", -1)
+        _layout(envs, (800, 1), (50008, 1), (802, n))
+        if head["waypoint_number"] != n:
+            raise StanagDecodeError("search tour upload: #800 and #50008 counts differ")
+        return SearchCommand(t, self._points(envs), params["accept_radius_m"])
 
     def _formation(self, envs: Sequence[Envelope]) -> FormationCommand:
         v = envs[0].values
-        slots = sorted((e.values for e in envs if e.number == 50002), key=lambda s: s["slot_index"])
-        if len(slots) != v["slot_count"]:
-            raise StanagDecodeError("formation slots incomplete")
+        n_wp = sum(e.number == 802 for e in envs)
+        _layout(envs, (50001, 1), (801, 1), (802, n_wp), (50002, v["slot_count"]))
+        slots = [e.values for e in envs if e.number == 50002]
+        _numbered(slots, "slot_index", "#50002 formation slots")
         return FormationCommand(
             t_s=self._t(v["time_stamp_s"]),
             route_id=v["route_id"],

@@ -164,13 +164,22 @@ def _compile_integer(f: Field, mask: int) -> _Slot:
 
 
 def _compile_float(f: Field, mask: int) -> _Slot:
+    """Float32; NaN and ±inf are refused both ways (no test-bed quantity is "not a number")."""
+
     def enc(v: Any) -> float:
         x = _real(f, v)
-        if math.isfinite(x) and abs(x) > _FLOAT32_MAX:
+        if not math.isfinite(x):
+            raise _bad(f, v, "is not finite")
+        if abs(x) > _FLOAT32_MAX:
             raise _bad(f, v, "exceeds the float32 range")
         return x
 
-    return _Slot(mask, f.name, "f", 1, enc, None)
+    def dec(x: float) -> float:
+        if not math.isfinite(x):
+            raise StanagDecodeError(f"{f.name} ({f.wire.code}): {x!r} is not finite")
+        return x
+
+    return _Slot(mask, f.name, "f", 1, enc, dec)
 
 
 def _compile_str(f: Field, mask: int) -> _Slot:
@@ -271,8 +280,13 @@ class CompiledMessage:
 
     def decode(self, body: bytes | bytearray | memoryview) -> dict[str, object]:
         """Present fields of a body, in engineering units; raises StanagDecodeError if malformed."""
-        if not isinstance(body, bytes | bytearray | memoryview):
-            raise StanagDecodeError(f"body must be bytes, not {type(body).__name__}")
+        if type(body) is not bytes:
+            if not isinstance(body, bytes | bytearray | memoryview):
+                raise StanagDecodeError(f"body must be bytes, not {type(body).__name__}")
+            try:  # a copy: len() then counts bytes whatever the view's item format or layout
+                body = memoryview(body).tobytes()
+            except (TypeError, ValueError, BufferError) as exc:
+                raise StanagDecodeError(f"body is not a readable byte buffer: {exc}") from None
         n = self.pv_bytes
         if len(body) < n:
             raise StanagDecodeError(f"#{self.definition.number}: body shorter than its PV")

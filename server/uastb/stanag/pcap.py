@@ -217,8 +217,15 @@ def _payload(frame: bytes, linktype: int) -> tuple[str, str, bytes] | None:
 
 
 def read_pcap(data: bytes | bytearray | memoryview) -> list[PcapRecord]:
-    """All UDP/IPv4 port-4586 datagrams of a libpcap file, in file order."""
-    data = bytes(data)
+    """All UDP/IPv4 port-4586 datagrams of a libpcap file, in file order.
+
+    Any malformed capture raises StanagDecodeError (and only that)."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise StanagDecodeError(f"pcap must be bytes, not {type(data).__name__}")
+    try:
+        data = memoryview(data).tobytes()
+    except (TypeError, ValueError, BufferError) as exc:
+        raise StanagDecodeError(f"pcap is not a readable byte buffer: {exc}") from None
     order, unit, snaplen, linktype = _global_header(data)
     rec = struct.Struct(order + "IIII")
     out: list[PcapRecord] = []

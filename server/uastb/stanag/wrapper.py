@@ -137,6 +137,8 @@ def decode_message(
         view = memoryview(data).cast("B")
     except (TypeError, ValueError) as exc:
         raise StanagDecodeError(f"datagram is not a contiguous byte buffer: {exc}") from None
+    if type(offset) is not int or offset < 0:
+        raise StanagDecodeError(f"offset must be an int ≥ 0, not {offset!r}")
     if len(view) - offset < WRAPPER_BYTES:
         raise StanagDecodeError(f"offset {offset}: {len(view) - offset} B left, wrapper needs 16")
     seq, length, src, dst, number, props = _HEADER.unpack_from(view, offset)
