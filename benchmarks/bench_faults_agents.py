@@ -21,6 +21,7 @@ import csv
 import json
 import math
 import os
+import secrets
 import statistics
 import struct
 import subprocess
@@ -33,7 +34,7 @@ import numpy as np
 
 from uastb.comms.prosody import ManagedProsody
 from uastb.comms.remote import agent_argv
-from uastb.runtime import ExternalXmpp, run_mission
+from uastb.runtime import ExternalXmpp, run_mission, write_accounts_file
 from uastb.scenario.loader import load_scenario
 from uastb.sim.gcs import static_obstacle_array
 from uastb.sim.messages import FlightMode
@@ -41,7 +42,6 @@ from uastb.stanag.adapters import stanag_id
 from uastb.stanag.pcap import id_to_ip, read_pcap
 
 ROOT = Path(__file__).resolve().parents[1]
-PASSWORD = "pw-bench-agents"
 MISSION_MODES = {
     FlightMode.SEARCH,
     FlightMode.TRANSIT,
@@ -52,20 +52,26 @@ MISSION_MODES = {
 }
 
 
-async def _agent(scenario_path: Path, port: int, uid: int) -> asyncio.subprocess.Process:
+async def _agent(
+    scenario_path: Path, port: int, uid: int, accounts: Path
+) -> asyncio.subprocess.Process:
+    """A ``uastb agent`` whose password comes from the ``accounts`` file (never its argv)."""
     return await asyncio.create_subprocess_exec(
-        *agent_argv(str(scenario_path), uid, port, idle_timeout_s=60),
-        env={**os.environ, "UASTB_XMPP_PASSWORD": PASSWORD},
+        *agent_argv(str(scenario_path), uid, port, idle_timeout_s=60, accounts_file=str(accounts)),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
 
 
-async def _server(scenario, stack_dir: Path) -> ManagedProsody:
+async def _server(scenario, stack_dir: Path) -> tuple[ManagedProsody, dict[str, str], Path]:
+    """A Prosody with an account per entity (random passwords), and the accounts file (0600)
+    ``stack_dir/../accounts`` for the agent processes."""
     server = ManagedProsody(stack_dir)
     names = [f"uav{u.id}" for u in scenario.uavs] + ["gcs", "env"]
-    await server.register_many(dict.fromkeys(names, PASSWORD))
-    return server
+    passwords = {n: secrets.token_urlsafe(16) for n in names}
+    await server.register_many(passwords)
+    accounts = write_accounts_file(stack_dir.parent / "accounts", passwords)
+    return server, passwords, accounts
 
 
 def bench_agent_kills(kills: int = 5, scenario_name: str = "crossing") -> dict:
@@ -84,7 +90,7 @@ def bench_agent_kills(kills: int = 5, scenario_name: str = "crossing") -> dict:
             procs[-1].kill()
             state.update(phase="killed")
         elif ph == "killed" and 2 in gcs.lost:
-            procs.append(await _agent(path, port, 2))
+            procs.append(await _agent(path, port, 2, accounts))
             state.update(phase="restarted", wall0=time.monotonic(), t0=t)
         elif ph == "restarted":
             back = 2 in links.agents and 2 not in gcs.lost
@@ -94,12 +100,12 @@ def bench_agent_kills(kills: int = 5, scenario_name: str = "crossing") -> dict:
                 state.update(phase="flying", since_s=t)
 
     async def run() -> dict:
-        nonlocal port
+        nonlocal port, accounts
         with tempfile.TemporaryDirectory(prefix="uastb-bench-agents-") as d:
-            server = await _server(scenario, Path(d))
+            server, passwords, accounts = await _server(scenario, Path(d) / "xmpp")
             async with server:
                 port = server.port
-                procs.extend([await _agent(path, port, 1), await _agent(path, port, 2)])
+                procs.extend([await _agent(path, port, u, accounts) for u in (1, 2)])
                 agent1 = procs[0]
                 try:
                     _, summary, _ = await run_mission(
@@ -107,7 +113,7 @@ def bench_agent_kills(kills: int = 5, scenario_name: str = "crossing") -> dict:
                         transport="xmpp",
                         until_s=scenario.sim.duration_s,
                         remote_agents={1, 2},
-                        external=ExternalXmpp("127.0.0.1", port, server.domain, PASSWORD),
+                        external=ExternalXmpp("127.0.0.1", port, server.domain, passwords),
                         tick_hook=hook,
                     )
                 finally:
@@ -124,6 +130,7 @@ def bench_agent_kills(kills: int = 5, scenario_name: str = "crossing") -> dict:
                 }
 
     port = 0
+    accounts = Path()  # (set by run: the accounts file of its Prosody)
     info = asyncio.run(run())
     return {"wall_s": wall, "sim_s": sim_s, **info}
 
@@ -176,11 +183,11 @@ def simulate_with_agent_killed(scenario_name: str = "kabul", kill_at_s: float = 
     scenario = load_scenario(path)
 
     async def run(d: Path) -> dict:
-        server = await _server(scenario, d / "xmpp")
+        server, _, accounts = await _server(scenario, d / "xmpp")
         async with server:
-            agents = {uid: await _agent(path, server.port, uid) for uid in (1, 2)}
+            agents = {uid: await _agent(path, server.port, uid, accounts) for uid in (1, 2)}
             out, capture = d / "out", d / "run.pcap"
-            env = {**os.environ, "UASTB_XMPP_PASSWORD": PASSWORD}
+            env = {**os.environ, "UASTB_XMPP_ACCOUNTS": str(accounts)}  # (a path, no secret)
             cmd = [sys.executable, "-m", "uastb.cli", "simulate", str(path), "--out", str(out)]
             cmd += ["--transport", "xmpp", "--xmpp-host", "127.0.0.1"]
             cmd += ["--xmpp-port", str(server.port), "--remote-agents", "1,2"]

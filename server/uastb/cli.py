@@ -115,23 +115,51 @@ def _xmpp_or_inproc(consequence: str) -> str:
     return "inproc"
 
 
+_ACCOUNTS_HELP = (
+    "file of 'entity password' lines (e.g. 'uav1 s3cret'), mode 0600 (or env "
+    "UASTB_XMPP_ACCOUNTS; env UASTB_XMPP_PASSWORD is for every account the file does not name)"
+)
+
+
+class _RemovedPassword(argparse.Action):
+    """``--xmpp-password`` is gone: a password on a command line is every local user's."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(
+            "uastb: --xmpp-password was removed (any local user can read a command line): "
+            "use --xmpp-accounts FILE (mode 0600) or env UASTB_XMPP_PASSWORD",
+            file=sys.stderr,
+        )
+        raise SystemExit(2)
+
+
 def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
     import asyncio
 
-    from uastb.runtime import ExternalXmpp, run_mission
+    from uastb.comms.wire import entity_name
+    from uastb.runtime import CredentialsError, ExternalXmpp, entities, run_mission
 
     transport = args.transport
     external = None
+    remote = {int(x) for x in args.remote_agents.split(",") if x.strip()}
     if transport == "xmpp" and args.xmpp_host:
-        external = ExternalXmpp(
-            args.xmpp_host,
-            args.xmpp_port,
-            args.xmpp_domain,
-            args.xmpp_password or os.environ.get("UASTB_XMPP_PASSWORD", ""),
-        )
+        try:
+            external = ExternalXmpp.from_credentials(
+                args.xmpp_host, args.xmpp_port, args.xmpp_domain, args.xmpp_accounts
+            )
+        except CredentialsError as exc:
+            print(f"uastb: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
+        missing = external.missing(entity_name(e) for e in entities(scenario) if e not in remote)
+        if missing:
+            print(
+                f"uastb: no XMPP password for {', '.join(missing)}: name them in the "
+                "--xmpp-accounts file (or env UASTB_XMPP_ACCOUNTS), or set UASTB_XMPP_PASSWORD",
+                file=sys.stderr,
+            )
+            raise SystemExit(2)
     elif transport == "xmpp":
         transport = _xmpp_or_inproc("using the in-process bus instead")
-    remote = {int(x) for x in args.remote_agents.split(",") if x.strip()}
     if remote and not (transport == "xmpp" and external is not None):
         print(
             "uastb: --remote-agents needs --transport xmpp and --xmpp-host (the agent "
@@ -168,10 +196,10 @@ def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
 def _cmd_agent(args: argparse.Namespace) -> int:
     import asyncio
     import logging
-    import os
 
     from uastb.comms.remote import AgentRefused, new_agent_key, run_agent
     from uastb.comms.xmpp import XmppConnectError, XmppSettings, XmppTransport
+    from uastb.runtime import CredentialsError, ExternalXmpp
     from uastb.scenario.loader import ScenarioError, load_scenario
 
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
@@ -183,7 +211,21 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     if args.uav not in {u.id for u in scenario.uavs}:
         print(f"uastb: scenario {scenario.name} has no UAV {args.uav}", file=sys.stderr)
         return 2
-    password = args.xmpp_password or os.environ.get("UASTB_XMPP_PASSWORD", "")
+    name = f"uav{args.uav}"
+    try:
+        server = ExternalXmpp.from_credentials(
+            args.xmpp_host, args.xmpp_port, args.xmpp_domain, args.xmpp_accounts
+        )
+        password = server.password_for(name)
+    except CredentialsError as exc:
+        print(
+            f"uastb: {exc} (give --xmpp-accounts FILE with a '{name} PASSWORD' line, or env "
+            "UASTB_XMPP_PASSWORD)"
+            if "no XMPP password" in str(exc)
+            else f"uastb: {exc}",
+            file=sys.stderr,
+        )
+        return 2
     key = new_agent_key()
     settings = XmppSettings(
         host=args.xmpp_host,
@@ -192,7 +234,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         password_for=lambda _name: password,
         resource=f"agent-{key:08x}",  # its own: a second agent never kicks the first off
     )
-    transport = XmppTransport(f"uav{args.uav}", settings)
+    transport = XmppTransport(name, settings)
     try:
         stats = asyncio.run(
             run_agent(scenario, args.uav, transport, key=key, idle_timeout_s=args.idle_timeout)
@@ -407,10 +449,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--xmpp-host", help="use this external XMPP server instead of a managed one")
     sim.add_argument("--xmpp-port", type=int, default=5222)
     sim.add_argument("--xmpp-domain", default="localhost")
-    sim.add_argument(
-        "--xmpp-password",
-        help="password of every entity account (uav1…, gcs, env; or env UASTB_XMPP_PASSWORD)",
-    )
+    sim.add_argument("--xmpp-accounts", metavar="FILE", help=_ACCOUNTS_HELP)
+    sim.add_argument("--xmpp-password", action=_RemovedPassword, help=argparse.SUPPRESS)
     sim.add_argument(
         "--remote-agents",
         default="",
@@ -448,7 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--xmpp-host", default="127.0.0.1")
     agent.add_argument("--xmpp-port", type=int, default=5222)
     agent.add_argument("--xmpp-domain", default="localhost")
-    agent.add_argument("--xmpp-password", help="account password (or env UASTB_XMPP_PASSWORD)")
+    agent.add_argument("--xmpp-accounts", metavar="FILE", help=_ACCOUNTS_HELP)
+    agent.add_argument("--xmpp-password", action=_RemovedPassword, help=argparse.SUPPRESS)
     agent.add_argument(
         "--idle-timeout",
         type=float,

@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import secrets
+import stat
 import tempfile
-from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from collections.abc import Awaitable, Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from uastb.comms.inproc import InProcessBus
-from uastb.comms.prosody import ManagedProsody, prosody_available
+from uastb.comms.prosody import ManagedProsody, prosody_available, write_private
 from uastb.comms.remote import RemoteAgent
 from uastb.comms.supervisor import ChildEvent, Supervisor
 from uastb.comms.wire import WireLinks, entity_name
@@ -30,15 +32,87 @@ from uastb.sim.simulation import RunSummary, Simulation
 from uastb.stanag.adapters import WireAdapter
 from uastb.stanag.pcap import PcapWriter
 
+ACCOUNTS_ENV = "UASTB_XMPP_ACCOUNTS"
+"""Environment variable naming an accounts file (what ``--xmpp-accounts FILE`` gives)."""
+PASSWORD_ENV = "UASTB_XMPP_PASSWORD"
+"""Environment variable holding one password for every account an accounts file does not name."""
+
+
+class CredentialsError(ValueError):
+    """XMPP credentials cannot be had: an accounts file unsafe, unreadable or malformed, or a
+    needed account without a password. The message is one line and never holds a secret."""
+
+
+def read_accounts_file(path: str | os.PathLike[str]) -> dict[str, str]:
+    """``{entity: password}`` from an accounts file: one ``entity password`` line each (e.g.
+    ``uav1 s3cret``), blank lines and ``#`` comments skipped. Refused, like ssh refuses a key,
+    when group or others may read or write it (it must be 0600 or 0400)."""
+    try:
+        st = os.stat(path)
+        if st.st_mode & 0o077:
+            raise CredentialsError(
+                f"{path}: permissions {stat.S_IMODE(st.st_mode):04o} are too open; an accounts "
+                f"file must be its owner's alone (chmod 600 {path})"
+            )
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CredentialsError(f"{path}: {exc.strerror or exc}") from None
+    accounts: dict[str, str] = {}
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split(None, 1)
+        if len(parts) != 2:  # (the line itself is not shown: it may be a password)
+            raise CredentialsError(f"{path}:{number}: expected 'entity password'")
+        accounts[parts[0]] = parts[1].strip()
+    return accounts
+
+
+def write_accounts_file(path: str | os.PathLike[str], passwords: Mapping[str, str]) -> Path:
+    """Write ``passwords`` as an accounts file (mode 0600) for ``uastb agent``/``simulate``."""
+    target = Path(path)
+    write_private(target, "".join(f"{name} {pw}\n" for name, pw in passwords.items()))
+    return target
+
 
 @dataclass(frozen=True)
 class ExternalXmpp:
-    """An XMPP server run by somebody else; accounts ``{entity}@{domain}`` must exist."""
+    """An XMPP server run by somebody else; accounts ``{entity}@{domain}`` must exist.
+
+    ``passwords`` are per entity (an accounts file); ``password``, if any, is for every account
+    they do not name (env UASTB_XMPP_PASSWORD)."""
 
     host: str
     port: int
     domain: str
-    password: str
+    passwords: Mapping[str, str] = field(default_factory=dict, repr=False)
+    password: str | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_credentials(
+        cls,
+        host: str,
+        port: int,
+        domain: str,
+        accounts_file: str | os.PathLike[str] | None = None,
+        environ: Mapping[str, str] = os.environ,
+    ) -> ExternalXmpp:
+        """Credentials from ``accounts_file`` (else the file $UASTB_XMPP_ACCOUNTS names) and
+        $UASTB_XMPP_PASSWORD; CredentialsError when the file is unsafe or malformed."""
+        path = accounts_file or environ.get(ACCOUNTS_ENV) or None
+        passwords = read_accounts_file(path) if path else {}
+        return cls(host, port, domain, passwords, environ.get(PASSWORD_ENV) or None)
+
+    def password_for(self, name: str) -> str:
+        password = self.passwords.get(name, self.password)
+        if password is None:
+            raise CredentialsError(f"no XMPP password for {name}")
+        return password
+
+    def missing(self, names: Iterable[str]) -> list[str]:
+        """The accounts among ``names`` that have no password here."""
+        return [n for n in names if n not in self.passwords and self.password is None]
 
 
 class TransportUnavailable(RuntimeError):
@@ -228,12 +302,18 @@ async def run_mission(
 async def _xmpp_settings(stack, ids, run_dir, external, info, supervised) -> XmppSettings:
     names = [entity_name(e) for e in ids]
     if external is not None:
+        missing = external.missing(names)
+        if missing:
+            raise TransportUnavailable(
+                f"no XMPP password for {', '.join(missing)}: name them in the accounts file "
+                f"(--xmpp-accounts FILE or ${ACCOUNTS_ENV}) or set ${PASSWORD_ENV}"
+            )
         info.update(server=f"{external.host}:{external.port}", managed=False)
         return XmppSettings(
             host=external.host,
             port=external.port,
             domain=external.domain,
-            password_for=lambda _n: external.password,
+            password_for=external.password_for,
         )
     if not prosody_available():
         raise TransportUnavailable(
@@ -242,8 +322,8 @@ async def _xmpp_settings(stack, ids, run_dir, external, info, supervised) -> Xmp
         )
     if run_dir is None:
         run_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="uastb-xmpp-")))
-    server = ManagedProsody(Path(run_dir), **supervised)
-    passwords = {n: secrets.token_urlsafe(12) for n in names}
+    server = ManagedProsody(Path(run_dir), **supervised)  # (run dir 0700, account files 0600)
+    passwords = {n: secrets.token_urlsafe(16) for n in names}  # per entity, never in an argv
     await server.register_many(passwords)
     await stack.enter_async_context(server)
     info.update(server=f"{server.host}:{server.port}", managed=True, prosody=server)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
+import secrets
 import subprocess
 import time
 from pathlib import Path
@@ -16,7 +16,7 @@ from xmpp_support import require_prosody
 
 from uastb.comms.prosody import ManagedProsody
 from uastb.comms.remote import agent_argv
-from uastb.runtime import ExternalXmpp, run_mission
+from uastb.runtime import ExternalXmpp, run_mission, write_accounts_file
 from uastb.scenario.loader import load_scenario
 from uastb.sim.messages import FlightMode
 from uastb.sim.metrics import MetricsCollector
@@ -25,14 +25,12 @@ from uastb.stanag.pcap import id_to_ip, read_pcap
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "crossing.xml"
-PASSWORD = "pw-agent-faults"
 MISSION_MODES = {FlightMode.SEARCH, FlightMode.TRANSIT, FlightMode.LOITER, FlightMode.AVOID}
 
 
-async def _agent(port: int, uid: int) -> asyncio.subprocess.Process:
+async def _agent(port: int, uid: int, accounts: Path) -> asyncio.subprocess.Process:
     return await asyncio.create_subprocess_exec(
-        *agent_argv(str(SCENARIO), uid, port, idle_timeout_s=30),
-        env={**os.environ, "UASTB_XMPP_PASSWORD": PASSWORD},
+        *agent_argv(str(SCENARIO), uid, port, idle_timeout_s=30, accounts_file=str(accounts)),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
@@ -45,6 +43,7 @@ def test_a_killed_agent_is_a_lost_uav_and_its_restart_rejoins(tmp_path):
     require_prosody()
     scenario = load_scenario(SCENARIO)
     capture = tmp_path / "run.pcap"
+    accounts = tmp_path / "accounts"  # per-entity passwords for the agent processes, 0600
     seen: dict = {}
     procs: dict[str, asyncio.subprocess.Process] = {}
 
@@ -61,12 +60,12 @@ def test_a_killed_agent_is_a_lost_uav_and_its_restart_rejoins(tmp_path):
             seen["killed_s"] = t
         elif "killed_s" in seen and 2 in gcs.lost and "restart_s" not in seen:
             seen["lost_s"] = t
-            procs["agent2b"] = await _agent(port, 2)
+            procs["agent2b"] = await _agent(port, 2, accounts)
             seen["restart_s"], seen["restart_wall"] = t, time.monotonic()
         elif "restart_s" in seen and "flying_s" not in seen:
             if 2 in links.agents and sim.remote[2].mode in MISSION_MODES and 2 not in gcs.lost:
                 seen["flying_s"], seen["flying_wall"] = t, time.monotonic()
-                procs["second1"] = await _agent(port, 1)  # UAV 1 has its agent
+                procs["second1"] = await _agent(port, 1, accounts)  # UAV 1 has its agent
         if "killed_s" in seen and "restart_s" not in seen:
             seen.setdefault("modes", set()).add(sim.remote[2].mode)
 
@@ -75,8 +74,11 @@ def test_a_killed_agent_is_a_lost_uav_and_its_restart_rejoins(tmp_path):
         async with ManagedProsody(tmp_path / "xmpp") as server:
             port = server.port
             names = [f"uav{u.id}" for u in scenario.uavs] + ["gcs", "env"]
-            await server.register_many(dict.fromkeys(names, PASSWORD))
-            procs["agent1"], procs["agent2"] = await _agent(port, 1), await _agent(port, 2)
+            passwords = {n: secrets.token_urlsafe(16) for n in names}  # one each
+            await server.register_many(passwords)
+            write_accounts_file(accounts, passwords)
+            procs["agent1"] = await _agent(port, 1, accounts)
+            procs["agent2"] = await _agent(port, 2, accounts)
             try:
                 sim, summary, _ = await asyncio.wait_for(
                     run_mission(
@@ -85,7 +87,7 @@ def test_a_killed_agent_is_a_lost_uav_and_its_restart_rejoins(tmp_path):
                         until_s=240.0,
                         remote_agents={1, 2},
                         capture=capture,
-                        external=ExternalXmpp("127.0.0.1", port, server.domain, PASSWORD),
+                        external=ExternalXmpp("127.0.0.1", port, server.domain, passwords),
                         tick_hook=hook,
                     ),
                     240,

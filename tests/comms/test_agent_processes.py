@@ -6,19 +6,19 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import secrets
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from uastb.comms.prosody import ManagedProsody, prosody_available
-from uastb.runtime import ExternalXmpp, run_mission
+from uastb.comms.remote import agent_argv
+from uastb.runtime import ExternalXmpp, run_mission, write_accounts_file
 from uastb.scenario.loader import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "crossing.xml"
-PASSWORD = "pw-agents"
 
 
 def test_two_agents_in_separate_processes(tmp_path):
@@ -31,23 +31,18 @@ def test_two_agents_in_separate_processes(tmp_path):
     async def scenario_run():
         async with ManagedProsody(tmp_path / "xmpp") as server:
             names = [f"uav{u.id}" for u in scenario.uavs] + ["gcs", "env"]
-            await server.register_many(dict.fromkeys(names, PASSWORD))
+            passwords = {n: secrets.token_urlsafe(16) for n in names}  # one each
+            await server.register_many(passwords)
+            accounts = write_accounts_file(tmp_path / "accounts", passwords)
             procs = [
                 await asyncio.create_subprocess_exec(
-                    sys.executable,
-                    "-m",
-                    "uastb.cli",
-                    "agent",
-                    "--scenario",
-                    str(SCENARIO),
-                    "--uav",
-                    str(uid),
-                    "--xmpp-port",
-                    str(server.port),
-                    "--xmpp-password",
-                    PASSWORD,
-                    "--idle-timeout",
-                    "30",
+                    *agent_argv(
+                        str(SCENARIO),
+                        uid,
+                        server.port,
+                        idle_timeout_s=30,
+                        accounts_file=str(accounts),
+                    ),
                     stdout=subprocess.PIPE,
                     stderr=subprocess.PIPE,
                 )
@@ -60,7 +55,7 @@ def test_two_agents_in_separate_processes(tmp_path):
                         transport="xmpp",
                         until_s=150.0,
                         remote_agents={1, 2},
-                        external=ExternalXmpp("127.0.0.1", server.port, server.domain, PASSWORD),
+                        external=ExternalXmpp("127.0.0.1", server.port, server.domain, passwords),
                     ),
                     240,
                 )

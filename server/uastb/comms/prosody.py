@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
+import hmac
 import logging
 import os
+import re
+import secrets
 import shutil
 import signal
 import socket
@@ -28,6 +32,12 @@ DEBIAN_PACKAGE = "prosody"
 _STOP_GRACE_S = 5.0
 _SIGTERM_SAFE_DELAY_S = 0.3  # mod_posix installs its SIGTERM handler a moment after the port opens
 _REGISTER_CONCURRENCY = max(2, 2 * (os.cpu_count() or 1))
+SCRAM_ITERATIONS = 10000  # Prosody 0.12's default_iteration_count for SCRAM-SHA-1
+_UMASK = 0o077  # the server's files (log, data, pid) are its owner's alone
+# Localparts that nodeprep leaves as they are and passwords that SASLprep leaves as they are:
+# their account files can be written here; anything else goes through prosodyctl on stdin.
+_PLAIN_LOCALPART = re.compile(r"[a-z0-9][a-z0-9._-]{0,1022}")
+_PLAIN_PASSWORD = re.compile(r"[\x21-\x7e]+")
 
 
 class ProsodyNotFound(RuntimeError):
@@ -60,6 +70,52 @@ def _lua_str(value: str) -> str:
     """A Lua double-quoted string literal for ``value``."""
     escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
     return f'"{escaped}"'
+
+
+def _path_encode(value: str) -> str:
+    """A name as Prosody's datamanager spells it on disk: every byte but [A-Za-z0-9] as %xx."""
+    return "".join(
+        chr(b) if chr(b).isascii() and chr(b).isalnum() else f"%{b:02x}" for b in value.encode()
+    )
+
+
+def scram_sha1_keys(password: str, salt: str, iterations: int) -> tuple[str, str]:
+    """(StoredKey, ServerKey) in hex of SCRAM-SHA-1 (RFC 5802 §3), as internal_hashed stores:
+    SaltedPassword = PBKDF2-HMAC-SHA1(password, salt, i); StoredKey = SHA1(HMAC(SP, "Client
+    Key")); ServerKey = HMAC(SP, "Server Key")."""
+    salted = hashlib.pbkdf2_hmac("sha1", password.encode(), salt.encode(), iterations)
+    client_key = hmac.new(salted, b"Client Key", hashlib.sha1).digest()
+    server_key = hmac.new(salted, b"Server Key", hashlib.sha1).digest()
+    return hashlib.sha1(client_key).hexdigest(), server_key.hex()
+
+
+def write_private(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically, mode 0600 from its creation (never readable by
+    others, not even for a moment), replacing any file there."""
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def account_file_text(password: str, iterations: int = SCRAM_ITERATIONS) -> str:
+    """The Lua text of an internal_hashed account file for ``password`` (a fresh salt)."""
+    salt = secrets.token_hex(16)
+    stored_key, server_key = scram_sha1_keys(password, salt, iterations)
+    return (
+        "return {\n"
+        f'\t["iteration_count"] = {int(iterations)};\n'
+        f'\t["salt"] = "{salt}";\n'
+        f'\t["stored_key"] = "{stored_key}";\n'
+        f'\t["server_key"] = "{server_key}";\n'
+        "};\n"
+    )
 
 
 def _lua_value(value: bool | int | float | str) -> str:
@@ -115,6 +171,7 @@ c2s_require_encryption = false
 allow_unencrypted_plain_auth = true
 authentication = "internal_hashed"
 storage = "internal"
+umask = "077"
 network_settings = {{ nagle = false }}
 certificates = {_lua_str(str(rd / "certs"))}
 allow_registration = false
@@ -127,11 +184,25 @@ Component {_lua_str("conference." + domain)} "muc"
 {muc_lines}"""
 
 
+def _tighten(run_dir: Path) -> None:
+    """Make ``run_dir`` and everything under it its owner's alone (dirs 0700, files 0600):
+    a run dir left by an older version or another umask holds account keys and logs."""
+    os.chmod(run_dir, 0o700)
+    for folder, dirs, files in os.walk(run_dir):  # (os.walk does not follow symlinks)
+        for name, mode in [*((d, 0o700) for d in dirs), *((f, 0o600) for f in files)]:
+            path = os.path.join(folder, name)
+            with contextlib.suppress(OSError):  # e.g. a file Prosody just renamed away
+                if not os.path.islink(path):
+                    os.chmod(path, mode)
+
+
 class ManagedProsody:
     """A Prosody 0.12 server on loopback whose config, data, pid and log live in ``run_dir``.
 
     Use as ``async with ManagedProsody(run_dir) as server:`` or call ``start()``/``stop()``.
-    Accounts can be registered before or after start. Nothing under /etc or /var is touched,
+    Accounts can be registered before or after start: their files are written straight into
+    the data dir (SCRAM keys, mode 0600), no password ever on a command line. ``run_dir`` is
+    0700 and every file in it 0600. Nothing under /etc or /var is touched,
     so several instances (different run_dir and port) can run side by side. With a
     ``supervisor`` (comms.supervisor) the server is watched from its start to its ``stop``:
     restarted in place when it dies, ``on_event`` told of every exit, restart and give-up.
@@ -185,8 +256,10 @@ class ManagedProsody:
         return self._proc.pid if self._proc is not None else None
 
     def _write_config(self) -> None:
+        self.run_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
         for sub in ("data", "certs"):
-            (self.run_dir / sub).mkdir(parents=True, exist_ok=True)
+            (self.run_dir / sub).mkdir(mode=0o700, exist_ok=True)
+        _tighten(self.run_dir)
         text = render_config(
             self.run_dir,
             self.domain,
@@ -195,7 +268,7 @@ class ManagedProsody:
             admins=self.admins,
             muc_options=self.muc_options,
         )
-        self.config_path.write_text(text, encoding="utf-8")
+        write_private(self.config_path, text)
 
     # -- accounts ---------------------------------------------------------------------------
 
@@ -204,31 +277,68 @@ class ManagedProsody:
         await self.register_many({user: password})
 
     async def register_many(self, accounts: Mapping[str, str]) -> None:
-        """Create many accounts concurrently (a few prosodyctl processes at a time)."""
+        """Create (or reset) many accounts, before or while the server runs.
+
+        Plain accounts (an ASCII localpart and password that nodeprep and SASLprep leave as
+        they are; every entity's and portal user's is) get an account file written here, as
+        internal_hashed stores it: a fresh salt, SCRAM-SHA-1 keys, mode 0600, renamed into
+        place, so Prosody reads it at the next login (it keeps no cache of accounts). The
+        others go through ``prosodyctl adduser``/``passwd`` with the password on stdin."""
+        plain = {
+            u: p
+            for u, p in accounts.items()
+            if _PLAIN_LOCALPART.fullmatch(u) and _PLAIN_PASSWORD.fullmatch(p)
+        }
+        if plain:
+            await asyncio.to_thread(self._write_accounts, plain)
         sem = asyncio.Semaphore(_REGISTER_CONCURRENCY)
 
         async def one(user: str, password: str) -> None:
             async with sem:
-                await self._prosodyctl("register", user, self.domain, password)
+                await self._register_on_stdin(user, password)
 
-        await asyncio.gather(*(one(u, p) for u, p in accounts.items()))
+        await asyncio.gather(*(one(u, p) for u, p in accounts.items() if u not in plain))
+
+    def accounts_dir(self) -> Path:
+        """Where the server keeps the accounts of ``domain`` (data/<host>/accounts)."""
+        return self.run_dir / "data" / _path_encode(self.domain) / "accounts"
+
+    def _write_accounts(self, accounts: Mapping[str, str]) -> None:
+        folder = self.accounts_dir()
+        folder.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        folder.mkdir(mode=0o700, exist_ok=True)
+        for user, password in accounts.items():
+            write_private(folder / f"{_path_encode(user)}.dat", account_file_text(password))
+
+    async def _register_on_stdin(self, user: str, password: str) -> None:
+        """``prosodyctl adduser`` (``passwd`` for an existing account) with the password twice
+        on stdin (prosodyctl reads a non-tty stdin): it never appears in any argv."""
+        jid = f"{user}@{self.domain}"
+        feed = f"{password}\n{password}\n".encode()
+        try:
+            await self._prosodyctl("adduser", jid, stdin=feed)
+        except ProsodyError as exc:
+            if "already exists" not in str(exc):
+                raise
+            await self._prosodyctl("passwd", jid, stdin=feed)
 
     async def unregister(self, user: str) -> None:
         """Delete account ``user@domain`` (an error if it does not exist)."""
         await self._prosodyctl("deluser", f"{user}@{self.domain}")
 
-    async def _prosodyctl(self, *args: str) -> None:
+    async def _prosodyctl(self, *args: str, stdin: bytes | None = None) -> None:
         proc = await asyncio.create_subprocess_exec(
             "prosodyctl",
             "--config",
             str(self.config_path),
             *args,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL if stdin is None else subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
+            umask=_UMASK,
         )
-        out, _ = await proc.communicate()
-        if proc.returncode != 0:
+        out, _ = await proc.communicate(stdin)
+        if proc.returncode != 0 or b"already exists" in out:
             msg = out.decode(errors="replace").strip()
             raise ProsodyError(f"prosodyctl {' '.join(args[:2])} failed ({proc.returncode}): {msg}")
 
@@ -254,7 +364,10 @@ class ManagedProsody:
         with self._proc_lock:
             if self._stopped:
                 raise ProsodyError(f"Prosody in {self.run_dir} was stopped")
-            with open(self.run_dir / "prosody.stdout", "ab") as out:
+            fd = os.open(
+                self.run_dir / "prosody.stdout", os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600
+            )
+            with os.fdopen(fd, "ab") as out:
                 self._proc = subprocess.Popen(
                     argv,
                     stdin=subprocess.DEVNULL,
@@ -263,6 +376,7 @@ class ManagedProsody:
                     cwd=self.run_dir,
                     start_new_session=True,
                     preexec_fn=child_preexec,
+                    umask=_UMASK,  # the log is created before mod_posix applies `umask`
                 )
             if self.supervisor is not None:
                 self.supervisor.spawned(self.name, self._proc.pid, argv)

@@ -259,10 +259,17 @@ async def run_agent(
 
 
 def agent_argv(
-    scenario_path: str, uav_id: int, port: int, *, host: str = "127.0.0.1", idle_timeout_s: float
+    scenario_path: str,
+    uav_id: int,
+    port: int,
+    *,
+    host: str = "127.0.0.1",
+    idle_timeout_s: float,
+    accounts_file: str | None = None,
 ) -> list[str]:
-    """Command line of a ``uastb agent`` process (its password goes in UASTB_XMPP_PASSWORD)."""
-    return [
+    """Command line of a ``uastb agent`` process. It holds no secret: the password comes from
+    ``accounts_file`` (mode 0600, a ``uav<N> PASSWORD`` line) or env UASTB_XMPP_PASSWORD."""
+    argv = [
         sys.executable,
         "-m",
         "uastb.cli",
@@ -278,3 +285,6 @@ def agent_argv(
         "--idle-timeout",
         str(idle_timeout_s),
     ]
+    if accounts_file is not None:
+        argv += ["--xmpp-accounts", str(accounts_file)]
+    return argv
