@@ -172,13 +172,9 @@ STATE = StateReport(1, 5.0, 10.0, 20.0, 0.3, 30.0, 0.01, FlightMode.SEARCH)
 
 
 def _messages(datagram: bytes) -> list[bytes]:
-    """The wrapped messages of a valid datagram, each with its own wrapper and checksum."""
-    out, off = [], 0
-    while off < len(datagram):
-        _env, _nck, nxt = decode_message(datagram, off)
-        out.append(datagram[off:nxt])
-        off = nxt
-    return out
+    parts = fuzz.split_messages(datagram)
+    assert parts is not None
+    return parts
 
 
 def _reencode(datagram: bytes, **changes: dict) -> bytes:

@@ -162,8 +162,9 @@ def refix_checksums(buf: bytearray) -> None:
         off = end + nck
 
 
-def _split(data: bytes) -> list[bytes] | None:
-    """The wrapped messages of a valid datagram."""
+def split_messages(data: bytes) -> list[bytes] | None:
+    """The wrapped messages of a valid datagram, each with its own wrapper and checksum (None
+    when it is not valid)."""
     try:
         out, off = [], 0
         while off < len(data):
@@ -176,7 +177,7 @@ def _split(data: bytes) -> list[bytes] | None:
 
 
 def _mutate_messages(kind: str, data: bytes, rng: random.Random) -> bytes:
-    parts = _split(data) or [data]
+    parts = split_messages(data) or [data]
     k = rng.randrange(len(parts))
     if kind == "drop-msg" and len(parts) > 1:
         del parts[k]
