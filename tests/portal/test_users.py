@@ -158,6 +158,41 @@ def test_mission_commander_manages_users(client, instructor, make_user, bearer):
     )
 
 
+def test_a_mission_commander_cannot_make_or_touch_instructors(
+    client, instructor, make_user, bearer
+):
+    """It manages trainees, but creating, promoting (itself too), editing or deleting an
+    instructor account is refused with the reason; the instructor's account is unchanged."""
+    make_user("mc2", Role.MISSION_COMMANDER)
+    make_user("trainee", Role.OBSERVER)
+    h = bearer("mc2")
+    refused = [
+        client.post("/api/users", json={"name": "boss", "role": "instructor"}, headers=h),
+        client.patch("/api/users/mc2", json={"role": "instructor"}, headers=h),
+        client.patch("/api/users/trainee", json={"role": "instructor"}, headers=h),
+        client.patch("/api/users/ina", json={"disabled": True}, headers=h),
+        client.patch("/api/users/ina", json={"reset_password": True}, headers=h),
+        client.delete("/api/users/ina", headers=h),
+    ]
+    for r in refused:
+        assert r.status_code == 403, r.text
+        assert "only an instructor may" in r.json()["detail"]["reason"]
+    users = {u["name"]: u for u in client.get("/api/users", headers=h).json()}
+    assert "boss" not in users and users["mc2"]["role"] == "mission_commander"
+    assert users["ina"]["disabled"] is False and users["trainee"]["role"] == "observer"
+    ok = client.patch("/api/users/trainee", json={"role": "vehicle_operator"}, headers=h)
+    assert ok.status_code == 200  # trainees it still manages
+    # an instructor may do all of it
+    r = client.patch("/api/users/mc2", json={"role": "instructor"}, headers=instructor)
+    assert r.status_code == 200
+
+
+def test_unknown_fields_in_a_body_are_refused(client, instructor):
+    body = {"name": "x", "role": "observer", "admin": True}
+    r = client.post("/api/users", json=body, headers=instructor)
+    assert r.status_code == 422 and "admin" in r.text
+
+
 def test_last_instructor_is_protected(client, instructor, make_user, bearer):
     for body in ({"role": "observer"}, {"disabled": True}):
         r = client.patch("/api/users/ina", json=body, headers=instructor)

@@ -35,6 +35,13 @@ class ApiModel(BaseModel):
     model_config = ConfigDict(allow_inf_nan=False)
 
 
+class BodyModel(ApiModel):
+    """Base of every request body: a field the route does not know is refused (422) rather
+    than ignored — ``{"kind": "wind", "speed_mps": 1e308}`` is not a calm wind."""
+
+    model_config = ConfigDict(allow_inf_nan=False, extra="forbid")
+
+
 class PortalSettings(BaseModel):
     """Settings of the accounts layer (built from the project Settings by the app factory)."""
 

@@ -126,6 +126,18 @@ def can_take(role: Role | str, position: Position | str) -> bool:
         return False
 
 
+def may_manage_account(
+    actor: Role | str, current: Role | str | None, new: Role | str | None
+) -> bool:
+    """Whether an account manager of role ``actor`` may create, change or delete an account
+    whose role is ``current`` (None: it is being created) giving it role ``new`` (None: the role
+    stays). Only instructors create, promote, edit or delete instructors: a mission commander
+    who manages trainees cannot make itself (or anyone) an instructor."""
+    if Role(actor) is Role.INSTRUCTOR:
+        return True
+    return Role.INSTRUCTOR not in {Role(r) for r in (current, new) if r is not None}
+
+
 def position_perms(position: Position | str) -> frozenset[Perm]:
     """The permissions a session position carries (those of the role of the same name)."""
     return PERMISSIONS[Role(Position(position).value)]

@@ -15,6 +15,7 @@ from uastb.portal import security
 from uastb.portal.db import Database, User, find_user
 from uastb.portal.deps import (
     ApiModel,
+    BodyModel,
     CurrentUser,
     PortalSettings,
     check_same_origin,
@@ -30,7 +31,7 @@ from uastb.portal.routers.users import UserOut
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
 
-class LoginIn(ApiModel):
+class LoginIn(BodyModel):
     """Cookie login body."""
 
     model_config = ConfigDict(extra="forbid")

@@ -20,7 +20,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request
 from pydantic import Field, model_validator
 
 from uastb.geo import bearing_deg_to_theta_rad
-from uastb.portal.deps import ApiModel, AuthUser, current_user, require
+from uastb.portal.deps import ApiModel, AuthUser, BodyModel, current_user, require
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.routers.sessions import ControlOut
 from uastb.portal.sessions import Position, SessionError, TrainingSession
@@ -43,7 +43,7 @@ LonLat = tuple[Annotated[float, Field(ge=-180, le=180)], Annotated[float, Field(
 """A point as [lon_deg, lat_deg]."""
 
 
-class Steer(ApiModel):
+class Steer(BodyModel):
     heading_deg: float | None = Field(None, ge=0, lt=360, description="bearing, clockwise from N")
     speed_mps: float | None = Field(None, gt=0, lt=100)
     altitude_m: float | None = Field(
@@ -51,23 +51,23 @@ class Steer(ApiModel):
     )
 
 
-class Mode(ApiModel):
+class Mode(BodyModel):
     mode: Literal["waypoint", "loiter", "autopilot"]
 
 
-class Loiter(ApiModel):
+class Loiter(BodyModel):
     lon_deg: float = Field(..., ge=-180, le=180)
     lat_deg: float = Field(..., ge=-90, le=90)
     radius_m: float = Field(450.0, ge=100, le=5000)
     direction: Literal["ccw", "cw"] = "ccw"
 
 
-class Route(ApiModel):
+class Route(BodyModel):
     waypoints: list[LonLat] = Field(..., min_length=1, max_length=200)
     accept_radius_m: float = Field(100.0, ge=10, le=2000)
 
 
-class SwarmFormation(ApiModel):
+class SwarmFormation(BodyModel):
     waypoints: list[LonLat] = Field(..., min_length=2, max_length=200)
     formation: str | None = None
     speed_mps: float = Field(30.0, gt=5, lt=100)
@@ -76,7 +76,7 @@ class SwarmFormation(ApiModel):
     lead_in_m: float = Field(3000.0, ge=0, le=20000)
 
 
-class Handoff(ApiModel):
+class Handoff(BodyModel):
     action: Literal["request", "grant", "deny", "release"]
     to: str | None = Field(None, description="grant / deny: the requesting user")
     position: Literal["vehicle_operator", "sensor_operator"] = "vehicle_operator"
@@ -92,7 +92,7 @@ class HandoffOut(ApiModel):
     control: list[ControlOut] = Field(default_factory=list)
 
 
-class Payload(ApiModel):
+class Payload(BodyModel):
     azimuth_deg: float | None = Field(None, ge=-180, le=180, description="from the nose, cw +")
     elevation_deg: float | None = Field(None, ge=-90, le=0, description="-90 = straight down")
     hfov_deg: float | None = Field(None, ge=0.5, le=90, description="zoom as field of view")
@@ -302,7 +302,7 @@ async def steer_payload(
     )
 
 
-class Sensor(ApiModel):
+class Sensor(BodyModel):
     sensor: Literal["eo", "ir"] = Field(description="EO (day camera) or IR (thermal)")
     ir_polarity: Literal["white_hot", "black_hot"] = "white_hot"
 
@@ -411,7 +411,7 @@ async def handoff(
     return out
 
 
-class InjectObstacle(ApiModel):
+class InjectObstacle(BodyModel):
     kind: Literal["obstacle"]
     lon_deg: float = Field(..., ge=-180, le=180)
     lat_deg: float = Field(..., ge=-90, le=90)
@@ -420,23 +420,23 @@ class InjectObstacle(ApiModel):
     velocity_north_mps: float = Field(0.0, ge=-100, le=100)
 
 
-class InjectTarget(ApiModel):
+class InjectTarget(BodyModel):
     kind: Literal["target"]
     lon_deg: float = Field(..., ge=-180, le=180)
     lat_deg: float = Field(..., ge=-90, le=90)
 
 
-class InjectLink(ApiModel):
+class InjectLink(BodyModel):
     kind: Literal["link_down", "link_up"]
     uavs: tuple[int, int] = Field(..., description="two UAV ids, or a UAV and 0 for the GCS link")
 
 
-class InjectUavLost(ApiModel):
+class InjectUavLost(BodyModel):
     kind: Literal["uav_lost"]
     uav: int
 
 
-class InjectWind(ApiModel):
+class InjectWind(BodyModel):
     kind: Literal["wind"]
     east_mps: float = Field(0.0, ge=-60, le=60, description="air moving towards the east")
     north_mps: float = Field(0.0, ge=-60, le=60, description="air moving towards the north")

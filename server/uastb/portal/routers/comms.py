@@ -47,7 +47,7 @@ from uastb.comms import sdp
 from uastb.comms.chat import ChatError, ChatService, ChatSettings, Listener, xmpp_localpart
 from uastb.portal import channels as chan
 from uastb.portal.db import ChatMessage, Database, User
-from uastb.portal.deps import ApiModel, AuthUser, require, websocket_user
+from uastb.portal.deps import ApiModel, AuthUser, BodyModel, require, websocket_user
 from uastb.portal.roles import Perm
 
 log = logging.getLogger(__name__)
@@ -404,11 +404,11 @@ MAX_ID = 2**62
 """Message ids and read marks above this cannot be SQLite integers: refused (422)."""
 
 
-class PostIn(ApiModel):
+class PostIn(BodyModel):
     body: str = Field(min_length=1, max_length=4000, pattern=r"\S")  # not blank
 
 
-class ReadIn(ApiModel):
+class ReadIn(BodyModel):
     upto: int = Field(ge=0, le=MAX_ID)
 
 

@@ -27,6 +27,7 @@ from uastb.portal.channels import COMMAND_ROLES
 from uastb.portal.deps import (
     ApiModel,
     AuthUser,
+    BodyModel,
     current_user,
     open_sockets,
     require,
@@ -45,7 +46,7 @@ from uastb.portal.sessions import (
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
 
-class CreateSession(ApiModel):
+class CreateSession(BodyModel):
     scenario: str = "kabul"
     name: str = Field("", max_length=80)
     n_uavs: int | None = Field(None, ge=1, le=64)
@@ -117,11 +118,11 @@ class RecordOut(ApiModel):
     updated_at: str
 
 
-class TimeScale(ApiModel):
+class TimeScale(BodyModel):
     time_scale: float = Field(..., ge=0.1, le=1000)
 
 
-class Join(ApiModel):
+class Join(BodyModel):
     position: str
     uav_id: int | None = None
 
@@ -377,7 +378,7 @@ async def join_session(
     return {"position": key, "session": sess.summary(), "control": mine}
 
 
-class Assign(ApiModel):
+class Assign(BodyModel):
     user: str
     position: str
     uav_id: int | None = None

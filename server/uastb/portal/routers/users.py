@@ -15,8 +15,16 @@ from starlette.concurrency import run_in_threadpool
 
 from uastb.portal import security
 from uastb.portal.db import NAME_PATTERN, Database, User, enabled_instructor_count, find_user
-from uastb.portal.deps import ApiModel, AuthUser, get_db, get_hasher, open_sockets, require
-from uastb.portal.roles import Perm, Role, can_take
+from uastb.portal.deps import (
+    ApiModel,
+    AuthUser,
+    BodyModel,
+    get_db,
+    get_hasher,
+    open_sockets,
+    require,
+)
+from uastb.portal.roles import Perm, Role, can_take, may_manage_account
 
 router = APIRouter(prefix="/api/users", tags=["users"])
 
@@ -41,7 +49,7 @@ class UserWithPassword(UserOut):
     generated_password: str | None = None
 
 
-class UserCreate(ApiModel):
+class UserCreate(BodyModel):
     """New account; without `password` the server generates one."""
 
     model_config = ConfigDict(extra="forbid")
@@ -50,7 +58,7 @@ class UserCreate(ApiModel):
     password: Password | None = None
 
 
-class UserPatch(ApiModel):
+class UserPatch(BodyModel):
     """Changes to an account: role, disabled, a new password or a generated one (reset)."""
 
     model_config = ConfigDict(extra="forbid")
@@ -91,6 +99,19 @@ def _guard_last_instructor(s: Session, user: User, action: str) -> None:
         )
 
 
+def _may_manage(who: AuthUser, current: Role | None, new: Role | None, name: str) -> None:
+    """403 unless ``who`` may manage that account (roles.may_manage_account)."""
+    if not may_manage_account(who.role, current, new):
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            detail={
+                "error": "forbidden",
+                "reason": f"only an instructor may create, promote, change or delete an "
+                f"instructor account ('{name}')",
+            },
+        )
+
+
 @router.get("", response_model=list[UserOut])
 def list_users(_: ManageUsers, db: Db) -> list[UserOut]:
     """All accounts, by name."""
@@ -100,8 +121,9 @@ def list_users(_: ManageUsers, db: Db) -> list[UserOut]:
 
 
 @router.post("", response_model=UserWithPassword, status_code=status.HTTP_201_CREATED)
-def create_user(body: UserCreate, _: ManageUsers, db: Db, hasher: Hasher) -> UserWithPassword:
+def create_user(body: UserCreate, who: ManageUsers, db: Db, hasher: Hasher) -> UserWithPassword:
     """Create an account; a generated password is returned once, in this response."""
+    _may_manage(who, None, body.role, body.name)
     generated = None if body.password is not None else security.new_password()
     pw_hash = security.hash_password(body.password or generated or "", hasher)
     with db.session() as s:
@@ -119,11 +141,11 @@ def create_user(body: UserCreate, _: ManageUsers, db: Db, hasher: Hasher) -> Use
 
 @router.patch("/{name}", response_model=UserWithPassword)
 async def update_user(
-    name: str, body: UserPatch, request: Request, _: ManageUsers, db: Db, hasher: Hasher
+    name: str, body: UserPatch, request: Request, who: ManageUsers, db: Db, hasher: Hasher
 ) -> UserWithPassword:
     """Change role / disabled / password; a password change or disabling revokes all logins,
     and any change ends the account's open websockets (they reconnect with the new role)."""
-    out = await run_in_threadpool(_update_user, name, body, db, hasher)
+    out = await run_in_threadpool(_update_user, name, body, db, hasher, who)
     await open_sockets(request.app).close_user(out.name, "your account was changed; sign in again")
     if out.disabled:
         await _unseat(request.app, out.name)
@@ -142,12 +164,13 @@ async def _unseat(app, name: str, keep=lambda position: False) -> None:
     await asyncio.gather(*(sess.sync_control() for sess in left), return_exceptions=True)
 
 
-def _update_user(name: str, body: UserPatch, db: Database, hasher) -> UserWithPassword:
+def _update_user(name: str, body: UserPatch, db: Database, hasher, who) -> UserWithPassword:
     generated = security.new_password() if body.reset_password else None
     new_pw = body.password or generated
     pw_hash = security.hash_password(new_pw, hasher) if new_pw else None
     with db.session() as s:
         user = _get(s, name)
+        _may_manage(who, user.role, body.role, user.name)
         demoted = body.role is not None and body.role is not Role.INSTRUCTOR
         if demoted or body.disabled is True:
             _guard_last_instructor(s, user, "demote or disable")
@@ -165,17 +188,18 @@ def _update_user(name: str, body: UserPatch, db: Database, hasher) -> UserWithPa
 
 
 @router.delete("/{name}", status_code=status.HTTP_204_NO_CONTENT)
-async def delete_user(name: str, request: Request, _: ManageUsers, db: Db) -> Response:
+async def delete_user(name: str, request: Request, who: ManageUsers, db: Db) -> Response:
     """Delete an account, its tokens and its open websockets."""
-    real = await run_in_threadpool(_delete_user, name, db)
+    real = await run_in_threadpool(_delete_user, name, db, who)
     await open_sockets(request.app).close_user(real, "your account was deleted")
     await _unseat(request.app, real)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-def _delete_user(name: str, db: Database) -> str:
+def _delete_user(name: str, db: Database, who) -> str:
     with db.session() as s:
         user = _get(s, name)
+        _may_manage(who, user.role, None, user.name)
         _guard_last_instructor(s, user, "delete")
         real = user.name
         s.delete(user)

@@ -34,7 +34,7 @@ from fastapi.responses import RedirectResponse, Response
 from pydantic import Field
 from starlette.concurrency import run_in_threadpool
 
-from uastb.portal.deps import ApiModel, AuthUser, current_user, user_from_websocket
+from uastb.portal.deps import ApiModel, AuthUser, BodyModel, current_user, user_from_websocket
 from uastb.portal.roles import PERMISSIONS, Perm, Role, position_perms
 from uastb.portal.sessions import SessionError, TrainingSession
 from uastb.record.store import Recording, RecordingError
@@ -298,7 +298,7 @@ async def _pump(websocket: WebSocket, upstream_url: str) -> None:
 
 
 # -- view state (the UAV a view follows; what the sensor camera shows) ----------------------------
-class Select(ApiModel):
+class Select(BodyModel):
     kind: Kind = "map"
     uav: int | None = Field(None, description="the UAV the view follows (sensor) or highlights")
     replay_t_s: float | None = Field(
