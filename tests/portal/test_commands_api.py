@@ -270,6 +270,9 @@ def test_bad_numbers_and_points_off_the_map_are_refused_and_change_nothing(clien
         ("/inject", {"kind": "wind", "east_mps": 50, "north_mps": 50}, "at most 60 m/s"),
         ("/inject", {"kind": "obstacle", "lon_deg": -170, "lat_deg": 80}, "km outside"),
         ("/uavs/3/payload", {"look_at": [180, 89.9]}, "look-at point is"),
+        # unknown fields are refused, not ignored (issue 14: this was answered "calm")
+        ("/inject", {"kind": "wind", "speed_mps": 1e308}, "Extra inputs are not permitted"),
+        ("/uavs/3/steer", {"heading_deg": 90, "uav": 1}, "Extra inputs are not permitted"),
     )
     for path, body, reason in bad:
         r = client.post(base + path, headers=inst, json=body)
