@@ -458,7 +458,11 @@ def act_upload_session_route(p: Portal, who: str) -> Outcome:
     sid = _live(p)
     xml = ROUTE_XML.replace('name="Kabul route A"', f'name="route by {who}"')
     h = p.headers[who] | {"Content-Type": "application/xml"}
+    if who == "vehicle_operator":  # a trainee uploads only to a session it is seated in
+        seat = {"position": "vehicle_operator", "uav_id": 6}
+        p.client.post(f"/api/sessions/{sid}/join", headers=p.headers[who], json=seat)
     r = p.client.post(f"/api/sessions/{sid}/routes", headers=h, content=xml.encode())
+    p.client.post(f"/api/sessions/{sid}/leave", headers=p.headers[who])
 
     def listed() -> bool:
         got = p.client.get(f"/api/sessions/{sid}/routes", headers=p.owner).json()

@@ -23,6 +23,7 @@ from starlette.requests import HTTPConnection
 from starlette.websockets import WebSocket, WebSocketState
 
 from uastb.portal import security
+from uastb.portal.channels import COMMAND_ROLES
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.jsonsafe import replace_non_finite
 from uastb.portal.roles import Perm, Role, explain, has_perm
@@ -62,6 +63,12 @@ class PortalSettings(BaseModel):
     argon2_time_cost: int = 3
     argon2_memory_kib: int = 65536
     argon2_parallelism: int = 4
+    # routes uploaded to one session (portal.routers.routes): count and bytes of XML, per user
+    # and in all; over a count 429, over bytes 413, the limit named
+    session_routes_per_user: int = Field(default=20, ge=0)
+    session_route_bytes_per_user: int = Field(default=2_000_000, ge=0)
+    session_routes_per_session: int = Field(default=100, ge=0)
+    session_route_bytes_per_session: int = Field(default=10_000_000, ge=0)
 
     @property
     def db_path(self) -> Path:
@@ -195,6 +202,15 @@ def authenticate(
         tok, user = found
         via: Literal["bearer", "cookie"] = "bearer" if kind == "bearer" else "cookie"
         return AuthUser(id=user.id, name=user.name, role=user.role, token_id=tok.id, via=via)
+
+
+def seat_refusal(user: AuthUser, sess) -> str | None:
+    """The seat rule of a session's current picture (the live stream, and the recording while
+    the session has not ended): instructors and mission commanders see any session, everyone
+    else only one they hold a seat in (``sess.positions``). None when ``user`` may; else why not."""
+    if Role(user.role) in COMMAND_ROLES or user.name in sess.positions.values():
+        return None
+    return f"{user.name} holds no seat in session {sess.id}; join it first"
 
 
 def current_user(

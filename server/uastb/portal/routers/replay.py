@@ -4,7 +4,9 @@ review (JSON and an HTML hand-out) and track exports (CSV, KML).
 
 Recordings outlive the server process: a session of before a restart is replayed from its file.
 What a replay shows is tailored like the live picture (planners get no sensor data, only roles
-with VIEW_TRUTH get ground truth and the truth exports).
+with VIEW_TRUTH get ground truth and the truth exports). While a session has not ended, its
+recording is its current picture: every read of it follows the live stream's seat rule
+(``deps.seat_refusal``: a trainee needs a seat in the session); after the end, the role alone.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import contextlib
 import json
 import math
 import time
+from collections.abc import Callable
+from functools import cache
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -23,10 +27,17 @@ from pydantic import Field
 from starlette.websockets import WebSocketDisconnect
 
 from uastb.portal import picture
-from uastb.portal.deps import ApiModel, AuthUser, require, websocket_user
+from uastb.portal.deps import (
+    ApiModel,
+    AuthUser,
+    open_sockets,
+    require,
+    seat_refusal,
+    websocket_user,
+)
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.routers.sessions import SessionOut
-from uastb.portal.sessions import SessionError
+from uastb.portal.sessions import ENDED, SessionError, TrainingSession
 from uastb.record import aar
 from uastb.record.store import Recorder, Recording, RecordingError
 
@@ -89,6 +100,38 @@ def _live(request, session_id: int) -> bool:
     return sess is not None and sess.state.value in ("running", "paused")
 
 
+def _current(conn, session_id: int) -> TrainingSession | None:
+    """The session while it has not ended (created, running, paused), else None."""
+    sess = conn.app.state.sessions.sessions.get(session_id)
+    return sess if sess is not None and sess.state not in ENDED else None
+
+
+@cache
+def seated_while_live(perm: Perm) -> Callable[..., AuthUser]:
+    """A dependency: the user holds ``perm`` and, while the session has not ended, passes the
+    live stream's seat rule (``deps.seat_refusal``); else 403 with the reason."""
+    holder = require(perm)
+
+    def dependency(session_id: int, request: Request, user: AuthUser) -> AuthUser:
+        sess = _current(request, session_id)
+        why = seat_refusal(user, sess) if sess is not None else None
+        if why is not None:
+            required = f"{perm} and, while the session runs, a seat in it"
+            raise HTTPException(
+                403, detail={"error": "forbidden", "required": required, "reason": why}
+            )
+        return user
+
+    # a real object, not a string FastAPI would look up in this module (``holder`` is local)
+    dependency.__annotations__["user"] = Annotated[AuthUser, Depends(holder)]
+    dependency.__name__ = f"seated_while_live_{perm}"
+    return dependency
+
+
+Watcher = Annotated[AuthUser, Depends(seated_while_live(Perm.VIEW_MAP))]
+Reviewer = Annotated[AuthUser, Depends(seated_while_live(Perm.VIEW_TRUTH))]
+
+
 def _may_see(role: Role, kind: str, data: dict) -> bool:
     """Events of the recording a role may read. Chat: the "all" channel for everyone, the other
     channels (crews, operations, instructors) for instructors and mission commanders only.
@@ -115,7 +158,7 @@ def _frame(rec: Recording, t_s: float, view: picture.View, span: tuple[float, fl
 def recording(
     session_id: int,
     request: Request,
-    user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))],
+    user: Watcher,
 ):
     """What was recorded: span, counts, and the timeline of events."""
     with _open(request, session_id) as rec:
@@ -140,7 +183,7 @@ def recording(
 def recording_frame(
     session_id: int,
     request: Request,
-    user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))],
+    user: Watcher,
     t_s: float = Query(0.0, description="sim time; the last frame at or before it"),
 ) -> dict[str, Any]:
     """The recorded picture at a sim time, tailored to the caller's role."""
@@ -201,7 +244,7 @@ async def branch(
 def after_action_review(
     session_id: int,
     request: Request,
-    user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
+    user: Reviewer,
 ) -> dict[str, Any]:
     """The after-action review (per session and per trainee) as data."""
     with _open(request, session_id) as rec:
@@ -212,7 +255,7 @@ def after_action_review(
 def after_action_report(
     session_id: int,
     request: Request,
-    user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
+    user: Reviewer,
 ):
     """The review as a self-contained HTML hand-out (print it to PDF from the browser)."""
     with _open(request, session_id) as rec:
@@ -235,7 +278,7 @@ def _download(request, session_id: int, render, media_type: str, ext: str):
 def tracks_csv(
     session_id: int,
     request: Request,
-    user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
+    user: Reviewer,
 ):
     return _download(request, session_id, aar.tracks_csv, "text/csv", "csv")
 
@@ -244,7 +287,7 @@ def tracks_csv(
 def tracks_kml(
     session_id: int,
     request: Request,
-    user: Annotated[AuthUser, Depends(require(Perm.VIEW_TRUTH))],
+    user: Reviewer,
 ):
     kml = "application/vnd.google-earth.kml+xml"
     return _download(request, session_id, aar.tracks_kml, kml, "kml")
@@ -304,12 +347,20 @@ async def replay(
     if user is None:
         return
     role = Role(user.role)
+    sess = _current(websocket, session_id)
+    if sess is not None and (why := seat_refusal(user, sess)) is not None:
+        await websocket.close(code=4403, reason=why[:120])
+        return
     try:
         rec = Recording(_path(websocket, session_id))
     except (HTTPException, RecordingError) as exc:
         await websocket.close(code=4404, reason=str(getattr(exc, "detail", exc))[:120])
         return
     await websocket.accept()
+    if sess is not None:  # the seat rule holds until the session ends (re-checked every 2 s)
+        open_sockets(websocket.app).require(
+            websocket, lambda: seat_refusal(user, sess) if sess.state not in ENDED else None
+        )
     view = picture.View.of(role)
     clock = ReplayClock(rec.span(), t_s, speed if SPEEDS[0] <= abs(speed) <= SPEEDS[1] else 1.0)
     loop = asyncio.get_running_loop()

@@ -4,6 +4,11 @@ Uploads need upload_routes, reads view_map (in each signature). A route is valid
 bundled scenario (library) or the session's scenario before anything is stored, so a rejected
 upload changes nothing. Errors: 413 oversize, 400 malformed XML or DOCTYPE, 422 schema or
 semantic problems; each body is {"error": "invalid_route", "kind", "reason", "line", "column"}.
+
+A session takes uploads only from those seated in it (the seat rule of its live picture,
+``deps.seat_refusal``; instructors and mission commanders always), within caps per user and per
+session (``PortalSettings.session_route*``): over a count 429, over the bytes 413, each body
+{"error": "limit", "limit", "max", "reason"}.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from uastb.portal.deps import ApiModel, AuthUser, require
+from uastb.portal.deps import ApiModel, AuthUser, PortalSettings, require, seat_refusal
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.scenario.loader import ScenarioError, load_scenario
 from uastb.scenario.routes import MAX_BYTES, RouteDoc, RouteError, validate_route
@@ -260,6 +265,50 @@ def _entry(request: Request, name: str) -> dict[str, Any]:
     return entry
 
 
+# ---------------------------------------------------------------------------------- session caps
+def seated_uploader(
+    session_id: int,
+    request: Request,
+    user: Annotated[AuthUser, Depends(require(Perm.UPLOAD_ROUTES))],
+) -> AuthUser:
+    """UPLOAD_ROUTES, and a seat in the session (instructors and mission commanders: any)."""
+    why = seat_refusal(user, _session(request, session_id))
+    if why is not None:
+        required = f"{Perm.UPLOAD_ROUTES} and a seat in the session"
+        raise HTTPException(403, detail={"error": "forbidden", "required": required, "reason": why})
+    return user
+
+
+SessionUploader = Annotated[AuthUser, Depends(seated_uploader)]
+
+
+def _within_caps(routes: dict[str, dict[str, Any]], user: str, size: int, cfg: PortalSettings):
+    """Refuse a further upload of ``size`` bytes by ``user`` over a cap: 429 count, 413 bytes."""
+    mine = [e for e in routes.values() if e["uploaded_by"] == user]
+    caps = (
+        ("session_routes_per_user", cfg.session_routes_per_user, len(mine) + 1, "routes by you"),
+        ("session_routes_per_session", cfg.session_routes_per_session, len(routes) + 1, "routes"),
+        (
+            "session_route_bytes_per_user",
+            cfg.session_route_bytes_per_user,
+            sum(len(e["xml"]) for e in mine) + size,
+            "bytes of routes by you",
+        ),
+        (
+            "session_route_bytes_per_session",
+            cfg.session_route_bytes_per_session,
+            sum(len(e["xml"]) for e in routes.values()) + size,
+            "bytes of routes",
+        ),
+    )
+    for limit, most, would_be, what in caps:
+        if would_be > most:
+            reason = f"this session takes at most {most} {what} ({limit}); this would be {would_be}"
+            status = 413 if "bytes" in limit else 429
+            detail = {"error": "limit", "limit": limit, "max": most, "reason": reason}
+            raise HTTPException(status, detail=detail)
+
+
 # ---------------------------------------------------------------------------------- endpoints
 @router.post("/routes", status_code=201, response_model=RouteOut)
 async def upload_route(
@@ -309,10 +358,15 @@ async def delete_route(name: str, request: Request, user: Uploader) -> Response:
 
 
 @router.post("/sessions/{session_id}/routes", status_code=201, response_model=RouteOut)
-async def upload_session_route(session_id: int, request: Request, user: Uploader) -> RouteOut:
-    """Validate route XML against the session's scenario and attach it to the session."""
+async def upload_session_route(
+    session_id: int, request: Request, user: SessionUploader
+) -> RouteOut:
+    """Validate route XML against the session's scenario and attach it to the session (within
+    the caps per user and per session)."""
     sess = _session(request, session_id)
+    cfg: PortalSettings = request.app.state.settings
     data = await _upload_bytes(request)
+    _within_caps(getattr(sess, "routes", None) or {}, user.name, len(data), cfg)  # before parsing
     route = await _validated(data, sess.scenario, f"session {session_id}")
     out = RouteOut.of(route_id(route.name), route, sess.scenario.name)
     routes: dict[str, dict[str, Any]] = getattr(sess, "routes", None) or {}
@@ -320,6 +374,7 @@ async def upload_session_route(session_id: int, request: Request, user: Uploader
         raise HTTPException(
             409, detail={"error": "exists", "reason": f"session route {out.name!r} exists"}
         )
+    _within_caps(routes, user.name, len(data), cfg)  # again: others may have uploaded meanwhile
     routes[out.id] = {"route": route, "out": out, "xml": data, "uploaded_by": user.name}
     sess.routes = routes
     return out
