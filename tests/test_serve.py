@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import signal
+import stat
 
 import httpx
 import pytest
@@ -47,6 +48,14 @@ def test_first_run_password_url_refusals_and_a_clean_ctrl_c(running, tmp_path):
     code, out, err = ServeProcess(data, ARGS).run_to_exit()
     assert code == 2 and "another `uastb serve` is using" in err, err
     assert httpx.get(f"{base}/api/sessions/history", headers=h).json() == before
+
+    # the data is its owner's alone: the dir 0700, the database, key and recordings 0600
+    assert stat.S_IMODE(data.stat().st_mode) == 0o700
+    private = [data / "portal.sqlite3", data / "secret.key", *data.glob("recordings/*")]
+    assert len(private) >= 3
+    assert {p.name: oct(stat.S_IMODE(p.stat().st_mode)) for p in private} == {
+        p.name: "0o600" for p in private
+    }
 
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in the terminal
     assert proc.wait(30) == 0

@@ -265,7 +265,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     data_dir = Path(args.data_dir or os.environ.get("UASTB_DATA_DIR") or "data").resolve()
-    data_dir.mkdir(parents=True, exist_ok=True)
+    _private_data_dir(data_dir)
     # before anything touches the data: one server per data dir, and the port must be free
     lock = _lock_data_dir(data_dir)
     if lock is None:
@@ -386,9 +386,20 @@ def _prog() -> str:
     return sys.argv[0] if sys.argv and sys.argv[0].endswith("uastb") else "uastb"
 
 
+def _private_data_dir(data_dir: Path) -> None:
+    """The data dir is its owner's alone (0700; files 0600, as everything this process writes
+    from now on: accounts database, recordings, secret key, XMPP accounts)."""
+    from uastb.private import make_private_tree
+
+    os.umask(0o077)
+    data_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+    make_private_tree(data_dir)
+
+
 def _cmd_users(args: argparse.Namespace) -> int:
     from uastb.portal.users_cli import users_main
 
+    os.umask(0o077)  # the accounts database it may create is its owner's alone
     extra = ["--data-dir", args.data_dir] if args.data_dir else []
     return users_main([*extra, *args.rest])
 

@@ -19,11 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from uastb.comms.inproc import InProcessBus
-from uastb.comms.prosody import ManagedProsody, prosody_available, write_private
+from uastb.comms.prosody import ManagedProsody, prosody_available
 from uastb.comms.remote import RemoteAgent
 from uastb.comms.supervisor import ChildEvent, Supervisor
 from uastb.comms.wire import WireLinks, entity_name
 from uastb.comms.xmpp import XmppSettings, XmppTransport
+from uastb.private import write_private
 from uastb.scenario.schema import Scenario
 from uastb.sim.checkpoint import Checkpoint
 from uastb.sim.checkpoint import dumps as checkpoint_dumps

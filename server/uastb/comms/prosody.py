@@ -22,6 +22,7 @@ from types import TracebackType
 from typing import TYPE_CHECKING
 
 from uastb.comms.supervisor import ChildEvent, child_preexec
+from uastb.private import make_private_tree, write_private
 
 if TYPE_CHECKING:
     from uastb.comms.supervisor import Supervisor
@@ -87,21 +88,6 @@ def scram_sha1_keys(password: str, salt: str, iterations: int) -> tuple[str, str
     client_key = hmac.new(salted, b"Client Key", hashlib.sha1).digest()
     server_key = hmac.new(salted, b"Server Key", hashlib.sha1).digest()
     return hashlib.sha1(client_key).hexdigest(), server_key.hex()
-
-
-def write_private(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically, mode 0600 from its creation (never readable by
-    others, not even for a moment), replacing any file there."""
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
 
 
 def account_file_text(password: str, iterations: int = SCRAM_ITERATIONS) -> str:
@@ -184,18 +170,6 @@ Component {_lua_str("conference." + domain)} "muc"
 {muc_lines}"""
 
 
-def _tighten(run_dir: Path) -> None:
-    """Make ``run_dir`` and everything under it its owner's alone (dirs 0700, files 0600):
-    a run dir left by an older version or another umask holds account keys and logs."""
-    os.chmod(run_dir, 0o700)
-    for folder, dirs, files in os.walk(run_dir):  # (os.walk does not follow symlinks)
-        for name, mode in [*((d, 0o700) for d in dirs), *((f, 0o600) for f in files)]:
-            path = os.path.join(folder, name)
-            with contextlib.suppress(OSError):  # e.g. a file Prosody just renamed away
-                if not os.path.islink(path):
-                    os.chmod(path, mode)
-
-
 class ManagedProsody:
     """A Prosody 0.12 server on loopback whose config, data, pid and log live in ``run_dir``.
 
@@ -259,7 +233,7 @@ class ManagedProsody:
         self.run_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
         for sub in ("data", "certs"):
             (self.run_dir / sub).mkdir(mode=0o700, exist_ok=True)
-        _tighten(self.run_dir)
+        make_private_tree(self.run_dir)
         text = render_config(
             self.run_dir,
             self.domain,

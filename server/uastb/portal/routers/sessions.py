@@ -31,6 +31,7 @@ from uastb.portal.deps import (
     current_user,
     open_sockets,
     require,
+    seat_refusal,
     websocket_user,
 )
 from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
@@ -482,10 +483,9 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
     except SessionError as exc:
         await websocket.close(code=4404, reason=str(exc))
         return
-    if role not in COMMAND_ROLES and user.name not in sess.positions.values():
-        # trainees watch the sessions they sit in (as the 3D view), not every session
-        reason = f"{user.name} holds no seat in session {sess.id}; join it first"
-        await websocket.close(code=4403, reason=reason)
+    refusal = seat_refusal(user, sess)  # trainees watch the sessions they sit in
+    if refusal is not None:
+        await websocket.close(code=4403, reason=refusal)
         return
     await websocket.accept()
     if role not in COMMAND_ROLES:
