@@ -3,6 +3,7 @@ that comes back (the page itself would have fetched /api/auth/me, got 401 and go
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -49,3 +50,16 @@ def test_pages_are_served_after_login_and_not_after_logout(client):
         assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
     client.post("/api/auth/logout")
     assert client.get("/lobby").status_code == 303
+
+
+@pytest.mark.parametrize("path", ["/docs", "/redoc"])
+def test_api_docs_work_with_no_internet(client, path):
+    """/docs and /redoc load only the portal's own vendored assets (no CDN), and they are there."""
+    page = client.get(path)
+    assert page.status_code == 200
+    urls = re.findall(r"""(?:src|href|url)\s*[=:(]\s*['"]([^'"]+)['"]""", page.text)
+    assert urls and all(u.startswith("/") for u in urls), urls  # nothing off the portal
+    for url in urls:
+        if url.startswith("/static/"):
+            assert client.get(url).status_code == 200, url
+    assert client.get(client.app.openapi_url).json()["info"]["title"]

@@ -82,6 +82,8 @@ def create_app(
         title="UAS Cooperative Control Test Bed",
         description="Training portal: accounts and roles, training sessions, live GCS picture.",
         lifespan=lifespan,
+        docs_url=None,  # /docs and /redoc are served from vendored assets (portal.web):
+        redoc_url=None,  # FastAPI's own pages load them from a CDN, blank on a closed network
     )
     install(app, settings, db)
     app.state.supervisor = supervisor

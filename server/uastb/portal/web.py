@@ -6,6 +6,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 from fastapi import APIRouter, HTTPException, Request
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import FileResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
@@ -66,6 +67,30 @@ async def replay_page(session_id: int, request: Request) -> Response:
 @router.get("/instructor")
 async def instructor_page(request: Request) -> Response:
     return await _signed_in_page(request, "instructor")
+
+
+@router.get("/docs")
+async def api_docs(request: Request) -> Response:
+    """The API's Swagger UI, from the vendored copy (works with no internet: no CDN)."""
+    return get_swagger_ui_html(
+        openapi_url=request.app.openapi_url,
+        title=f"{request.app.title} — API",
+        swagger_js_url="/static/vendor/swagger-ui/swagger-ui-bundle.js",
+        swagger_css_url="/static/vendor/swagger-ui/swagger-ui.css",
+        swagger_favicon_url="/static/vendor/swagger-ui/favicon-32x32.png",
+    )
+
+
+@router.get("/redoc")
+async def api_redoc(request: Request) -> Response:
+    """The API's reference (ReDoc), from the vendored copy, without Google fonts."""
+    return get_redoc_html(
+        openapi_url=request.app.openapi_url,
+        title=f"{request.app.title} — API reference",
+        redoc_js_url="/static/vendor/redoc/redoc.standalone.js",
+        redoc_favicon_url="/favicon.ico",
+        with_google_fonts=False,
+    )
 
 
 @router.get("/favicon.ico")
