@@ -10,6 +10,7 @@ from pathlib import Path
 from fastapi import FastAPI
 
 from uastb.comms.supervisor import Supervisor
+from uastb.portal.bodylimit import BodyLimit
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.deps import PortalSettings, install
 from uastb.portal.routers import commands as commands_router
@@ -86,6 +87,7 @@ def create_app(
         redoc_url=None,  # FastAPI's own pages load them from a CDN, blank on a closed network
     )
     install(app, settings, db)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # 413 over 1 MiB
     app.state.supervisor = supervisor
     app.state.sessions = manager
     app.include_router(sessions_router.router)

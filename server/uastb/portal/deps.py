@@ -23,6 +23,7 @@ from starlette.requests import HTTPConnection
 from starlette.websockets import WebSocket, WebSocketState
 
 from uastb.portal import security
+from uastb.portal.bodylimit import MAX_BODY_BYTES
 from uastb.portal.channels import COMMAND_ROLES
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.jsonsafe import replace_non_finite
@@ -63,6 +64,7 @@ class PortalSettings(BaseModel):
     argon2_time_cost: int = 3
     argon2_memory_kib: int = 65536
     argon2_parallelism: int = 4
+    max_body_bytes: int = Field(default=MAX_BODY_BYTES, ge=1)  # any request body (413 over it)
     # routes uploaded to one session (portal.routers.routes): count and bytes of XML, per user
     # and in all; over a count 429, over bytes 413, the limit named
     session_routes_per_user: int = Field(default=20, ge=0)
