@@ -133,6 +133,24 @@ class _RemovedPassword(argparse.Action):
         raise SystemExit(2)
 
 
+def _add_tls_arguments(parser: argparse.ArgumentParser) -> None:
+    """--xmpp-tls and --xmpp-ca: how a data-link client secures its stream (comms.clienttls)."""
+    parser.add_argument(
+        "--xmpp-tls",
+        choices=["auto", "off", "optional", "required"],
+        default="auto",
+        help="STARTTLS to the XMPP server: auto (default) = off on loopback, required "
+        "elsewhere; required = no login without TLS (a server with c2s_require_encryption, "
+        "ejabberd's default); optional = when offered; off = plaintext",
+    )
+    parser.add_argument(
+        "--xmpp-ca",
+        metavar="FILE",
+        help="PEM certificate or CA to trust for the XMPP server's TLS certificate (e.g. a "
+        "self-signed one) instead of the system's CAs",
+    )
+
+
 def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
     import asyncio
 
@@ -145,7 +163,12 @@ def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
     if transport == "xmpp" and args.xmpp_host:
         try:
             external = ExternalXmpp.from_credentials(
-                args.xmpp_host, args.xmpp_port, args.xmpp_domain, args.xmpp_accounts
+                args.xmpp_host,
+                args.xmpp_port,
+                args.xmpp_domain,
+                args.xmpp_accounts,
+                tls_mode=args.xmpp_tls,
+                ca_file=args.xmpp_ca,
             )
         except CredentialsError as exc:
             print(f"uastb: {exc}", file=sys.stderr)
@@ -214,7 +237,12 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     name = f"uav{args.uav}"
     try:
         server = ExternalXmpp.from_credentials(
-            args.xmpp_host, args.xmpp_port, args.xmpp_domain, args.xmpp_accounts
+            args.xmpp_host,
+            args.xmpp_port,
+            args.xmpp_domain,
+            args.xmpp_accounts,
+            tls_mode=args.xmpp_tls,
+            ca_file=args.xmpp_ca,
         )
         password = server.password_for(name)
     except CredentialsError as exc:
@@ -233,6 +261,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         domain=args.xmpp_domain,
         password_for=lambda _name: password,
         resource=f"agent-{key:08x}",  # its own: a second agent never kicks the first off
+        tls=server.tls,
     )
     transport = XmppTransport(name, settings)
     try:
@@ -461,6 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--xmpp-port", type=int, default=5222)
     sim.add_argument("--xmpp-domain", default="localhost")
     sim.add_argument("--xmpp-accounts", metavar="FILE", help=_ACCOUNTS_HELP)
+    _add_tls_arguments(sim)
     sim.add_argument("--xmpp-password", action=_RemovedPassword, help=argparse.SUPPRESS)
     sim.add_argument(
         "--remote-agents",
@@ -500,6 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--xmpp-port", type=int, default=5222)
     agent.add_argument("--xmpp-domain", default="localhost")
     agent.add_argument("--xmpp-accounts", metavar="FILE", help=_ACCOUNTS_HELP)
+    _add_tls_arguments(agent)
     agent.add_argument("--xmpp-password", action=_RemovedPassword, help=argparse.SUPPRESS)
     agent.add_argument(
         "--idle-timeout",

@@ -18,6 +18,7 @@ from collections.abc import Awaitable, Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from uastb.comms.clienttls import ClientTls
 from uastb.comms.inproc import InProcessBus
 from uastb.comms.prosody import ManagedProsody, prosody_available
 from uastb.comms.remote import RemoteAgent
@@ -89,6 +90,7 @@ class ExternalXmpp:
     domain: str
     passwords: Mapping[str, str] = field(default_factory=dict, repr=False)
     password: str | None = field(default=None, repr=False)
+    tls: ClientTls = field(default_factory=ClientTls)
 
     @classmethod
     def from_credentials(
@@ -98,12 +100,20 @@ class ExternalXmpp:
         domain: str,
         accounts_file: str | os.PathLike[str] | None = None,
         environ: Mapping[str, str] = os.environ,
+        *,
+        tls_mode: str = "auto",
+        ca_file: str | os.PathLike[str] | None = None,
     ) -> ExternalXmpp:
         """Credentials from ``accounts_file`` (else the file $UASTB_XMPP_ACCOUNTS names) and
-        $UASTB_XMPP_PASSWORD; CredentialsError when the file is unsafe or malformed."""
+        $UASTB_XMPP_PASSWORD; CredentialsError when the file is unsafe or malformed. TLS
+        (comms.clienttls): ``auto`` is plaintext on loopback and STARTTLS required elsewhere;
+        ``ca_file`` is the certificate (or CA) to trust instead of the system's CAs."""
         path = accounts_file or environ.get(ACCOUNTS_ENV) or None
         passwords = read_accounts_file(path) if path else {}
-        return cls(host, port, domain, passwords, environ.get(PASSWORD_ENV) or None)
+        if ca_file is not None and not Path(ca_file).is_file():
+            raise CredentialsError(f"--xmpp-ca {ca_file}: no such file")
+        tls = ClientTls.for_server(host, tls_mode, Path(ca_file) if ca_file else None)
+        return cls(host, port, domain, passwords, environ.get(PASSWORD_ENV) or None, tls)
 
     def password_for(self, name: str) -> str:
         password = self.passwords.get(name, self.password)
@@ -315,6 +325,7 @@ async def _xmpp_settings(stack, ids, run_dir, external, info, supervised) -> Xmp
             port=external.port,
             domain=external.domain,
             password_for=external.password_for,
+            tls=external.tls,
         )
     if not prosody_available():
         raise TransportUnavailable(

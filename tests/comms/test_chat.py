@@ -11,6 +11,7 @@ import subprocess
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import httpx
 import pytest
@@ -46,6 +47,8 @@ USERS = {
     "vop2": "vehicle_operator",  # seat vehicle_operator:2
     "obs": "observer",  # seat observer (listens on operations)
     "plan": "planner",  # seat planner (only "all")
+    "pl2": "planner",  # no seat: password change and disabling
+    "pl3": "planner",  # no seat: deletion
 }
 SEATS = {
     "vop": ("vehicle_operator", 1),
@@ -115,6 +118,8 @@ def bed(tmp_path_factory) -> Iterator[Bed]:
             return api.get("/api/comms/status", headers=headers["ina"]).json()["xmpp"]["available"]
 
         _wait(online, 15, "chat XMPP server")
+        port = api.get("/api/comms/status", headers=headers["ina"]).json()["xmpp"]["port"]
+        CA_FILES[port] = data / "tls" / "chat-xmpp" / "cert.pem"
         db = Database(data / DB_FILENAME)
         try:
             yield Bed(url, api, sid, db, headers)
@@ -122,38 +127,74 @@ def bed(tmp_path_factory) -> Iterator[Bed]:
             db.dispose()
 
 
+CA_FILES: dict[int, Path] = {}  # chat server port → its certificate (the test bed's self-signed)
+
+
+class LoginRefused(Exception):
+    """The chat server refused the login."""
+
+
 class Refused(Exception):
     """The MUC room refused entry; args[0] is the error condition."""
 
 
 class Xmpp(ClientXMPP):
-    """A standard XMPP client (slixmpp) logged in with a portal-provisioned account."""
+    """A standard XMPP client (slixmpp with its default settings: STARTTLS, no login in the
+    clear) logged in with a portal-provisioned account, trusting the test bed's certificate."""
 
     def __init__(self, creds: dict, resource: str = "phone") -> None:
-        super().__init__(
-            f"{creds['jid']}/{resource}",
-            creds["password"],
-            plugin_config={"feature_mechanisms": {"unencrypted_scram": True}},
-        )
-        self.enable_plaintext, self.enable_starttls, self.enable_direct_tls = True, False, False
+        super().__init__(f"{creds['jid']}/{resource}", creds["password"])
+        self.ca_certs = CA_FILES[creds["port"]]
         self.use_ipv6 = False
         self.register_plugin("xep_0045")
         self.got: list[tuple[str, str, str]] = []  # (room, nick, body)
+        self.direct: list[str] = []  # bodies of chat/normal messages received
         self.errors: list[str] = []
+        self.error_texts: list[str] = []
         self.add_event_handler("groupchat_message", self._on_message)
-        self.add_event_handler(
-            "message_error", lambda m: self.errors.append(m["error"]["condition"])
-        )
+        self.add_event_handler("message", self._on_direct)
+        self.add_event_handler("message_error", self._on_error)
         self.creds = creds
+        self.ended = asyncio.get_event_loop().create_future()  # set when the stream ends
+        self.add_event_handler("disconnected", self._on_disconnected)
 
     def _on_message(self, msg) -> None:
         self.got.append((msg["from"].bare, msg["from"].resource, msg["body"]))
 
-    async def online(self) -> Xmpp:
+    def _on_direct(self, msg) -> None:
+        if msg["type"] in ("chat", "normal") and msg["body"]:
+            self.direct.append(msg["body"])
+
+    def _on_error(self, msg) -> None:
+        condition = msg["error"]["condition"]  # (slixmpp does not know RFC 6120's newer ones)
+        if not condition:
+            tags = [
+                c.tag.split("}")[-1] for c in msg["error"].xml if c.tag.split("}")[-1] != "text"
+            ]
+            condition = tags[0] if tags else ""
+        self.errors.append(condition)
+        self.error_texts.append(msg["error"]["text"])
+
+    def _on_disconnected(self, _e) -> None:
+        if not self.ended.done():
+            self.ended.set_result(time.monotonic())
+
+    async def online(self, timeout_s: float = 10.0) -> Xmpp:
+        """Log in; LoginRefused when the server refuses the account or the password."""
         started = asyncio.get_running_loop().create_future()
         self.add_event_handler("session_start", lambda _e: started.set_result(True))
+
+        def refused(_e) -> None:
+            if not started.done():
+                started.set_exception(LoginRefused(self.creds["jid"]))
+
+        self.add_event_handler("failed_all_auth", refused)
         self.connect(self.creds["host"], self.creds["port"])
-        await asyncio.wait_for(started, 10)
+        try:
+            await asyncio.wait_for(started, timeout_s)
+        except BaseException:
+            self.disconnect()
+            raise
         self.send_presence()
         return self
 
@@ -289,7 +330,7 @@ async def test_hci_message_reaches_xmpp_room_and_the_reverse(bed: Bed):
     room = f"s{bed.sid}-crew-1@conference.localhost"
     ina = await Xmpp(bed.xmpp("ina")).online()  # the instructor on a standard XMPP client
     try:
-        await ina.join(room, "ina-phone")
+        await ina.join(room, "ina")
         async with ws_connect(_ws_url(bed), additional_headers=bed.headers["vop"]) as ws:
             hello = await _next(ws, "hello")
             crew = {c["id"]: c for c in hello["channels"]}["crew-1"]
@@ -527,3 +568,173 @@ def test_without_prosody_chat_stays_in_the_portal(tmp_path):
         assert c.get(f"/api/comms/{sid}/channels", headers=h).status_code == 200  # unharmed
         hist = c.get(f"/api/comms/{sid}/channels/instructors/messages", headers=h).json()
         assert [m["body"] for m in hist] == ["note"]
+
+
+# -- rules the chat server itself enforces (issue 14 item 3) -------------------------------------
+
+
+def _room(bed: Bed, channel: str) -> str:
+    return f"s{bed.sid}-{channel}@conference.localhost"
+
+
+@bounded(40)
+async def test_a_listen_only_member_cannot_speak_even_in_the_write_that_joins(bed: Bed):
+    """The reviewers' attack: the join presence and a groupchat message in one write. The
+    server decides voice at the moment of joining, so no occupant ever sees the message."""
+    ops = _room(bed, "operations")
+    ina = await Xmpp(bed.xmpp("ina")).online()
+    obs = await Xmpp(bed.xmpp("obs"), resource="raw").online()
+    try:
+        await ina.join(ops, "ina")
+        for i in range(3):
+            obs.send_raw(
+                f"<presence to='{ops}/obs'><x xmlns='http://jabber.org/protocol/muc'>"
+                "<history maxstanzas='0'/></x></presence>"
+                f"<message to='{ops}' type='groupchat'><body>sneak {i}</body></message>"
+            )
+            await _until(lambda i=i: len(obs.errors) > i)
+            assert obs.errors[i] == "forbidden"
+            obs.send_raw(f"<presence to='{ops}/obs' type='unavailable'/>")
+        r = bed.api.post(
+            f"/api/comms/{bed.sid}/channels/operations/messages",
+            headers=bed.headers["ina"],
+            json={"body": "after the sneaks"},
+        )
+        assert r.status_code == 201
+        await _until(lambda: any(b == "after the sneaks" for *_, b in ina.got))
+        assert not [b for *_, b in ina.got if b.startswith("sneak")]  # 0 of 3 reached anyone
+    finally:
+        ina.disconnect()
+        obs.disconnect()
+    assert not [b for _s, b, _v in _rows(bed, "operations") if b.startswith("sneak")]
+
+
+@bounded(40)
+async def test_the_nickname_is_the_account_name(bed: Bed):
+    crew1 = _room(bed, "crew-1")
+    vop = await Xmpp(bed.xmpp("vop"), resource="nick").online()
+    try:
+        for other in ("ina", "instructor", "vop-phone", "_portal"):
+            with pytest.raises(Refused) as refused:
+                await vop.join(crew1, other)
+            assert refused.value.args[0] == "not-acceptable", other
+        await vop.join(crew1, "vop")  # their own name: in
+    finally:
+        vop.disconnect()
+
+
+@bounded(40)
+async def test_direct_and_private_messages_are_refused(bed: Bed):
+    crew1 = _room(bed, "crew-1")
+    ina = await Xmpp(bed.xmpp("ina"), resource="dm").online()
+    vop = await Xmpp(bed.xmpp("vop"), resource="dm").online()
+    try:
+        vop.make_message(mto=bed.xmpp("ina")["jid"], mbody="psst", mtype="chat").send()
+        await _until(lambda: vop.errors)
+        assert vop.errors[-1] == "policy-violation" and "channel" in vop.error_texts[-1]
+        await ina.join(crew1, "ina")
+        await vop.join(crew1, "vop")
+        vop.make_message(mto=f"{crew1}/ina", mbody="private", mtype="chat").send()
+        await _until(lambda: len(vop.errors) > 1)
+        assert vop.errors[-1] == "policy-violation"
+        await asyncio.sleep(0.3)
+        assert ina.direct == []
+    finally:
+        ina.disconnect()
+        vop.disconnect()
+
+
+def _login(bed: Bed, name: str, password: str) -> dict[str, str]:
+    r = bed.api.post("/api/auth/token", data={"username": name, "password": password})
+    r.raise_for_status()
+    return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+
+@bounded(60)
+async def test_xmpp_credentials_follow_the_portal_account_at_once(bed: Bed):
+    """A portal password change gives a new XMPP password (the old one and its sessions
+    end at once); disabling or deleting an account logs it out of XMPP and refuses it."""
+    ina_h = bed.headers["ina"]
+    old = bed.xmpp("pl2")
+    client = await Xmpp(old, resource="a").online()
+    r = bed.api.patch("/api/users/pl2", headers=ina_h, json={"password": "pw-pl2-new-12345"})
+    assert r.status_code == 200, r.text
+    t0 = time.monotonic()
+    await asyncio.wait_for(client.ended, 5)  # the server ended the session
+    print(f"password change → XMPP session ended in {(time.monotonic() - t0) * 1000:.0f} ms")
+    with pytest.raises(LoginRefused):
+        await Xmpp(old, resource="b").online()
+    h = _login(bed, "pl2", "pw-pl2-new-12345")
+    new = bed.api.get("/api/comms/xmpp-account", headers=h).json()
+    assert new["password"] != old["password"]
+    client = await Xmpp(new, resource="c").online()
+    r = bed.api.patch("/api/users/pl2", headers=ina_h, json={"disabled": True})
+    assert r.status_code == 200
+    await asyncio.wait_for(client.ended, 5)
+    with pytest.raises(LoginRefused):
+        await Xmpp(new, resource="d").online()
+
+    gone = bed.xmpp("pl3")
+    client = await Xmpp(gone, resource="a").online()
+    assert bed.api.delete("/api/users/pl3", headers=ina_h).status_code == 204
+    await asyncio.wait_for(client.ended, 5)
+    with pytest.raises(LoginRefused):
+        await Xmpp(gone, resource="b").online()
+
+
+@bounded(40)
+async def test_bodies_are_refused_whole_never_cut(bed: Bed):
+    base = f"/api/comms/{bed.sid}/channels/operations/messages"
+    h = bed.headers["ina"]
+    t0 = time.monotonic()
+    r = bed.api.post(base, headers=h, json={"body": "bell \x07 ring"})
+    assert r.status_code == 422 and "U+0007" in r.text and time.monotonic() - t0 < 2
+    r = bed.api.post(base, headers=h, json={"body": "x" * 4001})
+    assert r.status_code == 422 and "at most 4000 characters" in r.text
+    r = bed.api.post(base, headers=h, json={"body": "y" * 4000})
+    assert r.status_code == 201 and len(r.json()["body"]) == 4000
+    async with ws_connect(_ws_url(bed), additional_headers=h) as ws:
+        await _next(ws, "hello")
+        for body, words in (("\x1b[31mred", "U+001B"), ("z" * 4001, "at most 4000")):
+            msg = {"type": "send", "channel": "operations", "body": body, "ref": 5}
+            await ws.send(json.dumps(msg))
+            err = await _next(ws, "error")
+            assert err["status"] == 422 and words in err["reason"], err
+    ops = _room(bed, "operations")
+    ina = await Xmpp(bed.xmpp("ina"), resource="long").online()
+    try:
+        await ina.join(ops, "ina")
+        ina.say(ops, "w" * 4001)
+        ina.say(ops, "c1 \u0085 control")
+        await _until(lambda: len(ina.errors) >= 2)
+        assert ina.errors[:2] == ["not-acceptable", "not-acceptable"]
+        assert "at most 4000 characters (this one has 4001)" in ina.error_texts[0]
+    finally:
+        ina.disconnect()
+    bodies = [b for _s, b, _v in _rows(bed, "operations")]
+    assert "y" * 4000 in bodies and not [b for b in bodies if b.startswith("w") or "c1" in b]
+
+
+@bounded(30)
+async def test_the_chat_server_requires_starttls_with_the_test_beds_certificate(bed: Bed):
+    from uastb import tlscert
+
+    status = bed.api.get("/api/comms/status", headers=bed.headers["ina"]).json()["xmpp"]
+    cert = CA_FILES[status["port"]]
+    kept = tlscert.load(cert, cert.with_name("key.pem"))
+    assert status["tls"] and status["fingerprint_sha256"] == kept.fingerprint_sha256
+    assert "localhost" in kept.names and "conference.localhost" in kept.names
+    # what a client sees before TLS: STARTTLS required and no way to log in (no mechanisms)
+    reader, writer = await asyncio.open_connection("127.0.0.1", status["port"])
+    try:
+        writer.write(
+            b"<?xml version='1.0'?><stream:stream to='localhost' version='1.0' "
+            b"xmlns='jabber:client' xmlns:stream='http://etherx.jabber.org/streams'>"
+        )
+        seen = b""
+        while b"</stream:features>" not in seen:
+            seen += await asyncio.wait_for(reader.read(4096), 5)
+    finally:
+        writer.close()
+    assert b"<starttls" in seen and b"<required/>" in seen, seen
+    assert b"mechanisms" not in seen, seen

@@ -3,13 +3,24 @@
 One test-bed-wide ManagedProsody (separate from the sessions' STANAG servers) carries the chat.
 Each session channel (portal.channels) is the room ``s<session>-<channel>@conference.<domain>``,
 members-only and moderated; the room's member list is the channel table's listeners and its
-voice (participant role) their talk right. Accounts: every portal user has the XMPP account
-``<name lowercased>@<domain>`` whose password is derived from the portal's secret key
-(``xmpp_password``), so the portal can show it to its owner and log in on their behalf; nothing
-extra is stored. The bridge (account ``_bridge``, a server admin, hence owner of every room)
-keeps the affiliations in step with the channel table, and sees (and persists) every message.
-An HCI user speaks through a puppet client logged in as their own account, so web users and
-standard XMPP clients are peers under the same rules.
+voice list (a room-config field of the project's Prosody module mod_uastb_chat) their talk
+right. The server itself enforces the rules at the moment they matter: a member enters as a
+visitor unless on the voice list, the nickname is the account name, bodies over MAX_BODY
+characters or with control characters are refused (never cut), private messages in rooms and
+direct messages between accounts are refused. The chat server requires STARTTLS (a certificate
+the test bed makes and keeps in its data dir, or one given), so standard clients connect with
+their default settings.
+
+Accounts: every enabled portal user has the XMPP account ``<name lowercased>@<domain>`` whose
+password is derived from the portal's secret key, the user's id and name and their current
+portal password hash (``xmpp_password``): the portal can show it to its owner and log in on
+their behalf, nothing extra is stored, and it changes when the portal password does. The
+server's accounts follow the portal's (``reconcile_accounts``): a changed password is changed
+and a disabled or deleted account removed at once through the server's admin commands
+(XEP-0133), which also end that user's XMPP sessions. The bridge (account ``_bridge``, a server
+admin, hence owner of every room) keeps affiliations and voice in step with the channel table,
+and sees (and persists) every message. An HCI user speaks through a puppet client logged in as
+their own account, so web users and standard XMPP clients are peers under the same rules.
 """
 
 from __future__ import annotations
@@ -29,17 +40,26 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from slixmpp import JID
+from slixmpp.exceptions import IqError, IqTimeout
 
-from uastb.comms.prosody import ManagedProsody, ProsodyError, prosody_available
+from uastb import tlscert
+from uastb.comms.clienttls import ClientTls
+from uastb.comms.prosody import ManagedProsody, ProsodyError, TlsFiles, prosody_available
 from uastb.comms.reconnect import KeptConnection, PolicyClient
 from uastb.comms.supervisor import ChildEvent, Supervisor
 
 log = logging.getLogger(__name__)
 
 BRIDGE_USER = "_bridge"  # never a portal name: NAME_PATTERN starts with a letter or digit
-BRIDGE_NICK = "portal"
+BRIDGE_NICK = "_portal"  # nor a nickname of one (a user's nick is their account name)
 PUPPET_RESOURCE = "portal-hci"
-MAX_BODY = 4000
+MAX_BODY = 4000  # characters of one message [PROP]
+VOICE_FIELD = "uastb#voice"  # the room-config field of mod_uastb_chat: members with voice
+_ADMIN_NODE = "http://jabber.org/protocol/admin#"
+_ADMIN_FORM = "http://jabber.org/protocol/admin"
+# Control characters: C0 but tab, newline and carriage return (XML cannot carry them), DEL, C1,
+# and what is no XML character at all (surrogates, U+FFFE/U+FFFF).
+_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\ud800-\udfff\ufffe\uffff]")
 _RECONNECTING = "the chat XMPP connection was lost; reconnecting"
 _ROOM_RE = re.compile(r"^s(\d+)-([a-z0-9-]+)$")
 
@@ -71,24 +91,50 @@ class ChatSettings:
     connect_timeout_s: float = 10.0
     send_timeout_s: float = 5.0
     puppet_linger_s: float = 30.0
+    tls: bool = True  # STARTTLS required on every stream (False: plaintext, loopback only)
+    tls_cert: Path | None = None  # None: a self-signed one kept in <data_dir>/tls/chat-xmpp
+    tls_key: Path | None = None
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] = os.environ) -> ChatSettings:
-        """UASTB_CHAT_XMPP (0/off disables), _DOMAIN, _HOST, _PORT, _DIR."""
+        """UASTB_CHAT_XMPP (0/off disables), _DOMAIN, _HOST, _PORT, _DIR, _TLS (0/off: no
+        TLS), _TLS_CERT and _TLS_KEY (PEM files; default: a self-signed certificate)."""
 
         def get(name: str) -> str | None:
             return env.get(f"UASTB_CHAT_{name}") or None
 
-        flag = (get("XMPP") or "1").lower()
+        def off(name: str) -> bool:
+            return (get(name) or "1").lower() in {"0", "off", "false", "no"}
+
         port = get("PORT")
-        run_dir = get("DIR")
+        run_dir, cert, key = get("DIR"), get("TLS_CERT"), get("TLS_KEY")
         return cls(
-            enabled=flag not in {"0", "off", "false", "no"},
+            enabled=not off("XMPP"),
             domain=get("DOMAIN") or cls.domain,
             host=get("HOST") or cls.host,
             port=int(port) if port else None,
             run_dir=Path(run_dir) if run_dir else None,
+            tls=not off("TLS"),
+            tls_cert=Path(cert) if cert else None,
+            tls_key=Path(key) if key else None,
         )
+
+
+def body_problem(body: str, max_chars: int = MAX_BODY) -> str | None:
+    """Why a chat message body cannot be sent (blank, over ``max_chars`` characters, holding
+    control characters), or None when it can. The portal's routes and the chat server apply
+    the same rule; a body is refused, never cut."""
+    if not body.strip():
+        return "an empty message is not sent"
+    if len(body) > max_chars:
+        return f"a message is at most {max_chars} characters (this one has {len(body)})"
+    bad = _CONTROL.search(body)
+    if bad is not None:
+        return (
+            f"control character U+{ord(bad.group()):04X} at position {bad.start()} is not "
+            "allowed in a message"
+        )
+    return None
 
 
 def xmpp_localpart(name: str) -> str:
@@ -96,12 +142,14 @@ def xmpp_localpart(name: str) -> str:
     return name.lower()
 
 
-def xmpp_password(secret_key: str, user_id: int, name: str) -> str:
-    """The XMPP password of a portal account: base64url(HMAC-SHA256(secret, "xmpp|id|name"))[:24].
+def xmpp_password(secret_key: str, user_id: int, name: str, stamp: str = "") -> str:
+    """The XMPP password of a portal account:
+    base64url(HMAC-SHA256(secret, "xmpp|id|name|stamp"))[:24].
 
-    Derived, not stored: the portal can show it to its owner and log in as them; it changes
-    with the portal's secret key, and a re-created account (new id) gets a new one."""
-    msg = f"uastb-xmpp|{int(user_id)}|{name}".encode()
+    Derived, not stored: the portal can show it to its owner and log in as them. ``stamp``
+    is what changes with the portal password (its stored hash), so a password change gives a
+    new XMPP password; a new portal secret or a re-created account (new id) does too."""
+    msg = f"uastb-xmpp|{int(user_id)}|{name}|{stamp}".encode()
     digest = hmac.new(secret_key.encode(), msg, hashlib.sha256).digest()
     return base64.urlsafe_b64encode(digest).decode()[:24]
 
@@ -126,8 +174,9 @@ class Directory(Protocol):
     ``accounts`` and ``store_message`` block (they run in a worker thread); ``channel_ids``
     and ``rights`` are pure and cheap."""
 
-    def accounts(self) -> Mapping[str, tuple[int, str]]:
-        """Enabled portal accounts with a unique XMPP name: name → (id, role)."""
+    def accounts(self) -> Mapping[str, tuple[int, str, str]]:
+        """Enabled portal accounts with a unique XMPP name: name → (id, role, stamp), the
+        stamp changing whenever the account's portal password does."""
         ...
 
     def channel_ids(self, sess: Any) -> list[str]:
@@ -147,16 +196,14 @@ class Directory(Protocol):
 
 
 class _Client(PolicyClient):
-    """A plaintext-SCRAM client for the loopback Prosody with MUC support, kept connected by
-    the one reconnect policy (comms.reconnect) once started."""
+    """A client of the chat Prosody with MUC support, kept connected by the one reconnect
+    policy (comms.reconnect) once started, secured by ``tls`` (comms.clienttls: STARTTLS
+    required, trusting the server's own certificate; or plaintext when it runs without TLS)."""
 
-    def __init__(self, jid: str, password: str) -> None:
-        super().__init__(
-            jid, password, plugin_config={"feature_mechanisms": {"unencrypted_scram": True}}
-        )
-        self.enable_plaintext = True
-        self.enable_starttls = False
-        self.enable_direct_tls = False
+    def __init__(self, jid: str, password: str, tls: ClientTls | None = None) -> None:
+        tls = tls or ClientTls()
+        super().__init__(jid, password, plugin_config=tls.plugin_config())
+        tls.apply(self)
         self.use_ipv6 = False
         self.register_plugin("xep_0045")
         self.joined: set[str] = set()  # bare room JIDs we are in
@@ -234,8 +281,8 @@ class _Client(PolicyClient):
 class Puppet(_Client):
     """A portal user's own XMPP session, through which the HCI speaks in the rooms."""
 
-    def __init__(self, jid: str, password: str, nick: str) -> None:
-        super().__init__(f"{jid}/{PUPPET_RESOURCE}", password)
+    def __init__(self, jid: str, password: str, nick: str, tls: ClientTls | None = None) -> None:
+        super().__init__(f"{jid}/{PUPPET_RESOURCE}", password, tls)
         self.nick = nick
         self.refs = 0
         self.linger: asyncio.TimerHandle | None = None
@@ -249,12 +296,21 @@ class Puppet(_Client):
 class Bridge(_Client):
     """The portal's account in every room: owner, keeper of affiliations, message recorder."""
 
-    def __init__(self, jid: str, password: str, on_message: Callable[..., None]) -> None:
-        super().__init__(jid, password)
+    def __init__(
+        self,
+        jid: str,
+        password: str,
+        on_message: Callable[..., None],
+        tls: ClientTls | None = None,
+    ) -> None:
+        super().__init__(jid, password, tls)
+        self.register_plugin("xep_0004")
+        self.register_plugin("xep_0050")
         self.on_message = on_message
         self.on_occupant: Callable[[str], None] | None = None
         self.occupants: dict[str, dict[str, tuple[str, str]]] = {}  # room → nick → (jid, role)
         self.members: dict[str, set[str]] = {}  # room → bare JIDs affiliated "member"
+        self.voices: dict[str, set[str]] = {}  # room → bare JIDs on the voice list
         self.add_event_handler("groupchat_message", self._on_groupchat)
         self.add_event_handler("groupchat_presence", self._on_presence)
 
@@ -297,15 +353,44 @@ class Bridge(_Client):
                 have.discard(jid)
         self.members[room] = have
 
-    async def set_voices(self, room: str, talk: Callable[[str], bool], timeout_s: float) -> None:
-        """Occupants without the talk right become visitors; those with it, participants."""
-        for nick, (real, role) in list(self.occupants.get(room, {}).items()):
-            if nick == BRIDGE_NICK or role == "moderator" or not real:
-                continue
-            want = "participant" if talk(real) else "visitor"
-            if role != want:
-                await self.muc.set_role(room, nick, want, timeout=timeout_s)
-                self.occupants[room][nick] = (real, want)
+    async def set_voices(self, room: str, want: set[str], timeout_s: float) -> None:
+        """Make the room's voice list ``want`` (bare JIDs of members who may talk): the server
+        gives a member voice at the moment of joining only if listed, and changes the roles of
+        occupants at once when the list changes (mod_uastb_chat)."""
+        if self.voices.get(room) == want:
+            return
+        form = self.plugin["xep_0004"].make_form(ftype="submit")
+        form.add_field(
+            var="FORM_TYPE", ftype="hidden", value="http://jabber.org/protocol/muc#roomconfig"
+        )
+        form.add_field(var=VOICE_FIELD, ftype="jid-multi", value=sorted(want))
+        await self.muc.set_room_config(room, form, timeout=timeout_s)
+        self.voices[room] = set(want)
+
+    async def admin_command(self, command: str, fields: dict[str, Any], timeout_s: float) -> None:
+        """Run the server's XEP-0133 admin command ``command`` (e.g. ``delete-user``) with the
+        form ``fields``; ChatError with the server's note when it does not complete."""
+        adhoc, server = self.plugin["xep_0050"], JID(self.boundjid.domain)
+        node = _ADMIN_NODE + command
+        try:
+            first = await adhoc.send_command(server, node, action="execute", timeout=timeout_s)
+            form = self.plugin["xep_0004"].make_form(ftype="submit")
+            form.add_field(var="FORM_TYPE", ftype="hidden", value=_ADMIN_FORM)
+            for var, value in fields.items():
+                form.add_field(var=var, value=value)
+            done = await adhoc.send_command(
+                server,
+                node,
+                action="complete",
+                payload=form,
+                sessionid=first["command"]["sessionid"],
+                timeout=timeout_s,
+            )
+        except (IqError, IqTimeout) as exc:
+            raise ChatError(f"the chat server's {command} failed: {exc}") from None
+        note = done["command"]["notes"]
+        if done["command"]["status"] != "completed" or any(t == "error" for t, _ in note):
+            raise ChatError(f"the chat server's {command} failed: {note}")
 
 
 # -- the service ----------------------------------------------------------------------------------
@@ -350,7 +435,10 @@ class ChatService:
         self.bridge: Bridge | None = None
         self.reason = "not started"
         self._puppets: dict[str, Puppet] = {}
-        self._provisioned: set[str] = set()
+        self._provisioned: dict[str, str] = {}  # name → the XMPP password the server has
+        self._account_lock = asyncio.Lock()
+        self.tls: tlscert.TlsIdentity | None = None
+        self.client_tls = ClientTls()
         self._listeners: dict[int, dict[int, Listener]] = {}
         self._pending: dict[str, asyncio.Future] = {}
         self._sync_lock = asyncio.Lock()
@@ -360,7 +448,7 @@ class ChatService:
         self._sync_task: asyncio.Task | None = None
         self._stopping = False
         self._ids = itertools.count(1)
-        self._accounts: dict[str, tuple[int, str]] = {}
+        self._accounts: dict[str, tuple[int, str, str]] = {}
 
     # -- life cycle -------------------------------------------------------------------------------
     @property
@@ -382,6 +470,8 @@ class ChatService:
             "muc_domain": self.muc_domain,
             "host": self.settings.host,
             "port": srv.port if srv is not None and self.online else None,
+            "tls": self.tls is not None,
+            "fingerprint_sha256": self.tls.fingerprint_sha256 if self.tls is not None else None,
         }
 
     async def start(self) -> None:
@@ -394,20 +484,41 @@ class ChatService:
         else:
             try:
                 await self._start_xmpp()
-            except (ProsodyError, ChatError, OSError) as exc:
+            except (ProsodyError, ChatError, OSError, tlscert.TlsError) as exc:
                 self.reason = f"the chat XMPP server failed to start ({exc}): chat is portal-only"
                 await self._stop_xmpp()
         if self.reason:
             log.warning("comms: %s", self.reason)
         self._sync_task = asyncio.create_task(self._sync_forever(), name="chat-sync")
 
+    def _tls_identity(self) -> tlscert.TlsIdentity:
+        """The chat server's certificate: the one given, or the kept self-signed one (valid for
+        the XMPP domain, its MUC service and the addresses the server is reached by)."""
+        s = self.settings
+        if s.tls_cert is not None or s.tls_key is not None:
+            if s.tls_cert is None or s.tls_key is None:
+                raise tlscert.TlsError("UASTB_CHAT_TLS_CERT and UASTB_CHAT_TLS_KEY go together")
+            return tlscert.load(s.tls_cert, s.tls_key)
+        names = [s.domain, self.muc_domain, *tlscert.default_names(s.host)]
+        return tlscert.kept_self_signed(self.data_dir / "tls" / "chat-xmpp", names)
+
     async def _start_xmpp(self) -> None:
         s = self.settings
+        files = None
+        if s.tls:
+            self.tls = await asyncio.to_thread(self._tls_identity)
+            files = TlsFiles(self.tls.cert_path, self.tls.key_path)
+            # the bridge and puppets trust exactly this certificate (self-signed or not)
+            self.client_tls = ClientTls("required", self.tls.cert_path)
         self.server = ManagedProsody(
             s.run_dir or self.data_dir / "chat-xmpp",
             domain=s.domain,
             port=s.port,
             host=s.host,
+            tls=files,
+            modules=["adhoc", "admin_adhoc", "uastb_chat"],
+            muc_modules=["uastb_chat"],
+            options={"uastb_chat_max_body": MAX_BODY},
             admins=[f"{BRIDGE_USER}@{s.domain}"],
             muc_options={
                 "restrict_room_creation": True,  # only the bridge (an admin) makes rooms
@@ -421,9 +532,11 @@ class ChatService:
             on_event=self._on_server_event,
         )
         bridge_pw = xmpp_password(self.secret_key, 0, BRIDGE_USER)
-        await self.server.register(BRIDGE_USER, bridge_pw)
+        await self._accounts_on_disk(bridge_pw)
         await self.server.start()
-        self.bridge = Bridge(f"{BRIDGE_USER}@{s.domain}/bridge", bridge_pw, self._on_room_message)
+        self.bridge = Bridge(
+            f"{BRIDGE_USER}@{s.domain}/bridge", bridge_pw, self._on_room_message, self.client_tls
+        )
         self.bridge.on_occupant = self._on_occupant
         await self.bridge.start(
             s.host,
@@ -433,7 +546,15 @@ class ChatService:
             on_down=self._on_bridge_down,
         )
         self.reason = ""
-        log.info("comms: chat XMPP on %s:%s (%s)", s.host, self.server.port, s.domain)
+        log.info(
+            "comms: chat XMPP on %s:%s (%s), %s",
+            s.host,
+            self.server.port,
+            s.domain,
+            f"STARTTLS required, certificate SHA-256 {self.tls.fingerprint_sha256}"
+            if self.tls is not None
+            else "no TLS",
+        )
 
     def _on_server_event(self, event: ChildEvent) -> None:
         """The supervisor's news of the chat Prosody (its thread): after the last failed
@@ -482,10 +603,79 @@ class ChatService:
         task.add_done_callback(self._tasks.discard)
 
     # -- accounts ---------------------------------------------------------------------------------
-    async def accounts(self) -> dict[str, tuple[int, str]]:
-        """Reload the portal's enabled accounts (name → (id, role))."""
+    async def accounts(self) -> dict[str, tuple[int, str, str]]:
+        """Reload the portal's enabled accounts (name → (id, role, stamp))."""
         self._accounts = dict(await asyncio.to_thread(self.directory.accounts))
         return self._accounts
+
+    def _password(self, name: str, accounts: Mapping[str, tuple[int, str, str]]) -> str | None:
+        """The XMPP password ``name`` should have now, or None when it should have no account."""
+        if name not in accounts:
+            return None
+        user_id, _role, stamp = accounts[name]
+        return xmpp_password(self.secret_key, user_id, name, stamp)
+
+    async def _accounts_on_disk(self, bridge_pw: str) -> None:
+        """Before the server starts: its accounts are exactly the bridge's and the portal's
+        enabled users' with their current passwords (accounts of users disabled, deleted or
+        renamed while the test bed was down are removed)."""
+        accounts = await self.accounts()
+        want = {xmpp_localpart(n): self._password(n, accounts) for n in accounts}
+        want[BRIDGE_USER] = bridge_pw
+        have = await asyncio.to_thread(self.server.account_names)
+        await asyncio.to_thread(self.server.forget_accounts, have - set(want))
+        await self.server.register_many(want)
+        self._provisioned = {n: want[xmpp_localpart(n)] for n in accounts}
+
+    async def reconcile_accounts(self) -> None:
+        """Bring the chat server's accounts in line with the portal's at once: a user whose
+        portal password changed gets the new XMPP password, a disabled, deleted or renamed
+        one loses the account; either way the server ends their XMPP sessions (XEP-0133 admin
+        commands through the bridge) and their HCI puppet is dropped. Without a running
+        server the account files are changed directly (nobody can be logged in)."""
+        accounts = await self.accounts()
+        async with self._account_lock:
+            for name, have in list(self._provisioned.items()):
+                want = self._password(name, accounts)
+                if want == have:
+                    continue
+                self._drop_puppet_now(name)
+                await self._set_account(name, want)
+                if want is None:
+                    del self._provisioned[name]
+                else:
+                    self._provisioned[name] = want
+                log.info(
+                    "comms: XMPP account of %s %s",
+                    name,
+                    "removed" if want is None else "given its new password",
+                )
+
+    async def _set_account(self, name: str, password: str | None) -> None:
+        jid, t = self.jid_of(name), self.settings.send_timeout_s
+        if self.bridge is not None and self.online:
+            try:
+                if password is None:
+                    await self.bridge.admin_command("delete-user", {"accountjids": [jid]}, t)
+                else:
+                    fields = {"accountjid": jid, "password": password}
+                    await self.bridge.admin_command("change-user-password", fields, t)
+                return
+            except ChatError as exc:
+                log.warning("comms: %s; changing the account file instead", exc)
+        if self.server is None:
+            return
+        if password is None:
+            await asyncio.to_thread(self.server.forget_accounts, {xmpp_localpart(name)})
+        else:
+            await self.server.register(xmpp_localpart(name), password)
+
+    def _drop_puppet_now(self, user: str) -> None:
+        p = self._puppets.pop(user, None)
+        if p is not None:
+            if p.linger is not None:
+                p.linger.cancel()
+            self._spawn(p.close())
 
     def jid_of(self, name: str) -> str:
         return f"{xmpp_localpart(name)}@{self.settings.domain}"
@@ -503,10 +693,12 @@ class ChatService:
             raise ChatError(f"no enabled account {name!r} with a unique XMPP name")
         if self.server is None or not self.online:
             raise ChatError(self.reason or "the chat XMPP server is not running")
-        pw = xmpp_password(self.secret_key, accounts[name][0], name)
-        if name not in self._provisioned:
-            await self.server.register(xmpp_localpart(name), pw)
-            self._provisioned.add(name)
+        await self.reconcile_accounts()  # e.g. a password changed a moment ago
+        pw = self._password(name, accounts)
+        async with self._account_lock:
+            if self._provisioned.get(name) != pw:
+                await self._set_account(name, pw)
+                self._provisioned[name] = pw
         return {"jid": self.jid_of(name), "password": pw, **self.status()}
 
     # -- rooms follow the channel table -----------------------------------------------------------
@@ -531,7 +723,8 @@ class ChatService:
 
     async def sync(self, only: int | None = None) -> None:
         """Bring the sessions' rooms (members, voices) in line with their channel tables."""
-        accounts = await self.accounts()
+        await self.reconcile_accounts()
+        accounts = self._accounts
         if not self.online:
             return
         async with self._sync_lock:
@@ -543,15 +736,11 @@ class ChatService:
     async def _sync_room(self, sid: int, sess: Any, channel_id: str, accounts: dict) -> None:
         bridge, t = self.bridge, self.settings.send_timeout_s
         room = self.room_jid(sid, channel_id)
-        rights = {n: self.may(sess, n, role, channel_id) for n, (_i, role) in accounts.items()}
+        rights = {n: self.may(sess, n, a[1], channel_id) for n, a in accounts.items()}
         await bridge.ensure_room(room, t)
+        # voice first: a new member enters with the voice the list gives them, never more
+        await bridge.set_voices(room, {self.jid_of(n) for n, r in rights.items() if r[1]}, t)
         await bridge.set_members(room, {self.jid_of(n) for n, r in rights.items() if r[0]}, t)
-
-        def talk(bare: str) -> bool:
-            name = self._user_of_jid(bare)
-            return name is not None and rights.get(name, (False, False))[1]
-
-        await bridge.set_voices(room, talk, t)
 
     def _on_occupant(self, _room: str) -> None:
         self._sync_wanted.set()  # someone entered a room: set their voice soon
@@ -581,8 +770,12 @@ class ChatService:
                 "comms: dropped a message in %s from %s (%s): may not talk", room, nick, real
             )
             return
+        problem = body_problem(body)
+        if problem is not None:  # the server refuses these: only an older server lets one by
+            log.warning("comms: dropped a message in %s from %s: %s", room, nick, problem)
+            return
         via = "portal" if msg_id in self._pending else "xmpp"
-        self._spawn(self._record(sess, sid, channel, name, body[:MAX_BODY], via, msg_id))
+        self._spawn(self._record(sess, sid, channel, name, body, via, msg_id))
 
     async def _record(self, sess, sid, channel, sender, body, via, msg_id) -> None:
         store = self.directory.store_message
@@ -594,10 +787,12 @@ class ChatService:
 
     async def post(self, sess: Any, user: str, channel: str, body: str) -> dict:
         """``user`` says ``body`` on ``channel`` (the caller checked the talk right): the stored
-        message. It goes through the user's own XMPP account while the chat server runs."""
-        body = body.strip()[:MAX_BODY]
-        if not body:
-            raise ChatError("empty message")
+        message. It goes through the user's own XMPP account while the chat server runs.
+        ValueError (nothing sent) for a body ``body_problem`` refuses."""
+        problem = body_problem(body)
+        if problem is not None:
+            raise ValueError(problem)
+        body = body.strip()
         if not self.online:
             store = self.directory.store_message
             message = await asyncio.to_thread(store, sess.id, channel, user, body, "portal")
@@ -634,7 +829,7 @@ class ChatService:
             p = self._puppets.get(user)
             if p is None:
                 creds = await self.provision(user)
-                p = Puppet(creds["jid"], creds["password"], nick=user)
+                p = Puppet(creds["jid"], creds["password"], nick=user, tls=self.client_tls)
                 await p.start(self.settings.host, self.server.port, self.settings.connect_timeout_s)
                 self._puppets[user] = p
             p.refs += 1

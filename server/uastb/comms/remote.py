@@ -266,6 +266,8 @@ def agent_argv(
     host: str = "127.0.0.1",
     idle_timeout_s: float,
     accounts_file: str | None = None,
+    tls_mode: str = "auto",
+    ca_file: str | None = None,
 ) -> list[str]:
     """Command line of a ``uastb agent`` process. It holds no secret: the password comes from
     ``accounts_file`` (mode 0600, a ``uav<N> PASSWORD`` line) or env UASTB_XMPP_PASSWORD."""
@@ -287,4 +289,7 @@ def agent_argv(
     ]
     if accounts_file is not None:
         argv += ["--xmpp-accounts", str(accounts_file)]
+    argv += ["--xmpp-tls", tls_mode]
+    if ca_file is not None:
+        argv += ["--xmpp-ca", str(ca_file)]
     return argv

@@ -7,7 +7,7 @@ import base64
 import binascii
 import logging
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from slixmpp import JID
@@ -16,6 +16,7 @@ from slixmpp.xmlstream import ElementBase, register_stanza_plugin
 from slixmpp.xmlstream.handler import Callback
 from slixmpp.xmlstream.matcher import StanzaPath
 
+from uastb.comms.clienttls import ClientTls, tls_problem
 from uastb.comms.reconnect import Backoff, KeptConnection, PolicyClient
 from uastb.comms.transport import (
     MAX_DATAGRAM_BYTES,
@@ -87,6 +88,7 @@ class XmppSettings:
     keepalive_interval_s: float = 2.0
     keepalive_timeout_s: float = 2.0
     start_timeout_s: float = 10.0
+    tls: ClientTls = field(default_factory=ClientTls)  # plaintext: the managed loopback server
 
     def password(self, name: str) -> str:
         if callable(self.password_for):
@@ -98,17 +100,12 @@ class XmppSettings:
 
 
 class _Client(PolicyClient):
-    """A slixmpp client set up for plaintext SCRAM on loopback (stack-notes §4.3)."""
+    """A slixmpp client under the settings' TLS policy (comms.clienttls): plaintext SCRAM for
+    the managed server on loopback (stack-notes §4.3), STARTTLS for a server elsewhere."""
 
     def __init__(self, jid: str, password: str, settings: XmppSettings) -> None:
-        super().__init__(
-            jid,
-            password,
-            plugin_config={"feature_mechanisms": {"unencrypted_scram": True}},
-        )
-        self.enable_plaintext = True
-        self.enable_starttls = False
-        self.enable_direct_tls = False
+        super().__init__(jid, password, plugin_config=settings.tls.plugin_config())
+        settings.tls.apply(self)
         self.use_ipv6 = False
         self.register_plugin(
             "xep_0199",
@@ -181,13 +178,25 @@ class XmppTransport:
             backoff=Backoff(first_s=st.reconnect_first_s, max_s=st.reconnect_max_s),
             on_up=self._count_reconnect,
         )
+        starting = asyncio.ensure_future(self._kept.start(st.start_timeout_s))
         try:
-            await self._kept.start(st.start_timeout_s)
+            while not starting.done() and not tls_problem(client):
+                await asyncio.wait({starting}, timeout=0.05)
+            problem = tls_problem(client)
+            if problem and not starting.done():  # a TLS mismatch does not heal by retrying
+                raise ConnectionError(problem)
+            await starting
         except ConnectionError as exc:
-            self._client = self._kept = None
+            starting.cancel()
+            kept, self._client, self._kept = self._kept, None, None
+            await kept.stop()
+            problem = tls_problem(client)
             raise XmppConnectError(
-                f"XMPP session for {self.jid} did not start within {st.start_timeout_s} s "
-                f"(server {st.host}:{st.port} up? account registered? password right?): {exc}"
+                f"XMPP session for {self.jid} did not start: {problem}"
+                if problem
+                else f"XMPP session for {self.jid} did not start within {st.start_timeout_s} s "
+                f"(server {st.host}:{st.port} up? account registered? password right? TLS: "
+                f"{st.tls.describe()}): {exc}"
             ) from None
 
     async def stop(self) -> None:

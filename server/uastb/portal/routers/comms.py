@@ -40,11 +40,19 @@ from fastapi import (
     WebSocket,
     WebSocketDisconnect,
 )
-from pydantic import Field
+from pydantic import Field, field_validator
 from sqlalchemy import func, select
 
 from uastb.comms import sdp
-from uastb.comms.chat import ChatError, ChatService, ChatSettings, Listener, xmpp_localpart
+from uastb.comms.chat import (
+    MAX_BODY,
+    ChatError,
+    ChatService,
+    ChatSettings,
+    Listener,
+    body_problem,
+    xmpp_localpart,
+)
 from uastb.portal import channels as chan
 from uastb.portal.db import ChatMessage, Database, User
 from uastb.portal.deps import ApiModel, AuthUser, BodyModel, require, websocket_user
@@ -136,14 +144,21 @@ class PortalDirectory:
         self.db = db
         self.sessions = sessions
 
-    def accounts(self) -> dict[str, tuple[int, str]]:
-        """Enabled accounts whose XMPP name is unique (names differing only in case get none)."""
+    def accounts(self) -> dict[str, tuple[int, str, str]]:
+        """Enabled accounts whose XMPP name is unique (names differing only in case get none):
+        name → (id, role, stamp), the stamp a digest of the password hash (it changes with
+        the portal password, so the XMPP password does too)."""
+        cols = (User.id, User.name, User.role, User.password_hash)
         with self.db.session() as s:
-            rows = s.execute(select(User.id, User.name, User.role).where(~User.disabled)).all()
+            rows = s.execute(select(*cols).where(~User.disabled)).all()
         count: dict[str, int] = {}
-        for _i, name, _r in rows:
+        for _i, name, _r, _h in rows:
             count[xmpp_localpart(name)] = count.get(xmpp_localpart(name), 0) + 1
-        return {n: (i, str(r)) for i, n, r in rows if count[xmpp_localpart(n)] == 1}
+        return {
+            n: (i, str(r), hashlib.sha256(h.encode()).hexdigest()[:32])
+            for i, n, r, h in rows
+            if count[xmpp_localpart(n)] == 1
+        }
 
     @staticmethod
     def uavs(sess: Any) -> list[int]:
@@ -405,7 +420,15 @@ MAX_ID = 2**62
 
 
 class PostIn(BodyModel):
-    body: str = Field(min_length=1, max_length=4000, pattern=r"\S")  # not blank
+    body: str = Field(description=f"at most {MAX_BODY} characters, no control characters")
+
+    @field_validator("body")
+    @classmethod
+    def _sendable(cls, body: str) -> str:
+        problem = body_problem(body)
+        if problem is not None:
+            raise ValueError(problem)
+        return body
 
 
 class ReadIn(BodyModel):
@@ -419,6 +442,11 @@ class XmppStatus(ApiModel):
     muc_domain: str
     host: str
     port: int | None
+    tls: bool = Field(description="the server requires STARTTLS")
+    fingerprint_sha256: str | None = Field(
+        description="SHA-256 fingerprint of the server's certificate, to compare with the "
+        "one an XMPP client shows"
+    )
 
 
 class StatusOut(ApiModel):
@@ -683,9 +711,10 @@ async def _handle(comms: Comms, sess: Any, conn: Conn, msg: dict) -> None:
 
 
 async def _send(comms: Comms, sess: Any, conn: Conn, channel: str, msg: dict) -> None:
-    body = str(msg.get("body", ""))[:4000]
-    if not body.strip():
-        _error(conn, msg, 422, "an empty message is not sent")
+    body = msg.get("body", "")
+    problem = body_problem(body) if isinstance(body, str) else "body must be a string"
+    if problem is not None:
+        _error(conn, msg, 422, problem)
         return
     try:
         stored = await comms.chat.post(sess, conn.user, channel, body)

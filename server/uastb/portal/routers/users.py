@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import logging
 from datetime import datetime
 from typing import Annotated
 
@@ -25,6 +26,9 @@ from uastb.portal.deps import (
     require,
 )
 from uastb.portal.roles import Perm, Role, can_take, may_manage_account
+
+log = logging.getLogger(__name__)
+CHAT_RECONCILE_TIMEOUT_S = 10.0
 
 router = APIRouter(prefix="/api/users", tags=["users"])
 
@@ -147,11 +151,25 @@ async def update_user(
     and any change ends the account's open websockets (they reconnect with the new role)."""
     out = await run_in_threadpool(_update_user, name, body, db, hasher, who)
     await open_sockets(request.app).close_user(out.name, "your account was changed; sign in again")
+    await _chat_accounts_follow(request.app)
     if out.disabled:
         await _unseat(request.app, out.name)
     elif body.role is not None:
         await _unseat(request.app, out.name, lambda position: can_take(out.role, position))
     return out
+
+
+async def _chat_accounts_follow(app) -> None:
+    """The chat server's XMPP accounts follow the change before the answer goes out: a new
+    password replaces the old XMPP one, a disabled or deleted account logs in no more, and
+    their XMPP sessions end (comms.chat.ChatService.reconcile_accounts)."""
+    comms = getattr(app.state, "comms", None)
+    if comms is None:
+        return
+    try:
+        await asyncio.wait_for(comms.chat.reconcile_accounts(), CHAT_RECONCILE_TIMEOUT_S)
+    except Exception:  # the chat's own sync loop tries again within a second
+        log.exception("users: the chat server's accounts did not follow at once")
 
 
 async def _unseat(app, name: str, keep=lambda position: False) -> None:
@@ -192,6 +210,7 @@ async def delete_user(name: str, request: Request, who: ManageUsers, db: Db) -> 
     """Delete an account, its tokens and its open websockets."""
     real = await run_in_threadpool(_delete_user, name, db, who)
     await open_sockets(request.app).close_user(real, "your account was deleted")
+    await _chat_accounts_follow(request.app)
     await _unseat(request.app, real)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
