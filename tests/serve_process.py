@@ -44,11 +44,12 @@ class ServeProcess:
     lines: list[str] = field(default_factory=list)
     password: str | None = None
     proc: subprocess.Popen | None = None
+    scheme: str = "http"  # "https" once it printed an https URL (--tls-*)
     _api: httpx.Client | None = None
 
     @property
     def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
+        return f"{self.scheme}://127.0.0.1:{self.port}"
 
     def _popen(self) -> subprocess.Popen:
         env = os.environ | {"PYTHONUNBUFFERED": "1"} | self.env
@@ -80,7 +81,8 @@ class ServeProcess:
             self.lines.append(line.rstrip("\n"))
             if line.startswith("first run:"):
                 self.password = line.split("password ")[1].split()[0]
-            if "portal at http://" in line:
+            if "portal at http://" in line or "portal at https://" in line:
+                self.scheme = line.split("portal at ")[1].split(":", 1)[0]
                 threading.Thread(target=self._drain, daemon=True).start()
                 return self
         self.kill()

@@ -279,6 +279,13 @@ def _cmd_agent(args: argparse.Namespace) -> int:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
+    # a certificate given is checked before anything is loaded or touched (one line, exit 2)
+    try:
+        tls = _given_tls(args)
+    except ValueError as exc:
+        print(f"uastb: {exc}", file=sys.stderr)
+        return 2
+
     import asyncio
     import logging
     import secrets
@@ -309,13 +316,25 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.tls_self_signed:
+        try:
+            tls = _self_signed_tls(data_dir, args.host)
+        except (ValueError, OSError) as exc:
+            print(f"uastb: cannot make a self-signed certificate: {exc}", file=sys.stderr)
+            sock.close()
+            lock.close()
+            return 2
     # the children of a crashed run of this data dir (checked to be ours), its stale folders
     reap_orphans(pid_dir(data_dir), data_dir, [sessions_scratch_dir(data_dir)])
     key_file = data_dir / "secret.key"
     if not key_file.exists():
         key_file.write_text(secrets.token_hex(32))
         key_file.chmod(0o600)
-    settings = PortalSettings(data_dir=data_dir, secret_key=key_file.read_text().strip())
+    settings = PortalSettings(
+        data_dir=data_dir,
+        secret_key=key_file.read_text().strip(),
+        cookie_secure=tls is not None,  # over https the session cookie is never sent in clear
+    )
     password = bootstrap_instructor(Database(data_dir / DB_FILENAME))
     transport = args.transport
     if transport == "xmpp":
@@ -323,7 +342,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     app = create_app(settings)
     tune_interpreter()
     manager = app.state.sessions
-    url = f"http://{args.host}:{args.port}"
+    url = f"{'https' if tls else 'http'}://{_url_host(args.host)}:{args.port}"
 
     async def main() -> None:
         allow = args.forwarded_allow_ips
@@ -337,6 +356,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             ws_per_message_deflate=False,
             proxy_headers=bool(allow),  # client addresses (login throttle) from X-Forwarded-For
             forwarded_allow_ips=allow or None,
+            # uvicorn wraps the socket bound above in TLS (its create_server(sock=, ssl=))
+            ssl_certfile=str(tls.cert_path) if tls else None,
+            ssl_keyfile=str(tls.key_path) if tls else None,
         )
         server = uvicorn.Server(config)
         if args.scenario:
@@ -367,6 +389,14 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         while not server.started and not serving.done():
             await asyncio.sleep(0.05)  # print the URL once it answers
         if server.started:
+            if tls is not None:
+                for line in _tls_lines(tls):
+                    print(line)
+            elif not _loopback(args.host):
+                print(
+                    "note: over plain http, browsers on other PCs get no microphone (voice is"
+                    " listen-only there); --tls-self-signed serves https"
+                )
             print(f"UAS test bed portal at {url}  (API: {url}/docs)", flush=True)
         await serving
 
@@ -378,6 +408,60 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         sock.close()
         lock.close()
     return 0
+
+
+def _given_tls(args: argparse.Namespace):
+    """The TLS identity of --tls-cert/--tls-key, checked (a pair, readable, not expired), or
+    None; ValueError (TlsError) with one line saying what is wrong."""
+    if bool(args.tls_cert) != bool(args.tls_key):
+        raise ValueError(
+            "--tls-cert FILE and --tls-key FILE go together (a certificate and its key)"
+        )
+    if not args.tls_cert:
+        return None
+    if args.tls_self_signed:
+        raise ValueError("either --tls-self-signed or --tls-cert/--tls-key, not both")
+    from uastb import tlscert
+
+    return tlscert.load(Path(args.tls_cert), Path(args.tls_key))
+
+
+def _self_signed_tls(data_dir: Path, host: str):
+    """The self-signed identity kept in DATA/tls (made on the first run, made anew near its end
+    or when --host names an address it does not cover)."""
+    from uastb import tlscert
+
+    return tlscert.kept_self_signed(data_dir / "tls", tlscert.default_names(host))
+
+
+def _tls_lines(tls) -> list[str]:
+    """What serve prints of its certificate: where it is, its names, and the fingerprint users
+    compare with what their browser shows before they accept a self-signed certificate."""
+    kind = "self-signed certificate" if tls.self_signed else "certificate"
+    names = ", ".join(tls.names) or "no subjectAltName"
+    return [
+        f"TLS: {kind} {tls.cert_path} for {names} (valid until {tls.not_after:%Y-%m-%d})",
+        f"TLS: SHA-256 fingerprint {tls.fingerprint_sha256}"
+        " (compare it with the one your browser shows for the page)",
+    ]
+
+
+def _loopback(host: str) -> bool:
+    """Whether ``host`` is reachable from this machine only (a browser there is a secure
+    context even over http)."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def _url_host(host: str) -> str:
+    """``host`` as written in a URL (an IPv6 address in brackets)."""
+    return f"[{host}]" if ":" in host and not host.startswith("[") else host
 
 
 def _listen(host: str, port: int):
@@ -557,6 +641,19 @@ def build_parser() -> argparse.ArgumentParser:
         default="",
         help="behind a reverse proxy: its address(es), comma-separated; client addresses are "
         "then taken from X-Forwarded-For (the login throttle counts per client)",
+    )
+    serve.add_argument(
+        "--tls-cert",
+        metavar="FILE",
+        help="serve https with this PEM certificate (chain); needs --tls-key",
+    )
+    serve.add_argument("--tls-key", metavar="FILE", help="the PEM private key of --tls-cert")
+    serve.add_argument(
+        "--tls-self-signed",
+        action="store_true",
+        help="serve https with a self-signed certificate made into DATA/tls and kept across "
+        "restarts (its SHA-256 fingerprint is printed); browsers of other PCs need https for "
+        "the microphone",
     )
     serve.set_defaults(func=_cmd_serve)
     users = sub.add_parser(

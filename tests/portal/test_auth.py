@@ -72,6 +72,17 @@ def test_secure_cookie_flag(tmp_path, make_user):
     db.dispose()
 
 
+def test_cookie_over_https_is_secure_without_the_setting(client, make_user):
+    """A request that came over https (uvicorn's TLS, or X-Forwarded-Proto of a trusted proxy)
+    gets a Secure cookie, set and cleared, whatever cookie_secure says."""
+    make_user("h", Role.OBSERVER)
+    client.base_url = "https://testserver"
+    r = client.post("/api/auth/login", json={"name": "h", "password": PASSWORD})
+    assert r.status_code == 200 and "; Secure" in r.headers["set-cookie"]
+    r = client.post("/api/auth/logout")
+    assert r.status_code == 204 and "; Secure" in r.headers["set-cookie"]
+
+
 def test_no_credentials_is_401_with_bearer_challenge(client):
     r = client.get("/api/auth/me")
     assert r.status_code == 401

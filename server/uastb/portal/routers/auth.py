@@ -113,6 +113,13 @@ async def _login(
     return result
 
 
+def cookie_secure(request: Request, settings: PortalSettings) -> bool:
+    """Whether the session cookie is marked Secure (sent back over https only): always when
+    the settings say so (``uastb serve`` with TLS), and whenever the request came over https
+    (uvicorn's scheme; behind a proxy its X-Forwarded-Proto, with --forwarded-allow-ips)."""
+    return settings.cookie_secure or request.url.scheme == "https"
+
+
 @router.post("/token", response_model=TokenOut)
 async def token(
     request: Request,
@@ -150,7 +157,7 @@ async def login(
         security.sign_cookie(settings.secret_key, raw),
         max_age=settings.token_ttl_s,
         path="/",
-        secure=settings.cookie_secure,
+        secure=cookie_secure(request, settings),
         httponly=True,
         samesite="lax",
     )
@@ -158,7 +165,7 @@ async def login(
 
 
 @router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
-def logout(user: CurrentUser, settings: Settings, db: Db) -> Response:
+def logout(request: Request, user: CurrentUser, settings: Settings, db: Db) -> Response:
     """Revoke the credential used (bearer token or cookie session) and clear the cookie."""
     with db.session() as s:
         security.revoke_token(s, user.token_id)
@@ -166,7 +173,7 @@ def logout(user: CurrentUser, settings: Settings, db: Db) -> Response:
     response.delete_cookie(
         settings.cookie_name,
         path="/",
-        secure=settings.cookie_secure,
+        secure=cookie_secure(request, settings),
         httponly=True,
         samesite="lax",
     )
