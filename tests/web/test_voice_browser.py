@@ -255,3 +255,55 @@ def test_a_listen_only_observer_hears_but_its_browser_is_negotiated_receive_only
     pilot.locator("#comms-ptt").dispatch_event("pointerup")
     assert not [s for s in _stats(pilot) if s["user"] == "watch1" and s["bytesReceived"] > 0]
     assert pilot.errors == [] and obs.errors == []
+
+
+@pytest.fixture(scope="module")
+def lan_browser(playwright_driver):
+    """Chromium that reaches the loopback portal under a LAN-like name (``classroom.test``):
+    over plain http that page is not a secure context, as on another PC of the classroom."""
+    args = [*MEDIA_FLAGS, "--host-resolver-rules=MAP classroom.test 127.0.0.1"]
+    b = playwright_driver.chromium.launch(executable_path=_chromium(), headless=True, args=args)
+    try:
+        yield b
+    finally:
+        b.close()
+
+
+def test_voice_over_plain_http_from_another_pc_says_https_is_needed(lan_browser, voice_portal):
+    """No microphone on an insecure page: the panel says why (and how to fix it) and the reason
+    stays in view once the voice channel is joined (listen-only), instead of being replaced."""
+    base = voice_portal.url.replace("127.0.0.1", "classroom.test")
+    ctx = lan_browser.new_context(viewport={"width": 900, "height": 700})
+    ctx.set_default_timeout(10_000)
+    try:
+        page = ctx.new_page()
+        errors: list[str] = []
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda exc: errors.append(f"pageerror: {exc}"))
+        page.goto(f"{base}/api/health")
+        assert page.evaluate("() => window.isSecureContext") is False
+        assert page.evaluate("() => navigator.mediaDevices === undefined")
+        page.evaluate(
+            """async ([sid, name, password]) => {
+                const r = await fetch('/api/auth/login', { method: 'POST',
+                    headers: { 'Content-Type': 'application/json' },
+                    body: JSON.stringify({ name, password }) });
+                if (!r.ok) throw new Error(`login ${r.status}`);
+                document.body.innerHTML = '<div id="host" style="width:420px"></div>';
+                const { mountComms } = await import('/static/js/comms.js');
+                window.comms = mountComms(document.querySelector('#host'), { sid, user: { name } });
+            }""",
+            [voice_portal.sid, "pilot1", pw("pilot1")],
+        )
+        page.wait_for_selector("#comms-panel[data-ready=true]")
+        page.click('button[data-channel="crew-1"]')  # a channel the pilot may talk on
+        page.click("#comms-voice-join")
+        status = page.locator("#comms-panel .comms-voice-status")
+        page.wait_for_selector("#comms-panel .comms-voice-status:has-text('in voice')")
+        text = status.inner_text()
+        assert "voice needs https on other PCs" in text and "--tls-self-signed" in text, text
+        assert "listening only" in text, text
+        assert page.locator("#comms-ptt").is_disabled()
+        assert errors == [], errors
+    finally:
+        ctx.close()

@@ -45,6 +45,23 @@ function openSocket(sid, onMessage, onStatus) {
   });
 }
 
+/** Why the microphone could not be had, in words a trainee can act on. Browsers give the
+ * microphone to secure contexts only (https, or localhost): on another PC over plain http
+ * `navigator.mediaDevices` does not exist at all. */
+function micProblem(err) {
+  if (!window.isSecureContext) {
+    return "voice needs https on other PCs: start the test bed with --tls-self-signed";
+  }
+  const name = err && err.name;
+  if (name === "NotAllowedError" || name === "SecurityError") {
+    return "microphone permission refused (allow it for this site in the browser)";
+  }
+  if (name === "NotFoundError" || name === "OverconstrainedError") return "no microphone found";
+  if (name === "NotReadableError") return "the microphone is in use or cannot be opened";
+  if (!navigator.mediaDevices?.getUserMedia) return "this browser gives no microphone access";
+  return `no microphone (${name || err})`;
+}
+
 /** Push-to-talk voice on one channel: a peer connection to every other member. */
 class Voice {
   constructor(send, ui) {
@@ -57,6 +74,7 @@ class Voice {
     this.peers = new Map(); // peer id → {pc, user, talk, audio, pending: [], node, meter}
     this.stream = null;
     this.track = null;
+    this.micProblem = null; // why the microphone could not be had (shown while listen-only)
     this.pressed = false;
     this.ctx = null;
     this.analyser = null;
@@ -67,14 +85,17 @@ class Voice {
     this.leave(false);
     this.channel = channel;
     this.talk = talk;
+    this.micProblem = null;
     if (talk && !this.track) {
       try {
+        if (!navigator.mediaDevices?.getUserMedia) throw new TypeError("no mediaDevices");
         this.stream = await navigator.mediaDevices.getUserMedia({ audio: { echoCancellation: true, noiseSuppression: true } });
         this.track = this.stream.getAudioTracks()[0];
         this.track.enabled = false; // silent until push-to-talk
         this.localLevel();
       } catch (err) {
-        this.ui.voiceStatus(`no microphone (${err.name}): listening only`);
+        this.micProblem = micProblem(err);
+        this.ui.voiceStatus(`${this.micProblem} (listening only)`);
         this.talk = false;
       }
     }
@@ -125,7 +146,9 @@ class Voice {
   // -- signalling -------------------------------------------------------------------------------
   onJoined(msg) {
     this.me = msg.you;
-    this.ui.voiceStatus(`in voice on ${msg.channel}${this.talk ? "" : " (listening only)"}`);
+    // the reason the microphone could not be had stays in view (it is why this is listen-only)
+    const why = this.micProblem ? `: ${this.micProblem}` : "";
+    this.ui.voiceStatus(`in voice on ${msg.channel}${this.talk ? "" : ` (listening only${why})`}`);
     for (const p of msg.peers) this.connect(p, true);
   }
 
