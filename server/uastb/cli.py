@@ -430,8 +430,11 @@ def _self_signed_tls(data_dir: Path, host: str):
     """The self-signed identity kept in DATA/tls (made on the first run, made anew near its end
     or when --host names an address it does not cover)."""
     from uastb import tlscert
+    from uastb.comms.chat import ChatSettings
 
-    return tlscert.kept_self_signed(data_dir / "tls", tlscert.default_names(host))
+    chat = ChatSettings.from_env()  # the chat server uses this certificate too: one to compare
+    names = [*tlscert.default_names(host), *tlscert.default_names(chat.host), chat.domain]
+    return tlscert.kept_self_signed(data_dir / "tls", list(dict.fromkeys(names)))
 
 
 def _tls_lines(tls) -> list[str]:

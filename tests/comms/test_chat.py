@@ -119,7 +119,7 @@ def bed(tmp_path_factory) -> Iterator[Bed]:
 
         _wait(online, 15, "chat XMPP server")
         port = api.get("/api/comms/status", headers=headers["ina"]).json()["xmpp"]["port"]
-        CA_FILES[port] = data / "tls" / "chat-xmpp" / "cert.pem"
+        CA_FILES[port] = data / "tls" / "cert.pem"
         db = Database(data / DB_FILENAME)
         try:
             yield Bed(url, api, sid, db, headers)
@@ -723,7 +723,7 @@ async def test_the_chat_server_requires_starttls_with_the_test_beds_certificate(
     cert = CA_FILES[status["port"]]
     kept = tlscert.load(cert, cert.with_name("key.pem"))
     assert status["tls"] and status["fingerprint_sha256"] == kept.fingerprint_sha256
-    assert "localhost" in kept.names and "conference.localhost" in kept.names
+    assert "localhost" in kept.names  # the XMPP domain, which clients check
     # what a client sees before TLS: STARTTLS required and no way to log in (no mechanisms)
     reader, writer = await asyncio.open_connection("127.0.0.1", status["port"])
     try:

@@ -179,6 +179,23 @@ def test_text_on_a_crew_channel_shows_unread_then_history(crew_pages):
     assert a.errors == [] and b.errors == []
 
 
+def test_the_xmpp_account_panel_gives_tls_fingerprint_and_nickname(crew_pages):
+    """What a trainee needs to point a standard XMPP client at the channels: JID, password,
+    server (STARTTLS required), the certificate's fingerprint to compare, the nickname rule."""
+    if not prosody_available():
+        pytest.skip("Prosody is not installed")
+    a = crew_pages["pilot1"]
+    a.click(".comms-account summary")
+    body = a.locator(".comms-account-body")
+    body.locator(".comms-fingerprint code").wait_for()
+    text = body.inner_text()
+    assert "pilot1@localhost" in text and "STARTTLS required" in text, text
+    assert "your account name pilot1" in text
+    fingerprint = body.locator(".comms-fingerprint code").inner_text()
+    assert len(fingerprint.split(":")) == 32  # SHA-256 as AA:BB:…
+    assert a.errors == []
+
+
 def test_push_to_talk_voice_between_two_browsers(crew_pages, artifacts):
     a, b = crew_pages["pilot1"], crew_pages["sensor1"]
     for page in (a, b):

@@ -451,7 +451,12 @@ export function mountComms(container, { sid, user } = {}) {
       body.replaceChildren(
         el("div", {}, "JID ", el("code", {}, a.jid)),
         el("div", {}, "Password ", el("code", {}, a.password)),
-        el("div", {}, "Server ", el("code", {}, `${a.host}:${a.port}`), " (plain, no TLS)"),
+        el("div", {}, "Server ", el("code", {}, `${a.host}:${a.port}`),
+          a.tls ? " (STARTTLS required)" : " (plain, no TLS: loopback only)"),
+        a.tls && a.fingerprint_sha256
+          ? el("div.comms-fingerprint", {}, "Certificate SHA-256 ", el("code", {}, a.fingerprint_sha256))
+          : null,
+        el("div", {}, "Nickname in rooms: your account name ", el("code", {}, a.jid.split("@")[0])),
         room ? el("div", {}, "This channel ", el("code", {}, room)) : null);
     } catch (err) {
       body.textContent = err.reason || String(err);

@@ -92,7 +92,7 @@ class ChatSettings:
     send_timeout_s: float = 5.0
     puppet_linger_s: float = 30.0
     tls: bool = True  # STARTTLS required on every stream (False: plaintext, loopback only)
-    tls_cert: Path | None = None  # None: a self-signed one kept in <data_dir>/tls/chat-xmpp
+    tls_cert: Path | None = None  # None: the test bed's self-signed one in <data_dir>/tls
     tls_key: Path | None = None
 
     @classmethod
@@ -492,15 +492,16 @@ class ChatService:
         self._sync_task = asyncio.create_task(self._sync_forever(), name="chat-sync")
 
     def _tls_identity(self) -> tlscert.TlsIdentity:
-        """The chat server's certificate: the one given, or the kept self-signed one (valid for
-        the XMPP domain, its MUC service and the addresses the server is reached by)."""
+        """The chat server's certificate: the one given, or the test bed's kept self-signed one
+        (DATA/tls, which ``uastb serve --tls-self-signed`` serves the portal with too, so users
+        compare one fingerprint), valid for the XMPP domain and the server's addresses."""
         s = self.settings
         if s.tls_cert is not None or s.tls_key is not None:
             if s.tls_cert is None or s.tls_key is None:
                 raise tlscert.TlsError("UASTB_CHAT_TLS_CERT and UASTB_CHAT_TLS_KEY go together")
             return tlscert.load(s.tls_cert, s.tls_key)
-        names = [s.domain, self.muc_domain, *tlscert.default_names(s.host)]
-        return tlscert.kept_self_signed(self.data_dir / "tls" / "chat-xmpp", names)
+        names = [*tlscert.default_names(s.host), s.domain]
+        return tlscert.kept_self_signed(self.data_dir / "tls", list(dict.fromkeys(names)))
 
     async def _start_xmpp(self) -> None:
         s = self.settings
