@@ -34,10 +34,10 @@ import numpy as np
 
 from uastb.comms.prosody import ManagedProsody
 from uastb.comms.remote import agent_argv
+from uastb.domain.messages import FlightMode
 from uastb.runtime import ExternalXmpp, run_mission, write_accounts_file
 from uastb.scenario.loader import load_scenario
 from uastb.sim.gcs import static_obstacle_array
-from uastb.sim.messages import FlightMode
 from uastb.stanag.adapters import stanag_id
 from uastb.stanag.pcap import id_to_ip, read_pcap
 

@@ -37,8 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from uastb.domain.messages import FlightMode, PayloadStatus, SearchCommand, StateReport
 from uastb.scenario.loader import load_scenario
-from uastb.sim.messages import FlightMode, PayloadStatus, SearchCommand, StateReport
 from uastb.sim.snapshot import Snapshot, from_reports
 from uastb.viz import scene as sc
 from uastb.viz.server import Binding, View3DServer

@@ -25,11 +25,11 @@ from uastb.comms.remote import RemoteAgent
 from uastb.comms.supervisor import ChildEvent, Supervisor
 from uastb.comms.wire import WireLinks, entity_name
 from uastb.comms.xmpp import XmppSettings, XmppTransport
+from uastb.domain.messages import ENV_ID, GCS_ID
 from uastb.private import write_private
 from uastb.scenario.schema import Scenario
 from uastb.sim.checkpoint import Checkpoint
 from uastb.sim.checkpoint import dumps as checkpoint_dumps
-from uastb.sim.messages import ENV_ID, GCS_ID
 from uastb.sim.simulation import RunSummary, Simulation
 from uastb.stanag.adapters import WireAdapter
 from uastb.stanag.pcap import PcapWriter

@@ -16,9 +16,9 @@ from xmpp_support import require_prosody
 
 from uastb.comms.prosody import ManagedProsody
 from uastb.comms.remote import agent_argv
+from uastb.domain.messages import FlightMode
 from uastb.runtime import ExternalXmpp, run_mission, write_accounts_file
 from uastb.scenario.loader import load_scenario
-from uastb.sim.messages import FlightMode
 from uastb.sim.metrics import MetricsCollector
 from uastb.stanag.adapters import stanag_id
 from uastb.stanag.pcap import id_to_ip, read_pcap

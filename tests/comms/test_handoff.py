@@ -11,9 +11,7 @@ from pathlib import Path
 import pytest
 
 from uastb.comms.prosody import prosody_available
-from uastb.runtime import run_mission
-from uastb.scenario.loader import load_scenario
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     GCS_ID,
     STATION_BASE,
     AuthorisationRequest,
@@ -21,6 +19,8 @@ from uastb.sim.messages import (
     CommandAck,
     LoiterCommand,
 )
+from uastb.runtime import run_mission
+from uastb.scenario.loader import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")

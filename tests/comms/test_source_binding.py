@@ -11,9 +11,9 @@ import pytest
 from xmpp_support import require_prosody
 
 from uastb.comms.wire import entity_name, source_bound
+from uastb.domain.messages import ENV_ID, GCS_ID, FlightMode, LoiterCommand, StateReport
 from uastb.runtime import run_mission
 from uastb.scenario.loader import load_scenario
-from uastb.sim.messages import ENV_ID, GCS_ID, FlightMode, LoiterCommand, StateReport
 
 CROSSING = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "crossing.xml")
 

@@ -12,9 +12,9 @@ import pytest
 
 from uastb.cli import main
 from uastb.comms.prosody import prosody_available
+from uastb.domain.messages import FlightMode, StateReport
 from uastb.runtime import run_mission
 from uastb.scenario.loader import load_scenario
-from uastb.sim.messages import FlightMode, StateReport
 from uastb.stanag.pcap import read_pcap
 from uastb.stanag.wrapper import decode_datagram
 

@@ -386,7 +386,7 @@ def test_handoff_moves_stanag_control_between_operator_stations(client, running)
     """Seats are STANAG control: the seat's operator station holds the UAV (#1 request, #21
     grant); a handoff releases it from the previous holder's station; an empty seat goes back
     to the GCS; a station that lost control is refused by the UAV itself."""
-    from uastb.sim.messages import STATION_BASE, AuthorisationResponse, SteeringCommand
+    from uastb.domain.messages import STATION_BASE, AuthorisationResponse, SteeringCommand
 
     sid, inst = running
     op1, op2 = h(client, "op1"), h(client, "op2")

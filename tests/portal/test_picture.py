@@ -109,7 +109,7 @@ def test_picture_json_never_carries_nan_or_infinity():
 
 
 def test_every_flight_mode_has_an_operator_label(flown):
-    from uastb.sim.messages import FlightMode
+    from uastb.domain.messages import FlightMode
 
     assert set(picture.MODE_LABELS) == {m.value for m in FlightMode}
     pic = picture.build(

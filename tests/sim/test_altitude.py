@@ -9,14 +9,14 @@ from pathlib import Path
 import pytest
 
 from simsteps import step_for
-from uastb.scenario.loader import load_scenario
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     FLIGHT_MODE_AUTOPILOT,
     GCS_ID,
     ModeCommand,
     PayloadCommand,
     SteeringCommand,
 )
+from uastb.scenario.loader import load_scenario
 from uastb.sim.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[2]

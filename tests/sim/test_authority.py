@@ -5,11 +5,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from uastb.domain.loi import Loi
 from uastb.sim.authority import (
     VEHICLE_STATION,
     AuthorityError,
     AuthorityTable,
-    Loi,
     StationMode,
 )
 

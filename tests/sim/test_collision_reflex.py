@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from uastb.autonomy.kinematics import UavLimits, integrate_unicycle
 from uastb.autonomy.trajectory import PlannerConfig
-from uastb.sim.messages import ObstacleTrack, ObstacleTracks
+from uastb.domain.messages import ObstacleTrack, ObstacleTracks
 from uastb.sim.uav_agent import AgentConfig, UavAgent
 
 LIM = UavLimits()  # 22–40 m/s, ω ≤ 0.189 rad/s

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from simsteps import step_for
+from uastb.domain.messages import GCS_ID, SteeringCommand
 from uastb.geo import FastLocalMap
 from uastb.portal import picture
 from uastb.portal.roles import Role
 from uastb.scenario.loader import load_scenario
-from uastb.sim.messages import GCS_ID, SteeringCommand
 from uastb.sim.simulation import Simulation
 from uastb.sim.snapshot import take
 from uastb.sim.world import IDLE_POWER, LIFT_TO_DRAG, World

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from uastb.domain.messages import GCS_ID, FlightMode, FormationCommand, ReferenceBeacon
 from uastb.geo import LocalFrame
 from uastb.scenario.loader import parse_scenario
-from uastb.sim.messages import GCS_ID, FlightMode, FormationCommand, ReferenceBeacon
 from uastb.sim.simulation import Simulation
 
 FRAME = LocalFrame(69.184143, 34.537651)

@@ -2,8 +2,8 @@
 
 import numpy as np
 
+from uastb.domain.messages import GCS_ID, FlightMode, StateReport
 from uastb.sim.links import LinkModel
-from uastb.sim.messages import GCS_ID, FlightMode, StateReport
 
 S1 = np.array([[1, 0, 0], [1, 1, 0], [0, 0, 1]])  # 2 hears 1 only
 S2 = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 1]])  # 3 hears 2 only

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from uastb.domain.messages import GCS_ID, FlightMode, FormationCommand, SteeringCommand
 from uastb.geo import LocalFrame
 from uastb.scenario.loader import parse_scenario
 from uastb.sim.gcs import GcsConfig
-from uastb.sim.messages import GCS_ID, FlightMode, FormationCommand, SteeringCommand
 from uastb.sim.simulation import Simulation
 
 FRAME = LocalFrame(69.184143, 34.537651)

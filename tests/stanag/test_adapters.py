@@ -6,8 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uastb.geo import LocalFrame
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     ENV_ID,
     GCS_ID,
     FlightMode,
@@ -22,6 +21,7 @@ from uastb.sim.messages import (
     TargetReport,
     TourComplete,
 )
+from uastb.geo import LocalFrame
 from uastb.stanag.adapters import WireAdapter, entity_id, stanag_id
 from uastb.stanag.codec import StanagDecodeError
 from uastb.stanag.wrapper import decode_datagram
@@ -144,7 +144,7 @@ def test_ids_and_bad_input():
     st.one_of(st.none(), st.tuples(xy, xy)),
 )
 def test_payload_steering_sensor_selection_and_status(ts, sensor, polarity, az, el, fov, look):
-    from uastb.sim.messages import PayloadCommand, PayloadStatus, SensorCommand
+    from uastb.domain.messages import PayloadCommand, PayloadStatus, SensorCommand
 
     sel = _roundtrip(GCS_ID, 1, SensorCommand(ts, sensor, polarity))  # #201
     assert (sel.sensor, sel.ir_polarity) == (sensor, polarity)

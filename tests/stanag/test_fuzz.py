@@ -13,8 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from uastb.geo import LocalFrame
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     ENV_ID,
     GCS_ID,
     AgentTick,
@@ -26,6 +25,7 @@ from uastb.sim.messages import (
     SearchCommand,
     StateReport,
 )
+from uastb.geo import LocalFrame
 from uastb.stanag import (
     Envelope,
     StanagDecodeError,

@@ -6,7 +6,13 @@ import math
 
 import numpy as np
 
-from uastb.sim.messages import FlightMode, LoiterCommand, PayloadStatus, SearchCommand, StateReport
+from uastb.domain.messages import (
+    FlightMode,
+    LoiterCommand,
+    PayloadStatus,
+    SearchCommand,
+    StateReport,
+)
 from uastb.sim.snapshot import Snapshot, from_reports
 
 

@@ -39,9 +39,7 @@ from uastb.comms.wire import (
     entity_name,
     source_bound,
 )
-from uastb.scenario.schema import Scenario, UavLimitsSpec
-from uastb.sim.formation_task import FormationTask
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     ENV_ID,
     AgentTick,
     AgentTickDone,
@@ -50,6 +48,8 @@ from uastb.sim.messages import (
     Message,
     StateReport,
 )
+from uastb.scenario.schema import Scenario, UavLimitsSpec
+from uastb.sim.formation_task import FormationTask
 from uastb.sim.simulation import make_agent
 from uastb.stanag.adapters import WireAdapter
 from uastb.stanag.codec import StanagError

@@ -18,8 +18,7 @@ from collections.abc import Callable, Container
 import numpy as np
 
 from uastb.comms.transport import Transport
-from uastb.sim.links import LinkModel, SensingLookup
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     ENV_ID,
     GCS_ID,
     STATION_BASE,
@@ -28,6 +27,7 @@ from uastb.sim.messages import (
     Message,
     StateReport,
 )
+from uastb.sim.links import LinkModel, SensingLookup
 from uastb.stanag.adapters import WireAdapter, stanag_id
 from uastb.stanag.codec import StanagError
 from uastb.stanag.pcap import PcapWriter

@@ -18,8 +18,9 @@ import asyncio
 import time
 from dataclasses import dataclass, field
 
-from uastb.sim.authority import REQUIRED_LOI, VEHICLE_STATION, Loi, StationMode
-from uastb.sim.messages import GCS_ID, STATION_BASE, AuthorisationRequest
+from uastb.domain.loi import Loi
+from uastb.domain.messages import GCS_ID, STATION_BASE, AuthorisationRequest
+from uastb.sim.authority import REQUIRED_LOI, VEHICLE_STATION, StationMode
 
 VEHICLE_SEAT, SENSOR_SEAT = "vehicle_operator", "sensor_operator"
 SEATS: dict[str, tuple[int, Loi]] = {

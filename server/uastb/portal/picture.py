@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uastb.domain.messages import FormationCommand, LoiterCommand, SearchCommand
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.jsonsafe import replace_non_finite
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.scenario.routes import inside_polygon
 from uastb.scenario.schema import Scenario, SearchAreaSpec
-from uastb.sim.messages import FormationCommand, LoiterCommand, SearchCommand
 from uastb.sim.snapshot import Snapshot
 
 LINK_LOST_S = 3.0

@@ -26,6 +26,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from uastb.domain.messages import GCS_ID, CommandAck
 from uastb.geo import FastLocalMap
 from uastb.portal import picture
 from uastb.portal.control import SENSOR_SEAT, VEHICLE_SEAT, ControlDesk, slot_of_message
@@ -38,7 +39,6 @@ from uastb.scenario.schema import Scenario
 from uastb.sim import checkpoint, injects
 from uastb.sim.checkpoint import Checkpoint, CheckpointError
 from uastb.sim.injects import Inject
-from uastb.sim.messages import GCS_ID, CommandAck
 from uastb.sim.snapshot import Snapshot
 from uastb.sim.snapshot import take as take_snapshot
 from uastb.sim.uav_agent import COMMAND_NUMBER

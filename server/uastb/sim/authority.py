@@ -22,6 +22,8 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 
+from uastb.domain.loi import Loi
+
 VEHICLE_STATION = 0
 """Controlled Station 0 is the air vehicle; payload stations are numbered from 1."""
 
@@ -32,15 +34,6 @@ class StationMode(enum.IntEnum):
     RELEASE = 0
     REQUEST = 1
     OVERRIDE = 2
-
-
-class Loi(enum.IntEnum):
-    """Levels of interoperability (reference §5.1)."""
-
-    MONITOR = 2
-    PAYLOAD = 3
-    VEHICLE = 4
-    LAUNCH_RECOVERY = 5
 
 
 REQUIRED_LOI: dict[int, tuple[int, Loi]] = {

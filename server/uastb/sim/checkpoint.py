@@ -35,7 +35,10 @@ FORMAT_VERSION = 1
 
 _PREFIX = struct.Struct(">HI")
 
-_PURE_PACKAGES = ("uastb.sim.", "uastb.autonomy.", "uastb.scenario.")
+_PURE_PACKAGES = ("uastb.sim.", "uastb.autonomy.", "uastb.scenario.", "uastb.domain.")
+_MOVED = {"uastb.sim.messages": "uastb.domain.messages"}
+"""Modules whose classes moved since format 1 was written: checkpoints made before still load."""
+_MOVED_NAMES = {("uastb.sim.authority", "Loi"): "uastb.domain.loi"}
 _PURE_MODULES = frozenset({"uastb.geo"})
 _EXCLUDED_MODULES = frozenset({"uastb.sim.outputs"})  # writes files
 _CLASSES = {
@@ -184,6 +187,7 @@ class _Unpickler(pickle.Unpickler):
     """Looks up only what a checkpoint may contain; everything else is refused unseen."""
 
     def find_class(self, module: str, name: str):
+        module = _MOVED_NAMES.get((module, name), _MOVED.get(module, module))
         if name in _GLOBALS.get(module, ()):
             return super().find_class(module, name)
         if _pure_module(module) or name in _CLASSES.get(module, ()):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from uastb.autonomy.targets import detections
-from uastb.sim.messages import ObstacleTrack, ObstacleTracks, TargetDetection
+from uastb.domain.messages import ObstacleTrack, ObstacleTracks, TargetDetection
 from uastb.sim.world import World
 
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from uastb.autonomy.formation import Slot
 from uastb.autonomy.path import ReferencePath
-from uastb.sim.messages import FormationCommand
+from uastb.domain.messages import FormationCommand
 
 
 def same_formation(a: FormationCommand, b: FormationCommand) -> bool:

@@ -27,9 +27,7 @@ from uastb.autonomy.coverage import (
 )
 from uastb.autonomy.formation import SensingSchedule, assign_slots
 from uastb.autonomy.targets import assign_uavs_to_targets, loiter_slots, safe_loiter_radius
-from uastb.scenario.schema import PhaseSpec, Scenario
-from uastb.sim.formation_task import FormationTask
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     AuthorisationRequest,
     AuthorisationResponse,
     CommandAck,
@@ -46,6 +44,8 @@ from uastb.sim.messages import (
     TargetReport,
     TourComplete,
 )
+from uastb.scenario.schema import PhaseSpec, Scenario
+from uastb.sim.formation_task import FormationTask
 
 LOST_AFTER_S = 10.0
 """A UAV that has not reported for this long is lost to the GCS (planned around) until it does."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uastb.sim.messages import GCS_ID
+from uastb.domain.messages import GCS_ID
 
 
 class InjectError(ValueError):

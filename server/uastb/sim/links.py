@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uastb.sim.messages import ENV_ID, GCS_ID, Message, StateReport
+from uastb.domain.messages import ENV_ID, GCS_ID, Message, StateReport
 
 SensingLookup = Callable[[float], np.ndarray]
 """t_s → the binary n×n matrix S(t) in force (row = receiver, column = source)."""

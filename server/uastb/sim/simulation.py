@@ -21,17 +21,17 @@ import numpy as np
 from uastb.autonomy.formation import SensingSchedule
 from uastb.autonomy.kinematics import UavLimits
 from uastb.autonomy.trajectory import PlannerConfig
-from uastb.scenario.schema import Scenario
-from uastb.sim.environment import Environment
-from uastb.sim.formation_task import same_formation
-from uastb.sim.gcs import GcsConfig, MissionController, route_arrays, static_obstacle_array
-from uastb.sim.links import LinkModel
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     ENV_ID,
     GCS_ID,
     AuthorisationResponse,
     FlightMode,
 )
+from uastb.scenario.schema import Scenario
+from uastb.sim.environment import Environment
+from uastb.sim.formation_task import same_formation
+from uastb.sim.gcs import GcsConfig, MissionController, route_arrays, static_obstacle_array
+from uastb.sim.links import LinkModel
 from uastb.sim.metrics import FormationTrace, MetricsCollector
 from uastb.sim.uav_agent import AgentConfig, UavAgent
 

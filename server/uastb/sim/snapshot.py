@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from uastb.sim.messages import Message, PayloadStatus, StateReport
+from uastb.domain.messages import Message, PayloadStatus, StateReport
 
 
 @dataclass(frozen=True)

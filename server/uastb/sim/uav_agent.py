@@ -27,9 +27,7 @@ from uastb.autonomy.guidance import GuidanceCommand, TrajectoryFollower
 from uastb.autonomy.kinematics import UavLimits, lookahead_controls, saturate, wrap_angle
 from uastb.autonomy.targets import loiter_guidance
 from uastb.autonomy.trajectory import PlannerConfig
-from uastb.sim.authority import AuthorityTable, StationMode
-from uastb.sim.formation_task import FormationTask, same_formation
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     FLIGHT_MODE_AUTOPILOT,
     FLIGHT_MODE_LOITER,
     FLIGHT_MODE_WAYPOINT,
@@ -54,6 +52,8 @@ from uastb.sim.messages import (
     TargetReport,
     TourComplete,
 )
+from uastb.sim.authority import AuthorityTable, StationMode
+from uastb.sim.formation_task import FormationTask, same_formation
 
 COMMAND_NUMBER = {
     SearchCommand: 800,

@@ -1,4 +1,4 @@
-"""The one place where domain messages (uastb.sim.messages) become STANAG datagrams and back.
+"""The one place where domain messages (uastb.domain.messages) become STANAG datagrams and back.
 
 Each domain message travels as one datagram of one or more STANAG messages (Ed 3 §3.3.1.6):
 
@@ -38,8 +38,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from uastb.geo import FastLocalMap, LocalFrame
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     ENV_ID,
     GCS_ID,
     STATION_BASE,
@@ -66,6 +65,7 @@ from uastb.sim.messages import (
     TargetReport,
     TourComplete,
 )
+from uastb.geo import FastLocalMap, LocalFrame
 from uastb.stanag.codec import StanagDecodeError
 from uastb.stanag.wrapper import Envelope, compose_id, decode_datagram, encode_datagram
 

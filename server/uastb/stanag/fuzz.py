@@ -11,8 +11,8 @@ import random
 import struct
 from collections.abc import Callable
 
+from uastb.domain import messages as m
 from uastb.geo import LocalFrame
-from uastb.sim import messages as m
 from uastb.stanag.adapters import WireAdapter
 from uastb.stanag.codec import decode_body, message_def, registered_numbers
 from uastb.stanag.pcap import read_pcap, write_pcap

@@ -7,8 +7,14 @@ from types import MappingProxyType
 
 import numpy as np
 
+from uastb.domain.messages import (
+    FlightMode,
+    LoiterCommand,
+    PayloadStatus,
+    SearchCommand,
+    StateReport,
+)
 from uastb.geo import bearing_deg_to_theta_rad
-from uastb.sim.messages import FlightMode, LoiterCommand, PayloadStatus, SearchCommand, StateReport
 from uastb.sim.snapshot import Snapshot
 
 

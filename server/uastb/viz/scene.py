@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uastb.domain.messages import FormationCommand, LoiterCommand, PayloadStatus, SearchCommand
 from uastb.scenario.schema import Scenario
-from uastb.sim.messages import FormationCommand, LoiterCommand, PayloadStatus, SearchCommand
 from uastb.sim.snapshot import Snapshot
 from uastb.viz import camera
 

@@ -19,13 +19,7 @@ import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Request
 from pydantic import Field, model_validator
 
-from uastb.geo import bearing_deg_to_theta_rad
-from uastb.portal.deps import ApiModel, AuthUser, BodyModel, current_user, require
-from uastb.portal.roles import Perm, Role, has_perm
-from uastb.portal.routers.sessions import ControlOut
-from uastb.portal.sessions import Position, SessionError, TrainingSession
-from uastb.scenario.routes import point_problems
-from uastb.sim.messages import (
+from uastb.domain.messages import (
     FLIGHT_MODE_AUTOPILOT,
     FLIGHT_MODE_LOITER,
     FLIGHT_MODE_WAYPOINT,
@@ -37,6 +31,12 @@ from uastb.sim.messages import (
     SensorCommand,
     SteeringCommand,
 )
+from uastb.geo import bearing_deg_to_theta_rad
+from uastb.portal.deps import ApiModel, AuthUser, BodyModel, current_user, require
+from uastb.portal.roles import Perm, Role, has_perm
+from uastb.portal.routers.sessions import ControlOut
+from uastb.portal.sessions import Position, SessionError, TrainingSession
+from uastb.scenario.routes import point_problems
 
 router = APIRouter(prefix="/api/sessions/{session_id}", tags=["commands"])
 LonLat = tuple[Annotated[float, Field(ge=-180, le=180)], Annotated[float, Field(ge=-90, le=90)]]
