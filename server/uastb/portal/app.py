@@ -13,6 +13,7 @@ from uastb.comms.supervisor import Supervisor
 from uastb.portal.bodylimit import BodyLimit
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.deps import PortalSettings, install
+from uastb.portal.errors import install_error_handlers
 from uastb.portal.routers import commands as commands_router
 from uastb.portal.routers import replay as replay_router
 from uastb.portal.routers import routes as routes_router
@@ -87,6 +88,7 @@ def create_app(
         redoc_url=None,  # FastAPI's own pages load them from a CDN, blank on a closed network
     )
     install(app, settings, db)
+    install_error_handlers(app)  # PortalError → its status and {"detail": {error, reason}}
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # 413 over 1 MiB
     app.state.supervisor = supervisor
     app.state.sessions = manager
