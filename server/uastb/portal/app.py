@@ -22,8 +22,7 @@ from uastb.portal.routers.comms import CommsSettings, install_comms
 from uastb.portal.routers.view3d import install_view3d
 from uastb.portal.sessions import SessionManager
 from uastb.portal.web import router as web_router
-
-REPO_ROOT = Path(__file__).resolve().parents[3]
+from uastb.resources import scenarios_dir as bundled_scenarios_dir
 
 
 def pid_dir(data_dir: Path) -> Path:
@@ -67,7 +66,7 @@ def create_app(
         from uastb.portal.records import SessionRecords
 
         manager = SessionManager(
-            scenarios_dir or REPO_ROOT / "scenarios",
+            scenarios_dir or bundled_scenarios_dir(),
             SessionRecords(db),
             recordings_dir=data_dir / "recordings",
             supervisor=supervisor,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from urllib.parse import quote
 
 from fastapi import APIRouter, HTTPException, Request
@@ -12,8 +11,9 @@ from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
 from uastb.portal.deps import authenticate, get_db, get_settings
+from uastb.resources import web_dir
 
-WEB_DIR = Path(__file__).resolve().parents[3] / "web"
+WEB_DIR = web_dir()
 """The static HCI: pages (*.html), js/, css/, vendor/ (Leaflet with its licence)."""
 
 _NO_CACHE = {"Cache-Control": "no-cache"}

@@ -12,6 +12,7 @@ from typing import Any
 from lxml import etree
 from pydantic import ValidationError
 
+from uastb.resources import bundled_scenario, scenarios_dir
 from uastb.scenario.schema import Scenario, SpecError
 
 NS = "urn:uastb:scenario:1"
@@ -36,8 +37,8 @@ class ScenarioError(ValueError):
 
 
 def schema_path() -> Path:
-    """Location of scenarios/scenario.xsd in the source tree."""
-    return Path(__file__).resolve().parents[3] / "scenarios" / "scenario.xsd"
+    """Location of scenario.xsd: scenarios/ of the checkout or the wheel's package data."""
+    return scenarios_dir() / "scenario.xsd"
 
 
 @functools.cache
@@ -57,8 +58,13 @@ def _parser() -> etree.XMLParser:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read, validate and convert a scenario file; raises ScenarioError."""
+    """Read, validate and convert a scenario file; raises ScenarioError.
+
+    A relative path that does not exist but names a bundled scenario (``kabul``, ``kabul.xml``,
+    ``scenarios/kabul.xml``) reads the bundled one, so it works from a wheel in any directory."""
     p = Path(path)
+    if not p.exists():
+        p = bundled_scenario(p) or p
     try:
         size = p.stat().st_size
         if size > MAX_BYTES:

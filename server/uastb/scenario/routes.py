@@ -17,6 +17,7 @@ from lxml import etree
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from uastb.autonomy.path import ReferencePath
+from uastb.resources import routes_dir
 from uastb.scenario.loader import _attrs, _loc_text, _local, _parser, first_validation_error
 from uastb.scenario.schema import FormationSpec, Scenario, SpecError
 
@@ -144,8 +145,8 @@ class RouteLimits:
 
 # ---------------------------------------------------------------------------------- parsing
 def schema_path() -> Path:
-    """Location of xml_routes/route.xsd in the source tree."""
-    return Path(__file__).resolve().parents[3] / "xml_routes" / "route.xsd"
+    """Location of route.xsd: xml_routes/ of the checkout or the wheel's package data."""
+    return routes_dir() / "route.xsd"
 
 
 _SCHEMA_LOCK = threading.Lock()
