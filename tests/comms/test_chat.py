@@ -33,9 +33,9 @@ from uastb.comms.chat import (
 from uastb.comms.prosody import render_config
 from uastb.portal import security
 from uastb.portal.app import create_app
+from uastb.portal.comms_service import CommsSettings, VoiceSettings, install_comms
 from uastb.portal.db import DB_FILENAME, ChatMessage, Database
 from uastb.portal.deps import PortalSettings
-from uastb.portal.routers.comms import CommsSettings, VoiceSettings, install_comms
 from uastb.portal.users_cli import add_user
 
 pytestmark = pytest.mark.timeout(90)

@@ -32,8 +32,8 @@ def portal(tmp_path_factory) -> Iterator[RunningPortal]:
     from uastb.portal import security
     from uastb.portal.app import create_app
     from uastb.portal.db import DB_FILENAME, Database
-    from uastb.portal.routers.view3d import install_view3d
     from uastb.portal.users_cli import add_user, bootstrap_instructor
+    from uastb.portal.view3d_service import install_view3d
 
     hasher = security.make_hasher(1, 1024, 1)
     data = tmp_path_factory.mktemp("portal3d")

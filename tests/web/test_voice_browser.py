@@ -20,7 +20,7 @@ from uastb.comms import prosody_available
 from uastb.comms.chat import ChatSettings
 from uastb.portal import security
 from uastb.portal.app import create_app
-from uastb.portal.routers.comms import CommsSettings, VoiceSettings, install_comms
+from uastb.portal.comms_service import CommsSettings, VoiceSettings, install_comms
 from uastb.portal.users_cli import add_user
 
 FAST_HASHER = security.make_hasher(1, 1024, 1)

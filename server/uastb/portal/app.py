@@ -10,17 +10,19 @@ from pathlib import Path
 from fastapi import FastAPI
 
 from uastb.comms.supervisor import Supervisor
+from uastb.portal import comms_service, view3d_service
 from uastb.portal.bodylimit import BodyLimit
+from uastb.portal.comms_service import CommsSettings
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.deps import PortalSettings, install
-from uastb.portal.errors import install_error_handlers
 from uastb.portal.routers import commands as commands_router
+from uastb.portal.routers import comms as comms_router
 from uastb.portal.routers import replay as replay_router
 from uastb.portal.routers import routes as routes_router
 from uastb.portal.routers import sessions as sessions_router
-from uastb.portal.routers.comms import CommsSettings, install_comms
-from uastb.portal.routers.view3d import install_view3d
+from uastb.portal.routers import view3d as view3d_router
 from uastb.portal.sessions import SessionManager
+from uastb.portal.state import PortalState
 from uastb.portal.web import router as web_router
 from uastb.resources import scenarios_dir as bundled_scenarios_dir
 
@@ -58,7 +60,10 @@ def create_app(
     """Build the portal; sessions are stopped (their worlds and data links torn down) on exit.
 
     One Supervisor (comms.supervisor) watches every child process the portal starts (the chat
-    Prosody, the sessions' Prosody), with its pid files in ``DATA/run/pids``."""
+    Prosody, the sessions' Prosody), with its pid files in ``DATA/run/pids``. The app's one
+    lifespan enters, in order, the supervisor, the session manager, the comms service (chat
+    and voice, ``comms`` or defaults from env; ``comms_service.install_comms`` replaces them
+    before start-up) and the 3D view (viser on loopback), and leaves them in reverse order."""
     data_dir = Path(settings.data_dir)
     db = Database(data_dir / DB_FILENAME)
     supervisor = Supervisor(pid_dir(data_dir))
@@ -74,10 +79,14 @@ def create_app(
         )
 
     @contextlib.asynccontextmanager
-    async def lifespan(_app: FastAPI):
-        yield
-        await manager.shutdown()
-        supervisor.close()  # after every child's owner has stopped it
+    async def lifespan(app: FastAPI):
+        state = PortalState.of(app)
+        async with contextlib.AsyncExitStack() as stack:
+            stack.callback(supervisor.close)  # after every child's owner has stopped it
+            stack.push_async_callback(manager.shutdown)
+            await stack.enter_async_context(comms_service.running(state))
+            await stack.enter_async_context(view3d_service.running(state))
+            yield
 
     app = FastAPI(
         title="UAS Cooperative Control Test Bed",
@@ -86,17 +95,21 @@ def create_app(
         docs_url=None,  # /docs and /redoc are served from vendored assets (portal.web):
         redoc_url=None,  # FastAPI's own pages load them from a CDN, blank on a closed network
     )
-    install(app, settings, db)
-    install_error_handlers(app)  # PortalError → its status and {"detail": {error, reason}}
+    install(app, settings, db)  # accounts; PortalError → its status and {"detail": {…}}
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # 413 over 1 MiB
-    app.state.supervisor = supervisor
-    app.state.sessions = manager
+    state = PortalState.of(app)
+    state.supervisor = supervisor
+    state.sessions = manager
+    state.comms_settings = comms
+    view3d_service.make_server(state)
     app.include_router(sessions_router.router)
     app.include_router(commands_router.router)
     app.include_router(routes_router.router)
     app.include_router(replay_router.router)
-    install_comms(app, comms)  # text and voice channels (chat on the test bed's Prosody)
-    install_view3d(app)  # the 3D view and sensor camera (viser on loopback, behind the portal)
+    # text and voice channels (chat on the test bed's Prosody)
+    app.include_router(comms_router.router)
+    # the 3D view and sensor camera (viser on loopback, behind the portal)
+    app.include_router(view3d_router.router)
     app.include_router(web_router)
 
     @app.get("/api/health", tags=["meta"])

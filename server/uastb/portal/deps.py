@@ -1,4 +1,5 @@
-"""Portal dependencies: settings, database, the authenticated user, permission checks, install()."""
+"""Portal dependencies: settings, database, the authenticated user, permission checks, the
+session of a path (``SessionDep``), install()."""
 
 from __future__ import annotations
 
@@ -26,8 +27,11 @@ from uastb.portal import security
 from uastb.portal.bodylimit import MAX_BODY_BYTES
 from uastb.portal.channels import COMMAND_ROLES
 from uastb.portal.db import DB_FILENAME, Database
+from uastb.portal.errors import Forbidden, NotFound, PortalError, install_error_handlers
 from uastb.portal.jsonsafe import replace_non_finite
 from uastb.portal.roles import Perm, Role, explain, has_perm
+from uastb.portal.sessions import SessionError, TrainingSession
+from uastb.portal.state import PortalState, StateDep
 
 
 class ApiModel(BaseModel):
@@ -112,23 +116,23 @@ class AuthUser:
 
 
 def get_settings(conn: HTTPConnection) -> PortalSettings:
-    """The PortalSettings put on app.state by install()."""
-    return conn.app.state.settings
+    """The PortalSettings put on the portal state by install()."""
+    return PortalState(conn.app.state).settings
 
 
 def get_db(conn: HTTPConnection) -> Database:
-    """The Database put on app.state by install()."""
-    return conn.app.state.db
+    """The Database put on the portal state by install()."""
+    return PortalState(conn.app.state).db
 
 
 def get_hasher(conn: HTTPConnection) -> PasswordHasher:
-    """The argon2 hasher put on app.state by install()."""
-    return conn.app.state.password_hasher
+    """The argon2 hasher put on the portal state by install()."""
+    return PortalState(conn.app.state).password_hasher
 
 
 def get_throttle(conn: HTTPConnection) -> security.LoginThrottle:
-    """The login throttle put on app.state by install()."""
-    return conn.app.state.login_throttle
+    """The login throttle put on the portal state by install()."""
+    return PortalState(conn.app.state).login_throttle
 
 
 def unauthorized(reason: str) -> HTTPException:
@@ -181,19 +185,14 @@ def check_same_origin(conn: HTTPConnection) -> None:
         return
     host = conn.headers.get("host", "")
     if origin == "null" or urlsplit(origin).netloc.lower() != host.lower():
-        raise HTTPException(
-            status.HTTP_403_FORBIDDEN,
-            detail={
-                "error": "forbidden",
-                "reason": f"cross-site request from {origin} refused (cookie authentication)",
-            },
-        )
+        raise Forbidden(f"cross-site request from {origin} refused (cookie authentication)")
 
 
 def authenticate(
     conn: HTTPConnection, settings: PortalSettings, db: Database, query_token: bool = False
 ) -> AuthUser:
-    """The user behind the presented credential; raises the 401 HTTPException otherwise."""
+    """The user behind the presented credential; raises the 401 HTTPException otherwise (and
+    Forbidden for a cookie sent from another site)."""
     kind, raw = _credential(conn, settings, query_token)
     if kind == "cookie":
         check_same_origin(conn)
@@ -335,10 +334,8 @@ async def _close(ws: WebSocket, code: int, reason: str) -> bool:
 
 
 def open_sockets(app: FastAPI) -> OpenSockets:
-    registry = getattr(app.state, "open_sockets", None)
-    if registry is None:
-        registry = app.state.open_sockets = OpenSockets(getattr(app.state, "db", None))
-    return registry
+    """The app's registry of authenticated websockets (PortalState.sockets)."""
+    return PortalState.of(app).sockets()
 
 
 async def user_from_websocket(ws: WebSocket) -> AuthUser | None:
@@ -348,7 +345,7 @@ async def user_from_websocket(ws: WebSocket) -> AuthUser | None:
         user = await run_in_threadpool(
             authenticate, ws, get_settings(ws), get_db(ws), query_token=True
         )
-    except HTTPException:
+    except (HTTPException, PortalError):
         return None
     open_sockets(ws.app).add(ws, user)
     return user
@@ -376,14 +373,7 @@ def require(perm: Perm) -> Callable[..., AuthUser]:
 
     def dependency(user: Annotated[AuthUser, Depends(current_user)]) -> AuthUser:
         if not has_perm(user.role, perm):
-            raise HTTPException(
-                status.HTTP_403_FORBIDDEN,
-                detail={
-                    "error": "forbidden",
-                    "required": str(perm),
-                    "reason": explain(user.role, perm),
-                },
-            )
+            raise Forbidden(explain(user.role, perm), required=str(perm))
         return user
 
     dependency.__name__ = f"require_{perm}"
@@ -393,18 +383,35 @@ def require(perm: Perm) -> Callable[..., AuthUser]:
 CurrentUser = Annotated[AuthUser, Depends(current_user)]
 
 
+def live_session(session_id: int, state: StateDep) -> TrainingSession:
+    """Dependency: the live session named by the path's ``session_id``; 404 when there is none.
+
+    Declare it after the user dependency of a route, so that 401/403 come before the 404."""
+    try:
+        return state.sessions.get(session_id)
+    except SessionError as exc:
+        raise NotFound(str(exc)) from None
+
+
+SessionDep = Annotated[TrainingSession, Depends(live_session)]
+"""The live session of a route's ``{session_id}`` (404 ``no session N`` otherwise)."""
+
+
 def install(app: FastAPI, settings: PortalSettings, db: Database) -> None:
-    """Put settings, db, hasher and throttle on app.state, create the schema, add the routers."""
+    """Put settings, db, hasher and throttle on the portal state, create the schema, add the
+    routers of accounts (auth, users)."""
     from uastb.portal.routers import auth, users  # routers import this module
 
     db.create_all()
-    app.state.settings = settings
-    app.state.db = db
-    app.state.password_hasher = settings.hasher()
-    app.state.login_throttle = settings.throttle()
+    state = PortalState.of(app)
+    state.settings = settings
+    state.db = db
+    state.password_hasher = settings.hasher()
+    state.login_throttle = settings.throttle()
     app.include_router(auth.router)
     app.include_router(users.router)
     app.add_exception_handler(RequestValidationError, invalid_request)
+    install_error_handlers(app)  # PortalError → its status and {"detail": {error, reason, …}}
 
 
 def json_safe(value):

@@ -2,7 +2,11 @@
 turned into HTTP answers in one place (``install_error_handlers``).
 
 Every refusal answers ``{"detail": {"error": <kind>, "reason": <what to do>, …extra}}`` with the
-status of its kind — the shape the HCI and the API's users already read.
+status of its kind — the shape the HCI and the API's users already read. A kind whose status
+depends on the case (an invalid route: 400, 413 or 422) takes ``status=`` when raised.
+
+The 401 of a missing or bad credential stays a FastAPI ``HTTPException`` (deps.unauthorized, with
+``WWW-Authenticate: Bearer``): portal.web catches it to redirect a browser to the login page.
 """
 
 from __future__ import annotations
@@ -17,13 +21,19 @@ class PortalError(Exception):
     """A request the portal refuses: ``status`` and ``error`` come from the subclass, ``reason``
     says why in words a user can act on, ``extra`` adds fields (e.g. ``required``)."""
 
-    status: ClassVar[int] = 400
+    status: int = 400
     error: ClassVar[str] = "invalid"
 
-    def __init__(self, reason: str, **extra: Any) -> None:
+    def __init__(self, reason: str, *, status: int | None = None, **extra: Any) -> None:
         super().__init__(reason)
         self.reason = reason
         self.extra = extra
+        if status is not None:
+            self.status = status
+
+    def headers(self) -> dict[str, str] | None:
+        """Response headers of the answer (none by default)."""
+        return None
 
     def detail(self) -> dict[str, Any]:
         return {"error": self.error, "reason": self.reason, **self.extra}
@@ -57,6 +67,64 @@ class Conflict(PortalError):
     error = "conflict"
 
 
+class Refused(Conflict):
+    """The session (or the rules of what is asked) refuses it now (409; 422 for parameters a
+    new session cannot have)."""
+
+    error = "refused"
+
+
+class Exists(Conflict):
+    """The name is taken (409)."""
+
+    error = "exists"
+
+
+class LastInstructor(Conflict):
+    """The change would leave no enabled instructor (409)."""
+
+    error = "last_instructor"
+
+
+class TooManyAttempts(PortalError):
+    """Login throttled (429, with ``Retry-After``); ``retry_after_s`` in the body too."""
+
+    status = 429
+    error = "too_many_attempts"
+
+    def headers(self) -> dict[str, str] | None:
+        return {"Retry-After": str(self.extra["retry_after_s"])}
+
+
+class InvalidRoute(PortalError):
+    """A route XML refused (status by kind: 413 size, 400 syntax or DOCTYPE, 422 schema or
+    semantics); ``kind``, ``line``, ``column`` (and ``problems``) in the body."""
+
+    status = 422
+    error = "invalid_route"
+
+
+class OverLimit(PortalError):
+    """Over an upload cap (429 a count, 413 bytes); ``limit`` and ``max`` in the body."""
+
+    status = 429
+    error = "limit"
+
+
+class UnsupportedMedia(PortalError):
+    """The body's content type is not one the route reads (415)."""
+
+    status = 415
+    error = "unsupported_media_type"
+
+
+class ScenarioBroken(PortalError):
+    """A bundled scenario the request needs does not load (500)."""
+
+    status = 500
+    error = "scenario"
+
+
 class Unavailable(PortalError):
     """A part the request needs is not running (503)."""
 
@@ -66,7 +134,7 @@ class Unavailable(PortalError):
 
 async def _answer(_request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, PortalError)
-    return JSONResponse({"detail": exc.detail()}, status_code=exc.status)
+    return JSONResponse({"detail": exc.detail()}, status_code=exc.status, headers=exc.headers())
 
 
 def install_error_handlers(app: FastAPI) -> None:
