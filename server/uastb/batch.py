@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
+from uastb.scenario.customise import Customisation, CustomisationError, customise
 from uastb.scenario.schema import Scenario
 
 
@@ -99,7 +100,7 @@ _SESSION_KEYS = {
     "link_latency_s": "link_latency_s",
     "link_loss": "link_loss",
 }
-"""Knobs applied by ``portal.sessions.customise`` (knob → SessionParams field)."""
+"""Knobs applied by ``scenario.customise`` (knob → Customisation field)."""
 
 
 def _section_field(key: str) -> tuple[str, str]:
@@ -173,13 +174,11 @@ class RunTask:
 
 def apply_variant(scenario: Scenario, variant: dict, seed: int) -> Scenario:
     """The scenario with one grid point applied (``seed`` draws the obstacle shifts)."""
-    from uastb.portal.sessions import SessionError, SessionParams, customise
-
-    session = {_SESSION_KEYS[k]: v for k, v in variant.items() if k in _SESSION_KEYS}
-    if session:
+    changes = {_SESSION_KEYS[k]: v for k, v in variant.items() if k in _SESSION_KEYS}
+    if changes:
         try:
-            scenario = customise(scenario, SessionParams(scenario=scenario.name, **session))
-        except SessionError as exc:
+            scenario = customise(scenario, Customisation(**changes))
+        except CustomisationError as exc:
             cause = exc.__cause__
             text = _fmt_invalid(cause) if isinstance(cause, ValidationError) else str(exc)
             raise BatchError(f"{_fmt_variant(variant)}: {text}") from None

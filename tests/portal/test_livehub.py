@@ -375,13 +375,13 @@ def test_clients_of_one_session_share_a_hub_tailored_by_role_and_leave_it(client
         hubs = client.app.state.live_hubs.all_hubs()
         assert len(hubs) == 1 and len(hubs[0].subscribers) == 2
         sess = client.app.state.sessions.get(sid)
-        assert len(sess._publish_watchers) == 1  # the hub is told of each snapshot, no polling
+        assert sess.publication.watchers == 1  # the hub is told of each snapshot, no polling
         with client.websocket_connect(url + token(client, "observer")) as wo:
             assert wo.receive_json()["type"] == "picture"  # the current picture at once
             assert subscribers(client) == 3
         wait_until(lambda: subscribers(client) == 2)
     wait_until(lambda: client.app.state.live_hubs.all_hubs() == [])
-    assert sess._publish_watchers == []  # and stops listening when the last client leaves
+    assert sess.publication.watchers == 0  # and stops listening when the last client leaves
     client.post(f"/api/sessions/{sid}/stop", headers=h)
 
 

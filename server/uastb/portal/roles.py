@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+from uastb.domain.seat import Position
+
 
 class Role(StrEnum):
     """An account's role (seed §5)."""
@@ -34,17 +36,6 @@ class Perm(StrEnum):
     REQUEST_HANDOFF = "request_handoff"
     GRANT_HANDOFF = "grant_handoff"
     CHAT = "chat"
-
-
-class Position(StrEnum):
-    """A seat in a training session; it carries the permissions of the role of the same name."""
-
-    INSTRUCTOR = "instructor"
-    MISSION_COMMANDER = "mission_commander"
-    VEHICLE_OPERATOR = "vehicle_operator"
-    SENSOR_OPERATOR = "sensor_operator"
-    OBSERVER = "observer"
-    PLANNER = "planner"
 
 
 _ALL = frozenset(Perm)

@@ -22,32 +22,47 @@ import logging
 import math
 import shutil
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from uastb.domain.messages import GCS_ID, CommandAck
+from uastb.domain.messages import GCS_ID
+from uastb.domain.seat import PER_UAV, Position
 from uastb.geo import FastLocalMap
 from uastb.portal import picture
-from uastb.portal.control import SENSOR_SEAT, VEHICLE_SEAT, ControlDesk, slot_of_message
-from uastb.portal.roles import Role, can_take
+from uastb.portal.command_desk import ACK_NAMES, CommandDesk
+from uastb.portal.control import ControlDesk
+from uastb.portal.publication import Publication
+from uastb.portal.roles import Role
+from uastb.portal.seats import SeatBoard, SessionError
+from uastb.portal.session_recorder import SessionRecorder
 from uastb.portal.simthread import SimulationThread
+from uastb.record.events import EventKind
 from uastb.record.frames import truth_frame
-from uastb.record.store import DatagramTap, Recorder, Recording, RecordingError
+from uastb.record.store import Recording, RecordingError
 from uastb.runtime import WireMission
+from uastb.scenario.customise import Customisation, CustomisationError
+from uastb.scenario.customise import customise as scenario_customise
 from uastb.scenario.schema import Scenario
 from uastb.sim import checkpoint, injects
 from uastb.sim.checkpoint import Checkpoint, CheckpointError
 from uastb.sim.injects import Inject
 from uastb.sim.snapshot import Snapshot
-from uastb.sim.snapshot import take as take_snapshot
-from uastb.sim.uav_agent import COMMAND_NUMBER
-from uastb.stanag.adapters import entity_id
+
+__all__ = [
+    "ACK_NAMES",
+    "ENDED",
+    "PER_UAV",
+    "RESUMABLE",
+    "Position",
+    "SessionError",
+    "SessionManager",
+    "SessionParams",
+    "SessionState",
+    "TrainingSession",
+    "customise",
+]
 
 log = logging.getLogger(__name__)
-
-
-ACK_NAMES = {0: "accepted", 1: "rejected", 2: "not_authorised", 3: "malformed"}
 
 
 class SessionState(enum.StrEnum):
@@ -80,20 +95,6 @@ _WIND_DOWN_S = 1.0
 """How long a stopping session's loop may take to reach the end of its tick."""
 
 
-class SessionError(ValueError):
-    """An illegal session operation (wrong state, unknown position, position taken …)."""
-
-
-class Position(enum.StrEnum):
-    VEHICLE_OPERATOR = "vehicle_operator"
-    SENSOR_OPERATOR = "sensor_operator"
-    OBSERVER = "observer"
-    PLANNER = "planner"
-
-
-PER_UAV = {Position.VEHICLE_OPERATOR, Position.SENSOR_OPERATOR}
-
-
 @dataclass(frozen=True)
 class SessionParams:
     """What an instructor (or a trainee, for a practice session) sets before launching."""
@@ -111,65 +112,32 @@ class SessionParams:
     link_latency_s: float | None = None
     link_loss: float | None = None  # telemetry loss probability
 
+    def customisation(self) -> Customisation:
+        """The scenario changes these parameters make (scenario.customise)."""
+        return Customisation(
+            n_uavs=self.n_uavs,
+            cruise_mps=self.cruise_mps,
+            sensor_radius_m=self.sensor_radius_m,
+            telemetry_rate_hz=self.telemetry_rate_hz,
+            link_latency_s=self.link_latency_s,
+            link_loss=self.link_loss,
+        )
+
 
 def customise(scenario: Scenario, params: SessionParams) -> Scenario:
-    """The scenario with the session's initial parameters applied (first n UAVs, speeds …)."""
-    uavs = list(scenario.uavs)
-    update: dict = {}
-    if params.n_uavs is not None:
-        if not 1 <= params.n_uavs <= len(uavs):
-            raise SessionError(f"n_uavs must be 1…{len(uavs)} for scenario {scenario.name}")
-        uavs = uavs[: params.n_uavs]
-        keep = {u.id for u in uavs}
-        n = len(uavs)
-        if scenario.sensing is not None:
-            sens = scenario.sensing
-            update["sensing"] = sens.model_copy(
-                update={
-                    "matrices": tuple(tuple(row[:n] for row in m[:n]) for m in sens.matrices),
-                    "leader_access": tuple(b[:n] for b in sens.leader_access),
-                }
-            )
-        update["formations"] = tuple(
-            f.model_copy(update={"slots": tuple(s for s in f.slots if s.uav_id in keep)})
-            for f in scenario.formations
-        )
-    if params.cruise_mps is not None or params.sensor_radius_m is not None:
-        new = []
-        for u in uavs:
-            changes: dict = {}
-            if params.cruise_mps is not None:
-                lim = u.limits.model_copy(update={"cruise_mps": params.cruise_mps})
-                changes.update(limits=lim, speed_mps=params.cruise_mps)
-            if params.sensor_radius_m is not None:
-                changes["sensor_radius_m"] = params.sensor_radius_m
-            new.append(u.model_copy(update=changes))
-        uavs = new
-    update["uavs"] = tuple(uavs)
-    if params.telemetry_rate_hz is not None:
-        update["sim"] = scenario.sim.model_copy(update={"state_rate_hz": params.telemetry_rate_hz})
-    link = {
-        k: v
-        for k, v in (("latency_s", params.link_latency_s), ("loss", params.link_loss))
-        if v is not None
-    }
-    if link:
-        update["links"] = scenario.links.model_copy(update=link)
-    data = scenario.model_dump(exclude_unset=True)
-    for key, value in update.items():
-        if isinstance(value, tuple):
-            data[key] = [v.model_dump(exclude_unset=True) for v in value]
-        else:
-            data[key] = value.model_dump(exclude_unset=True)
+    """The scenario with the session's parameters applied; SessionError when invalid."""
     try:
-        return Scenario.model_validate(data)  # re-checks sizes, references, limits
-    except ValueError as exc:
-        raise SessionError(f"parameters do not make a valid scenario: {exc}") from exc
+        return scenario_customise(scenario, params.customisation())
+    except CustomisationError as exc:
+        raise SessionError(str(exc)) from exc.__cause__
 
 
 @dataclass
 class TrainingSession:
-    """One training session: a paced mission plus who sits where."""
+    """One training session: its life cycle and the pacing of its world, with parts that each
+    do one job — the seats and handoff queue (portal.seats), the command desk with its ack
+    correlation (portal.command_desk), the recording (portal.session_recorder) and the
+    publication of snapshots and pictures (portal.publication)."""
 
     id: int
     owner: str
@@ -178,46 +146,78 @@ class TrainingSession:
     state: SessionState = SessionState.CREATED
     time_scale: float = 1.0
     created_at: float = field(default_factory=time.time)
-    positions: dict[str, str] = field(default_factory=dict)  # "vehicle_operator:3" → user
-    handoff_requests: dict[str, list[str]] = field(default_factory=dict)  # seat → requesters
     mission: WireMission | None = None
     error: str | None = None
     on_change: object = None  # called with the session after every state change
     sim_thread: SimulationThread | None = None  # where the world runs (None: the caller's loop)
-    snapshot: Snapshot | None = None  # the latest published instant (read from any thread)
     desk: ControlDesk | None = None  # operators' control stations (set in __post_init__)
     injects: list = field(default_factory=list)  # sim.injects.Inject records, in order
     publish_interval_s: float = 0.01  # wall time between snapshots (at most 100 per second)
-    recording_path: Path | None = None  # where the session records (None: not recorded)
     frame_period_s: float = 0.5  # sim time between recorded frames
-    _recorder: Recorder | None = None
-    _notes: deque = field(default_factory=deque)  # events waiting for the recorder
-    _sim_events_seen: int = 0
-    _next_frame_t: float = 0.0
-    _seq: int = 0
-    _picture_cache: dict = field(default_factory=dict)
-    _publish_watchers: list = field(default_factory=list)  # called after every new snapshot
-    _map: object = None  # FastLocalMap of the scenario frame (the picture converts many points)
-    _task: asyncio.Task | None = None
-    _reconciler: asyncio.Future | None = None
-    _running: asyncio.Event | None = None  # created on the simulation loop
     checkpoint_every_s: float = 10.0  # sim time between checkpoints in the recording [PROP]
     parent: dict | None = None  # a branch's origin: {"session": id, "t_s": sim time}
-    _next_checkpoint_t: float = 0.0
-    _restore: Checkpoint | None = None  # start from this checkpoint (resume or branch)
-    _resumed_at: float | None = None  # sim time of the checkpoint it started from
-    _origin: str = "resume"  # what starting from ``_restore`` is: "resume" or "branch"
-    _last_checkpoint_t: float | None = None
     supervisor: object = None  # comms.supervisor.Supervisor of its data-link server (xmpp)
     link_run_dir: Path | None = None  # where its data-link Prosody lives (None: a temp dir)
     link_down_since_s: float | None = None  # sim time the data link went down (None: it is up)
     link_down_endpoints: tuple[str, ...] = ()  # the endpoints without a session then
+    seats: SeatBoard = field(init=False)
+    commands: CommandDesk = field(init=False)
+    recorder: SessionRecorder = field(init=False)
+    publication: Publication = field(init=False)
+    _map: object = None  # FastLocalMap of the scenario frame (the picture converts many points)
+    _task: asyncio.Task | None = None
+    _reconciler: asyncio.Future | None = None
+    _running: asyncio.Event | None = None  # created on the simulation loop
+    _restore: Checkpoint | None = None  # start from this checkpoint (resume or branch)
+    _resumed_at: float | None = None  # sim time of the checkpoint it started from
+    _origin: str = "resume"  # what starting from ``_restore`` is: "resume" or "branch"
     _loop: asyncio.AbstractEventLoop | None = None  # the loop the world runs on
     _ending: asyncio.Future | None = None  # the wind-down under way or done (_stop_here)
+    _stack: contextlib.AsyncExitStack | None = None  # what _start_here entered (the mission)
 
     def __post_init__(self) -> None:
         if self.desk is None:
             self.desk = ControlDesk.for_uavs(tuple(u.id for u in self.scenario.uavs))
+        self.seats = SeatBoard((u.id for u in self.scenario.uavs), self.note)
+        self.recorder = SessionRecorder(self.id, None, self.frame_period_s, self.checkpoint_every_s)
+        self.publication = Publication(f"session {self.id}")
+        self.commands = CommandDesk(
+            lambda: self.seats.positions,
+            self.desk,
+            self.link_down_reason,
+            lambda: self.state is SessionState.PAUSED,
+            self._publish,
+            self.note,
+        )
+
+    # -- what the parts hold, as the portal reads it ---------------------------------------------
+    @property
+    def positions(self) -> dict[str, str]:
+        """Seat key ("vehicle_operator:3", "observer:alice") → user."""
+        return self.seats.positions
+
+    @property
+    def handoff_requests(self) -> dict[str, list[str]]:
+        """Seat key → users who asked for it, in order."""
+        return self.seats.handoff_requests
+
+    @property
+    def snapshot(self) -> Snapshot | None:
+        """The latest published instant (read from any thread)."""
+        return self.publication.snapshot
+
+    @snapshot.setter
+    def snapshot(self, snap: Snapshot | None) -> None:
+        self.publication.snapshot = snap
+
+    @property
+    def recording_path(self) -> Path | None:
+        """Where the session records (None: not recorded)."""
+        return self.recorder.path
+
+    @recording_path.setter
+    def recording_path(self, path: Path | None) -> None:
+        self.recorder.path = path
 
     # -- life cycle ------------------------------------------------------------------------------
     def _require_flying(self) -> None:
@@ -235,20 +235,28 @@ class TrainingSession:
         if new not in TRANSITIONS[self.state]:
             raise SessionError(f"session {self.id} is {self.state}; cannot become {new}")
         self.state = new
-        self._notify_watchers()  # the picture names the state: a new one is due
-        self.note("state", None, state=new.value)
+        self.publication.notify()  # the picture names the state: a new one is due
+        self.note(EventKind.STATE, None, state=new.value)
         if callable(self.on_change):
             self.on_change(self)
 
-    # -- the recording (uastb.record): frames, datagrams, events on the sim-time axis ------------
-    def note(self, kind: str, actor: str | None = None, **data) -> None:
+    # -- the recording ----------------------------------------------------------------------------
+    def note(self, kind: EventKind | str, actor: str | None = None, **data) -> None:
         """Record an event at the current sim time (from any thread; written by the sim loop)."""
-        t = self.snapshot.t_s if self.snapshot is not None else 0.0
-        self._notes.append((t, time.time(), kind, actor, data))
+        snap = self.snapshot
+        self.recorder.note(snap.t_s if snap is not None else 0.0, kind, actor, data)
+
+    def _frame(self) -> tuple[str, dict]:
+        """A recorded frame: the instructor's picture and the truth, of the world as it is."""
+        sim = self.mission.sim
+        if self.snapshot is None or self.snapshot.t_s < sim.t_s:
+            self._publish()
+        return self.picture_json(Role.INSTRUCTOR), truth_frame(sim)
+
+    def _record(self, final: bool = False) -> None:
+        self.recorder.record(self.mission, self._frame, self.checkpoint_state, final)
 
     def _open_recording(self) -> None:
-        if self.recording_path is None:
-            return
         meta = {
             "session": self.id,
             "name": self.params.name or f"{self.scenario.name} #{self.id}",
@@ -259,41 +267,10 @@ class TrainingSession:
         }
         if self.parent is not None:
             meta["parent"] = self.parent
-        self._recorder = Recorder(self.recording_path, meta)
-        self._recording_opened()
-        links = self.mission.links
-        links.capture = DatagramTap(self._recorder, entity_id, links.capture)
-
-    def _record(self, final: bool = False) -> None:
-        """Frames at ``frame_period_s`` of sim time, new sim events and notes (sim loop)."""
-        rec = self._recorder
-        if rec is None or rec.closed:
-            return
-        sim = self.mission.sim
-        if final or sim.t_s + 1e-9 >= self._next_frame_t:
-            if self.snapshot is None or self.snapshot.t_s < sim.t_s:
-                self._publish()
-            rec.frame(sim.t_s, self.picture_json(Role.INSTRUCTOR), truth_frame(sim))
-            self._next_frame_t = sim.t_s + self.frame_period_s
-        self._maybe_checkpoint(final)
-        new = sim.events[self._sim_events_seen :]
-        self._sim_events_seen += len(new)
-        wall = time.time()
-        for t, text in new:
-            rec.event(t, "sim", None, {"text": text}, wall)
-        while self._notes:
-            t, wall, kind, actor, data = self._notes.popleft()
-            rec.event(t, kind, actor, data, wall)
-        if final:
-            rec.commit()
-        else:
-            rec.maybe_commit()
+        self.recorder.open(meta, self.mission.links, self._resumed_at, self._origin, self.parent)
 
     def _close_recording(self) -> None:
-        if self._recorder is not None and not self._recorder.closed:
-            with contextlib.suppress(Exception):
-                self._record(final=True)
-            self._recorder.close()
+        self.recorder.close(self.mission, self._frame, self.checkpoint_state)
 
     # -- checkpoints, resume and branch (uastb.sim.checkpoint) ----------------------------------
     def _new_mission(self) -> WireMission:
@@ -306,40 +283,11 @@ class TrainingSession:
                 stations=self.desk.authorised(),
                 **self._link_kw(),
             )
-        self._sim_events_seen = len(ckpt.sim.events)  # recorded before (or in the parent's)
+        self.recorder.skip_sim_events(len(ckpt.sim.events))  # recorded before (or the parent)
         self._resumed_at = ckpt.sim.t_s
         return WireMission(
             ckpt.sim.scenario, transport=self.params.transport, checkpoint=ckpt, **self._link_kw()
         )
-
-    def _recording_opened(self) -> None:
-        """Note in the recording where a resumed session or a branch goes on from."""
-        t = self._resumed_at
-        if t is None:
-            return
-        self._next_frame_t, self._last_checkpoint_t = t, t
-        self._next_checkpoint_t = t + self.checkpoint_every_s
-        if self._origin == "branch":
-            self.note("branch", None, parent=self.parent)
-        else:
-            self._recorder.note_resume(t)
-            self.note("resume", None, from_t_s=t)
-
-    def _maybe_checkpoint(self, final: bool) -> None:
-        """Store a checkpoint every ``checkpoint_every_s`` of sim time and when the session ends
-        (never inside a tick: a tick cut short leaves the last periodic checkpoint)."""
-        sim = self.mission.sim
-        due = final or sim.t_s + 1e-9 >= self._next_checkpoint_t
-        if self.mission.ticking or not due or sim.t_s == self._last_checkpoint_t:
-            return
-        self._next_checkpoint_t = sim.t_s + self.checkpoint_every_s
-        try:
-            blob = self.mission.checkpoint({"session": self.checkpoint_state()}, tracks=False)
-        except Exception:  # a checkpoint that fails must not stop the session
-            log.exception("session %s: no checkpoint at t = %.1f s", self.id, sim.t_s)
-            return
-        self._recorder.checkpoint(sim.t_s, checkpoint.FORMAT_VERSION, blob)
-        self._last_checkpoint_t = sim.t_s
 
     def checkpoint_state(self) -> dict:
         """The session's own state for a checkpoint, as plain data (seats, handoff queue,
@@ -350,24 +298,22 @@ class TrainingSession:
             "params": dataclasses.asdict(self.params),
             "state": self.state.value,
             "time_scale": self.time_scale,
-            "positions": dict(self.positions),
-            "handoff_requests": {k: list(v) for k, v in self.handoff_requests.items()},
+            **self.seats.state(),
             "stations": dict(self.desk.stations),
             "pool_size": self.desk.pool_size,
             "injects": [dataclasses.asdict(i) for i in self.injects],
             "parent": self.parent,
-            "seq": self._seq,
+            "seq": self.publication.seq,
         }
 
     def restore_state(self, state: dict) -> None:
         """Take back the session's own state from a checkpoint (before ``start``)."""
         self.time_scale = float(state["time_scale"])
-        self.positions = dict(state["positions"])
-        self.handoff_requests = {k: list(v) for k, v in state["handoff_requests"].items()}
+        self.seats.restore(state)
         self.desk.stations = dict(state["stations"])
         self.desk.pool_size = int(state["pool_size"])
         self.injects = [Inject(**i) for i in state["injects"]]
-        self._seq = int(state["seq"])
+        self.publication.seq = int(state["seq"])
 
     # -- the data link: its supervised Prosody (comms.supervisor), up or down ------------------
     def _link_kw(self) -> dict:
@@ -382,7 +328,7 @@ class TrainingSession:
 
     def _on_link_server(self, event) -> None:
         """The supervisor's news of the data-link Prosody (on the supervisor's thread)."""
-        self.note("data_link_server", None, event=event.kind, detail=event.detail)
+        self.note(EventKind.DATA_LINK_SERVER, None, event=event.kind, detail=event.detail)
         if event.kind == "failed" and self._loop is not None:
             reason = f"the data-link server could not be restarted ({event.detail})"
             self._loop.call_soon_threadsafe(self._link_failed, reason)
@@ -405,10 +351,11 @@ class TrainingSession:
         t = self.mission.sim.t_s
         if down and self.link_down_since_s is None:
             self.link_down_since_s, self.link_down_endpoints = t, tuple(down)
-            self.note("data_link", None, state="down", endpoints=down)
+            self.note(EventKind.DATA_LINK, None, state="down", endpoints=down)
             self._publish()
         elif not down and self.link_down_since_s is not None:
-            self.note("data_link", None, state="up", down_s=round(t - self.link_down_since_s, 2))
+            down_s = round(t - self.link_down_since_s, 2)
+            self.note(EventKind.DATA_LINK, None, state="up", down_s=down_s)
             self.link_down_since_s, self.link_down_endpoints = None, ()
             self._publish()
 
@@ -438,7 +385,8 @@ class TrainingSession:
     async def _start_here(self) -> None:
         self._loop = asyncio.get_running_loop()
         self.mission = self._new_mission()
-        await self.mission.__aenter__()
+        self._stack = contextlib.AsyncExitStack()
+        await self._stack.enter_async_context(self.mission)
         self._map = FastLocalMap(self.mission.sim.frame)
         self._publish()
         self._open_recording()
@@ -471,7 +419,7 @@ class TrainingSession:
         if self.state in ENDED:
             raise SessionError(f"session {self.id} is {self.state}")
         self.time_scale = float(scale)
-        self.note("time_scale", None, time_scale=self.time_scale)
+        self.note(EventKind.TIME_SCALE, None, time_scale=self.time_scale)
 
     async def stop(self) -> None:
         """End the session for good (an interrupted or errored one too: no resume then)."""
@@ -515,10 +463,11 @@ class TrainingSession:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._task
-        self._close_recording()
         if self.mission is not None:
+            self._close_recording()
+        if self._stack is not None:
             with contextlib.suppress(Exception):
-                await self.mission.__aexit__(None, None, None)
+                await self._stack.aclose()  # the mission: its transports and data-link server
         if self.link_run_dir is not None:  # its data-link server's folder: not needed again
             shutil.rmtree(self.link_run_dir, ignore_errors=True)
 
@@ -564,7 +513,7 @@ class TrainingSession:
             log.exception("session %s failed", self.id)
             self.error = f"{type(exc).__name__}: {exc}"
             self.state = SessionState.STOPPED
-            self.note("state", None, state="stopped", error=self.error)
+            self.note(EventKind.STATE, None, state="stopped", error=self.error)
             self._close_recording()
             if callable(self.on_change):
                 self.on_change(self)
@@ -597,115 +546,43 @@ class TrainingSession:
         want = self.desk.desired(self.positions)
         results = await self.desk.reconcile(sim, dict(self.positions), timeout_s)
         self._publish()
-        if results:
-            self.note(
-                "control",
-                None,
-                moves=[
-                    {"uav": u, "station": st, "holder": self._name(want[(u, st)]), "result": r}
-                    for (u, st), r in results.items()
-                ],
-            )
-        return [
+        moves = [
             {"uav": u, "station": st, "holder": self._name(want[(u, st)]), "result": r}
             for (u, st), r in results.items()
         ]
+        if results:
+            self.note(EventKind.CONTROL, None, moves=moves)
+        return moves
 
     def _name(self, station_id: int | None) -> str | None:
-        return None if station_id is None else self.desk.names().get(station_id, str(station_id))
+        return self.commands.name(station_id)
 
-    # -- positions ------------------------------------------------------------------------------
+    # -- seats and handoffs (portal.seats) ------------------------------------------------------
     def join(self, user: str, role: Role, position: str, uav_id: int | None = None) -> str:
-        try:
-            pos = Position(position)
-        except ValueError:
-            raise SessionError(f"unknown position {position!r}") from None
-        if not can_take(role, pos.value):
-            raise PermissionError(f"a {role} may not take the {pos} position")
-        if pos in PER_UAV:
-            ids = {u.id for u in self.scenario.uavs}
-            if uav_id not in ids:
-                raise SessionError(f"{pos} needs a UAV of this session: one of {sorted(ids)}")
-            key = f"{pos}:{uav_id}"
-            holder = self.positions.get(key)
-            if holder not in (None, user):
-                raise SessionError(f"{key} is taken by {holder}")
-        else:
-            key = f"{pos}:{user}"
-        for k in [k for k, v in self.positions.items() if v == user]:
-            del self.positions[k]  # one position per trainee
-        self.positions[key] = user
-        self._drop_requests(user)  # seated now: a later grant elsewhere would empty this seat
-        self.note("join", user, position=key)
-        return key
-
-    def _drop_requests(self, user: str) -> None:
-        """Withdraw ``user``'s pending handoff requests (they hold a seat now, or none at all)."""
-        for queue in self.handoff_requests.values():
-            while user in queue:
-                queue.remove(user)
+        return self.seats.join(user, role, position, uav_id)
 
     def remove_user(self, user: str, keep=lambda position: False) -> list[str]:
-        """An account was disabled, deleted or given another role: it leaves every seat for
-        which ``keep(position)`` is false, and its handoff requests are withdrawn; the seats it
-        left (call ``sync_control`` to hand their UAVs back to the GCS)."""
-        left = [k for k, v in self.positions.items() if v == user and not keep(k.split(":")[0])]
-        for k in left:
-            del self.positions[k]
-        self._drop_requests(user)
-        if left:
-            self.note("leave", user, positions=left, reason="account changed")
-        return left
+        """The account leaves the seats ``keep`` does not keep (call ``sync_control`` after)."""
+        return self.seats.remove_user(user, keep)
 
     def assign(
         self, user: str, role: Role, position: str, uav_id: int | None = None, by: str | None = None
     ) -> dict:
-        """An instructor puts ``user`` in a seat; whoever sat there loses it (and the UAV)."""
-        previous = None
-        if position in {p.value for p in PER_UAV}:
-            previous = self.positions.get(f"{position}:{uav_id}")
-            if previous not in (None, user):
-                self.positions.pop(f"{position}:{uav_id}")
-        try:
-            key = self.join(user, role, position, uav_id)
-        except (SessionError, PermissionError):
-            if previous not in (None, user):
-                self.positions[f"{position}:{uav_id}"] = previous  # refused: nothing changes
-            raise
-        previous = previous if previous != user else None
-        self.note("assign", by, user=user, position=key, previous=previous)
-        return {"position": key, "previous": previous}
+        return self.seats.assign(user, role, position, uav_id, by)
 
     def leave(self, user: str) -> None:
-        left = [k for k, v in self.positions.items() if v == user]
-        for k in left:
-            del self.positions[k]
-        if left:
-            self.note("leave", user, positions=left)
+        self.seats.leave(user)
 
     def holds(self, user: str, position: Position, uav_id: int) -> bool:
-        return self.positions.get(f"{position}:{uav_id}") == user
+        return self.seats.holds(user, position, uav_id)
 
     def holder(self, position: Position, uav_id: int) -> str | None:
-        return self.positions.get(f"{position}:{uav_id}")
+        return self.seats.holder(position, uav_id)
 
-    # -- handoff of a UAV between operators ------------------------------------------------------
     def request_handoff(
         self, user: str, role: Role, uav_id: int, position: Position = Position.VEHICLE_OPERATOR
     ) -> dict:
-        """Ask for a UAV; granted at once if nobody holds it, else queued for the holder."""
-        if not can_take(role, position.value):
-            raise PermissionError(f"a {role} may not take the {position} position")
-        holder = self.holder(position, uav_id)
-        seat = f"{position}:{uav_id}"
-        if holder in (None, user):
-            self.note("handoff_request", user, seat=seat, granted=True)
-            return {"granted": True, "position": self.join(user, role, position, uav_id)}
-        queue = self.handoff_requests.setdefault(seat, [])
-        if user not in queue:
-            queue.append(user)
-        self.note("handoff_request", user, seat=seat, granted=False, holder=holder)
-        return {"granted": False, "pending": list(queue), "holder": holder}
+        return self.seats.request_handoff(user, role, uav_id, position)
 
     def grant_handoff(
         self,
@@ -716,21 +593,7 @@ class TrainingSession:
         role_of_to: Role,
         position: Position = Position.VEHICLE_OPERATOR,
     ) -> dict:
-        """The holder (or an instructor) hands the UAV to a requester; the holder loses it."""
-        holder = self.holder(position, uav_id)
-        if holder != granter and not may_override:
-            raise PermissionError(
-                f"only the holder ({holder}) or an instructor may hand over UAV {uav_id}"
-            )
-        queue = self.handoff_requests.get(f"{position}:{uav_id}", [])
-        if to not in queue:
-            raise SessionError(f"{to} has not requested {position} of UAV {uav_id}")
-        queue.remove(to)
-        if holder is not None:
-            self.positions.pop(f"{position}:{uav_id}", None)
-        key = self.join(to, role_of_to, position, uav_id)
-        self.note("handoff_grant", granter, seat=key, to=to, previous=holder)
-        return {"granted": True, "position": key, "previous": holder, "pending": list(queue)}
+        return self.seats.grant_handoff(granter, may_override, uav_id, to, role_of_to, position)
 
     def revoke(
         self,
@@ -739,17 +602,7 @@ class TrainingSession:
         uav_id: int,
         position: Position = Position.VEHICLE_OPERATOR,
     ) -> dict:
-        """Empty a seat: its holder releases it, or an instructor takes it from them; control of
-        the UAV station goes back to the GCS (``sync_control``)."""
-        holder = self.holder(position, uav_id)
-        if holder is None:
-            raise SessionError(f"nobody holds {position} of UAV {uav_id}")
-        if holder != by and not may_override:
-            raise PermissionError(f"only the holder ({holder}) or an instructor may release it")
-        self.positions.pop(f"{position}:{uav_id}", None)
-        queue = self.handoff_requests.get(f"{position}:{uav_id}", [])
-        self.note("handoff_release", by, seat=f"{position}:{uav_id}", previous=holder)
-        return {"granted": False, "previous": holder, "pending": list(queue)}
+        return self.seats.revoke(by, may_override, uav_id, position)
 
     def deny_handoff(
         self,
@@ -759,16 +612,9 @@ class TrainingSession:
         to: str,
         position: Position = Position.VEHICLE_OPERATOR,
     ) -> dict:
-        holder = self.holder(position, uav_id)
-        if holder != granter and not may_override:
-            raise PermissionError(f"only the holder ({holder}) or an instructor may deny")
-        queue = self.handoff_requests.get(f"{position}:{uav_id}", [])
-        if to in queue:
-            queue.remove(to)
-        self.note("handoff_deny", granter, seat=f"{position}:{uav_id}", to=to)
-        return {"granted": False, "denied": to, "pending": list(queue)}
+        return self.seats.deny_handoff(granter, may_override, uav_id, to, position)
 
-    # -- commands to the UAVs (through the GCS, as STANAG messages) ------------------------------
+    # -- commands to the UAVs (portal.command_desk) ----------------------------------------------
     async def command(
         self, uav_ids: list[int], make, timeout_s: float = 3.0, user: str | None = None
     ) -> list[dict]:
@@ -782,144 +628,20 @@ class TrainingSession:
         known = set(self.mission.sim.uav_ids)
         if not set(uav_ids) <= known:
             raise SessionError(f"no UAV {sorted(set(uav_ids) - known)} in session {self.id}")
-        return await self._on_sim(self._command_here(uav_ids, make, timeout_s, user))
-
-    def _source(self, user: str | None, uid: int, station: int) -> int:
-        seat = VEHICLE_SEAT if station == 0 else SENSOR_SEAT
-        if user is not None and self.positions.get(f"{seat}:{uid}") == user:
-            return self.desk.station_of(user)
-        return GCS_ID
-
-    async def _command_here(
-        self, uav_ids: list[int], make, timeout_s: float, user: str | None
-    ) -> list[dict]:
         sim = self.mission.sim
-        t = sim.t_s
-        msg = make(t)
-        number = COMMAND_NUMBER[type(msg)]
-        station = slot_of_message(number)
-        answers: dict[int, dict] = {}
-        sent: dict[int, int] = {}  # UAV → source station
-        for uid in uav_ids:
-            source = self._source(user, uid, station)
-            holder = sim.controllers.get((uid, station))
-            if holder is not None and holder != source:
-                what = "vehicle" if station == 0 else "payload"
-                answers[uid] = {
-                    "result": "refused",
-                    "reason": f"UAV {uid}'s {what} is held by {self._name(holder)}",
-                }
-                continue
-            down = self.link_down_reason()
-            if down is not None:  # nothing would reach it: say why at once
-                answers[uid] = {"result": "no_answer", "reason": down}
-                continue
-            sim.gcs.note_command(uid, msg)
-            sim.links.send(t, source, uid, msg)
-            sent[uid] = source
-        gcs_start = len(sim.gcs.acks_from)
-        inbox_start = {s: len(sim.inboxes.get(s, ())) for s in set(sent.values()) - {GCS_ID}}
-        sent_wall = time.monotonic()
-        answered_wall: dict[int, float] = {}
-        deadline = time.monotonic() + timeout_s
-        while any(u not in answers for u in sent) and time.monotonic() < deadline:
-            await asyncio.sleep(0.02)
-            for uid, source in sent.items():
-                if uid in answers:
-                    continue
-                ack = self._ack_for(sim, source, uid, number, t, gcs_start, inbox_start)
-                if ack is not None:
-                    answers[uid] = {"result": ACK_NAMES.get(ack.result, str(ack.result))}
-                    answered_wall[uid] = time.monotonic()
-        self._publish()
-        for uid in sent:
-            if uid not in answers:
-                answers[uid] = self._unanswered(uid, timeout_s)
-        self.note(
-            "command",
-            user,
-            message=number,
-            type=type(msg).__name__,
-            fields=_fields(msg),
-            answers={
-                uid: answers.get(uid, {"result": "pending"})
-                | (
-                    {"latency_s": round(answered_wall[uid] - sent_wall, 4)}
-                    if uid in answered_wall
-                    else {}
-                )
-                for uid in uav_ids
-            },
-        )
-        return [
-            {"uav": uid, "message": number, "t_s": t, "result": "pending"}
-            | answers.get(uid, {})
-            | ({"station": self._name(sent[uid])} if uid in sent else {})
-            for uid in uav_ids
-        ]
-
-    def _unanswered(self, uid: int, timeout_s: float) -> dict:
-        """The outcome of a command the UAV has not acknowledged in time."""
-        if self.state is SessionState.PAUSED:
-            return {"result": "pending", "reason": "session paused: the UAV answers on resume"}
-        down = self.link_down_reason()
-        if down is not None:
-            return {"result": "no_answer", "reason": down}
-        return {
-            "result": "no_answer",
-            "reason": f"UAV {uid} did not answer in {timeout_s:g} s (link or UAV lost?)",
-        }
-
-    @staticmethod
-    def _ack_for(sim, source, uid, number, t, gcs_start, inbox_start):
-        """The UAV's #17000 to ``source`` for the message sent at ``t``, if it has arrived."""
-        if source == GCS_ID:
-            rows = ((src, m) for _t, src, m in sim.gcs.acks_from[gcs_start:])
-        else:
-            rows = ((src, m) for _t, src, m in sim.inboxes.get(source, [])[inbox_start[source] :])
-        for src, m in rows:
-            if (
-                src == uid
-                and isinstance(m, CommandAck)
-                and m.original_type == number
-                and abs(m.original_t_s - t) < 1e-3
-            ):
-                return m
-        return None
+        return await self._on_sim(self.commands.send(sim, uav_ids, make, timeout_s, user))
 
     # -- instructor injects (ground truth changes; the GCS learns of them as in flight) -----------
     async def inject(self, kind: str, actor: str | None = None, **args) -> Inject:
         """Apply one inject (sim.injects) to the running world; the record is kept."""
         self._require_flying()
         rec = await self._on_sim(self._inject_here(kind, args))
-        self.note("inject", actor, inject=kind, args=args, id=rec.id, detail=rec.detail)
+        self.note(EventKind.INJECT, actor, inject=kind, args=args, id=rec.id, detail=rec.detail)
         return rec
 
     async def _inject_here(self, kind: str, args: dict) -> Inject:
-        sim = self.mission.sim
         try:
-            if kind == "obstacle":
-                x, y = sim.frame.to_local(args["lon_deg"], args["lat_deg"])
-                rec = injects.add_obstacle(
-                    sim,
-                    float(x),
-                    float(y),
-                    args["radius_m"],
-                    args.get("velocity_east_mps", 0.0),
-                    args.get("velocity_north_mps", 0.0),
-                )
-            elif kind == "target":
-                x, y = sim.frame.to_local(args["lon_deg"], args["lat_deg"])
-                rec = injects.add_target(sim, float(x), float(y))
-            elif kind in ("link_down", "link_up"):
-                a, b = args["uavs"]
-                rec = injects.set_link(sim, a, b, up=kind == "link_up")
-            elif kind == "uav_lost":
-                rec = injects.lose_uav(sim, args["uav"])
-            elif kind == "wind":
-                rec = injects.set_wind(sim, args["east_mps"], args["north_mps"])
-            else:
-                raise SessionError(f"unknown inject {kind!r}")
+            rec = injects.apply(self.mission.sim, kind, args)
         except injects.InjectError as exc:
             raise SessionError(str(exc)) from None
         self.injects.append(rec)
@@ -953,28 +675,16 @@ class TrainingSession:
 
     def _publish(self) -> None:
         """Take a snapshot of the world for readers on other threads (on the simulation loop)."""
-        self._seq += 1
-        sim = self.mission.sim
-        self.snapshot = take_snapshot(sim, self._seq, sim.controllers)
-        self._notify_watchers()
-
-    def _notify_watchers(self) -> None:
-        for notify in tuple(self._publish_watchers):
-            try:
-                notify()
-            except Exception:  # a watcher whose loop has gone: forget it
-                log.exception("session %s: publish watcher failed; dropped", self.id)
-                self.unwatch_publish(notify)
+        self.publication.publish(self.mission.sim)
 
     def watch_publish(self, notify) -> None:
         """Call ``notify()`` after every new snapshot — on the simulation thread, so it must be
         thread-safe and quick (e.g. ``loop.call_soon_threadsafe(event.set)``)."""
-        self._publish_watchers.append(notify)
+        self.publication.watch(notify)
 
     def unwatch_publish(self, notify) -> None:
         """Stop calling ``notify`` (idempotent)."""
-        with contextlib.suppress(ValueError):
-            self._publish_watchers.remove(notify)
+        self.publication.unwatch(notify)
 
     def picture(self, role: Role) -> dict:
         """The GCS picture (what arrived over the data link) of the latest snapshot, for a role."""
@@ -991,21 +701,10 @@ class TrainingSession:
 
     def picture_json(self, role: Role) -> str:
         """``picture(role)`` serialised; built once per snapshot and view, shared by clients."""
-        snap = self.snapshot
         view = picture.View.of(role)
-        key = (snap.seq if snap is not None else -1, self.state.value, view)
-        cached = self._picture_cache.get(key)
-        if cached is None:
-            cached = picture.to_json(self.picture(role))
-            cache = {k: v for k, v in self._picture_cache.items() if k[:2] == key[:2]}
-            cache[key] = cached  # only the latest snapshot is kept, one entry per view
-            self._picture_cache = cache
-        return cached
-
-
-def _fields(msg) -> dict:
-    """A command message's fields for the record (tuples as lists, no time stamp)."""
-    return {k: v for k, v in dataclasses.asdict(msg).items() if k != "t_s"}
+        return self.publication.cached(
+            self.state.value, view, lambda: picture.to_json(self.picture(role))
+        )
 
 
 class SessionManager:

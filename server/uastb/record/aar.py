@@ -23,6 +23,8 @@ from collections import defaultdict
 import numpy as np
 
 from uastb.geo import LocalFrame, theta_rad_to_bearing_deg
+from uastb.record.events import HANDOFF_KINDS
+from uastb.record.events import EventKind as K
 from uastb.record.store import Recording
 from uastb.scenario.schema import Scenario
 
@@ -124,7 +126,7 @@ def _trainees(events, end_s: float = 0.0) -> dict:
     for e in events:
         last_t = max(last_t, e.t_s)
         who = e.actor
-        if e.kind == "command" and who:
+        if e.kind == K.COMMAND and who:
             p = people[who]
             p["commands"] += 1
             p["by_type"][e.data.get("type", "?")] += 1
@@ -135,31 +137,31 @@ def _trainees(events, end_s: float = 0.0) -> dict:
                     p["refused"] += 1
                 if "latency_s" in answer:
                     p["latencies_s"].append(answer["latency_s"])
-        elif e.kind == "join" and who:
+        elif e.kind == K.JOIN and who:
             for (user, seat), t0 in list(open_seats.items()):
                 if user == who:
                     people[user]["seats"].append({"seat": seat, "from_s": t0, "to_s": e.t_s})
                     del open_seats[(user, seat)]
             open_seats[(who, e.data["position"])] = e.t_s
-        elif e.kind in ("leave", "handoff_grant", "handoff_release", "assign"):
+        elif e.kind in (K.LEAVE, K.HANDOFF_GRANT, K.HANDOFF_RELEASE, K.ASSIGN):
             leaving = (
                 [(who, s) for s in e.data.get("positions", [])]
-                if e.kind == "leave"
+                if e.kind == K.LEAVE
                 else [(e.data.get("previous"), e.data.get("seat") or e.data.get("position"))]
             )
             for user, seat in leaving:
                 if user and (user, seat) in open_seats:
                     t0 = open_seats.pop((user, seat))
                     people[user]["seats"].append({"seat": seat, "from_s": t0, "to_s": e.t_s})
-            if e.kind == "handoff_grant" and who:
+            if e.kind == K.HANDOFF_GRANT and who:
                 people[who]["handoffs"]["granted"] += 1
-            if e.kind == "handoff_release" and who:
+            if e.kind == K.HANDOFF_RELEASE and who:
                 people[who]["handoffs"]["released"] += 1
-        elif e.kind == "handoff_request" and who:
+        elif e.kind == K.HANDOFF_REQUEST and who:
             people[who]["handoffs"]["requested"] += 1
-        elif e.kind == "handoff_deny" and who:
+        elif e.kind == K.HANDOFF_DENY and who:
             people[who]["handoffs"]["denied"] += 1
-        elif e.kind == "inject" and who:
+        elif e.kind == K.INJECT and who:
             people[who]["injects"] += 1
     for (user, seat), t0 in open_seats.items():
         people[user]["seats"].append({"seat": seat, "from_s": t0, "to_s": last_t})
@@ -209,7 +211,7 @@ def review(rec: Recording) -> dict:
         for tid, ft in found.items():
             first_found.setdefault(tid, float(ft))
     search_start = next(
-        (e.t_s for e in events if e.kind == "sim" and "search started" in e.data.get("text", "")),
+        (e.t_s for e in events if e.kind == K.SIM and "search started" in e.data.get("text", "")),
         None,
     )
     targets = [tid for tid, _x, _y in (next(rec.truth())[1]["targets"])]
@@ -257,10 +259,10 @@ def review(rec: Recording) -> dict:
             "handoffs": [
                 e.as_dict()
                 for e in events
-                if e.kind.startswith("handoff") or e.kind in ("assign", "control")
+                if e.kind in HANDOFF_KINDS or e.kind in (K.ASSIGN, K.CONTROL)
             ],
-            "injects": [e.as_dict() for e in events if e.kind == "inject"],
-            "bookmarks": [e.as_dict() for e in events if e.kind == "bookmark"],
+            "injects": [e.as_dict() for e in events if e.kind == K.INJECT],
+            "bookmarks": [e.as_dict() for e in events if e.kind == K.BOOKMARK],
             "trainees": _trainees(events, float(t[-1])),
         }
     )

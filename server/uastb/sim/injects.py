@@ -103,3 +103,31 @@ def lose_uav(sim, uav_id: int) -> Inject:
         raise InjectError(f"UAV {uav_id} is already lost")
     sim.world.uav.alive[k] = False
     return _record(sim, "uav_lost", str(uav_id), f"UAV {uav_id} lost")
+
+
+KINDS = ("obstacle", "target", "link_down", "link_up", "uav_lost", "wind")
+
+
+def apply(sim, kind: str, args: dict) -> Inject:
+    """Apply inject ``kind`` with the operator's ``args`` (positions as lon_deg/lat_deg in the
+    scenario frame, velocities east/north in m/s, UAV ids); InjectError when it cannot be."""
+    if kind in ("obstacle", "target"):
+        x, y = sim.frame.to_local(args["lon_deg"], args["lat_deg"])
+        if kind == "target":
+            return add_target(sim, float(x), float(y))
+        return add_obstacle(
+            sim,
+            float(x),
+            float(y),
+            args["radius_m"],
+            args.get("velocity_east_mps", 0.0),
+            args.get("velocity_north_mps", 0.0),
+        )
+    if kind in ("link_down", "link_up"):
+        a, b = args["uavs"]
+        return set_link(sim, a, b, up=kind == "link_up")
+    if kind == "uav_lost":
+        return lose_uav(sim, args["uav"])
+    if kind == "wind":
+        return set_wind(sim, args["east_mps"], args["north_mps"])
+    raise InjectError(f"unknown inject {kind!r}")
