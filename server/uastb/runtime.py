@@ -25,6 +25,7 @@ from uastb.comms.remote import RemoteAgent
 from uastb.comms.supervisor import ChildEvent, Supervisor
 from uastb.comms.wire import WireLinks, entity_name
 from uastb.comms.xmpp import XmppSettings, XmppTransport
+from uastb.domain.defaults import DEFAULT_ALT_M
 from uastb.domain.messages import ENV_ID, GCS_ID
 from uastb.private import write_private
 from uastb.scenario.schema import Scenario
@@ -214,7 +215,7 @@ class WireMission:
         if self._checkpoint is not None:
             self._restore(transports, writer, WireAdapter(scenario.frame(), alt))
             return
-        stand_ins = {uid: RemoteAgent(uid, alt.get(uid, 1000.0)) for uid in remote}
+        stand_ins = {uid: RemoteAgent(uid, alt.get(uid, DEFAULT_ALT_M)) for uid in remote}
         factory = WireLinks.factory(
             adapter=WireAdapter(scenario.frame(), alt),
             transports=transports,

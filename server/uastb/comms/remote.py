@@ -39,6 +39,7 @@ from uastb.comms.wire import (
     entity_name,
     source_bound,
 )
+from uastb.domain.defaults import DEFAULT_ALT_M
 from uastb.domain.messages import (
     ENV_ID,
     AgentTick,
@@ -90,7 +91,7 @@ def failsafe_command(
 class RemoteAgent:
     """Stands in, inside the simulator, for a UAV agent that runs in another process."""
 
-    def __init__(self, uav_id: int, alt_m: float = 1000.0) -> None:
+    def __init__(self, uav_id: int, alt_m: float = DEFAULT_ALT_M) -> None:
         self.uav_id = uav_id
         self.alt_m = alt_m
         self.mode = FlightMode.IDLE

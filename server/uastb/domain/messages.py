@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uastb.domain.defaults import DEFAULT_ALT_M
+
 GCS_ID = 0
 """Address of the ground control station (the UAVs are 1..N, as in the scenario)."""
 ENV_ID = 0xFFFF
@@ -53,7 +55,7 @@ class StateReport:
     mode: FlightMode
     energy_pct: float = 100.0  # fuel or battery left (#3002 propulsion energy level)
     energy_rate_pctps: float = 0.0  # its use now (#3002 propulsion energy usage rate)
-    alt_m: float = 1000.0  # altitude above the frame's reference height (#4000 altitude)
+    alt_m: float = DEFAULT_ALT_M  # altitude above the frame's reference height (#4000 altitude)
     climb_mps: float = 0.0  # vertical speed, up positive (#4000 W speed, down positive)
 
 
@@ -289,7 +291,7 @@ class AgentTickDone:
     mode: FlightMode
     sent: int
     fallbacks: int
-    alt_m: float = 1000.0  # the agent's altitude hold, for the state reports made for it
+    alt_m: float = DEFAULT_ALT_M  # the agent's altitude hold, for the state reports made for it
     agent_key: int = 0  # the agent process's own key (tick 0: it asks to fly the UAV)
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uastb.domain.defaults import LINK_LOST_S
 from uastb.domain.messages import FormationCommand, LoiterCommand, SearchCommand
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.jsonsafe import replace_non_finite
@@ -22,9 +23,6 @@ from uastb.portal.roles import Perm, Role, has_perm
 from uastb.scenario.routes import inside_polygon
 from uastb.scenario.schema import Scenario, SearchAreaSpec
 from uastb.sim.snapshot import Snapshot
-
-LINK_LOST_S = 3.0
-"""A UAV whose last report is older than this is shown as "link lost"."""
 
 MODE_LABELS = {
     "idle": "holding (loiter here)",

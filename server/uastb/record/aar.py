@@ -22,6 +22,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from uastb.domain.defaults import DEFAULT_ALT_M
 from uastb.geo import LocalFrame, theta_rad_to_bearing_deg
 from uastb.record.events import HANDOFF_KINDS
 from uastb.record.events import EventKind as K
@@ -392,7 +393,7 @@ def _frame_of(rec: Recording) -> LocalFrame:
 
 
 def _alt(rec: Recording) -> dict[int, float]:
-    return {u["id"]: u.get("alt_m", 1000.0) for u in rec.meta["scenario"]["uavs"]}
+    return {u["id"]: u.get("alt_m", DEFAULT_ALT_M) for u in rec.meta["scenario"]["uavs"]}
 
 
 def tracks_csv(rec: Recording) -> str:

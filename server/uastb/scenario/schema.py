@@ -9,6 +9,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from uastb.domain.defaults import DEFAULT_ALT_M
 from uastb.geo import LocalFrame, bearing_deg_to_theta_rad
 
 G_MPS2 = 9.80665
@@ -74,7 +75,7 @@ class UavSpec(BaseModel):
     id: int = Field(ge=1)
     name: str
     start: GeoPoint
-    alt_m: float = 1000.0
+    alt_m: float = DEFAULT_ALT_M
     bearing_deg: float = Field(ge=-360.0, le=360.0)
     speed_mps: float = 30.0
     limits: UavLimitsSpec = UavLimitsSpec()

@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uastb.domain.defaults import DEFAULT_ALT_M, LINK_LOST_S
 from uastb.domain.messages import FormationCommand, LoiterCommand, PayloadStatus, SearchCommand
 from uastb.scenario.schema import Scenario
 from uastb.sim.snapshot import Snapshot
 from uastb.viz import camera
 
-LINK_LOST_S = 3.0  # the same threshold as the 2D picture (portal.picture.LINK_LOST_S)
 OBSTACLE_HEIGHT_M = 600.0
 TARGET_HEIGHT_M = 8.0
 DEFAULT_GIMBAL = (0.0, -math.pi / 2, math.radians(60.0))  # the agent's initial az, el, hfov
@@ -316,7 +316,7 @@ def build_frame(
     uavs = []
     tasks = {}
     for uid in snap.uav_ids:
-        alt = static.alt_m.get(uid, 1000.0)
+        alt = static.alt_m.get(uid, DEFAULT_ALT_M)
         node = uav_node(snap, uid, alt, extrapolate)
         if node is None:
             continue
@@ -386,7 +386,7 @@ def sensor_spec(
 ) -> SensorSpec | None:
     """The sensor camera of ``uid``: the physical targets its field of view holds (what the
     camera sees), None while the GCS has no report of that UAV."""
-    node = uav_node(snap, uid, static.alt_m.get(uid, 1000.0), extrapolate)
+    node = uav_node(snap, uid, static.alt_m.get(uid, DEFAULT_ALT_M), extrapolate)
     if node is None:
         return None
     az, el, fov, sensor, polarity, reported = payload_of(snap, uid)
