@@ -108,7 +108,8 @@ async def test_accounts_are_made_with_no_password_in_any_cmdline(needs_prosody, 
     assert watch.sweeps > 10 and watch.holding(canary), "the /proc sweep saw nothing"
     leaks = {p for p in passwords if watch.holding(p)}
     assert not leaks, f"{len(leaks)} passwords seen in a command line"
-    assert files_s < 5.0, f"200 account files took {files_s:.2f} s"
+    # (a figure, not a timed assertion: benchmarks/ measures speed on a quiet machine)
+    print(f"200 account files written in {files_s:.2f} s")
 
 
 @bounded(30)
