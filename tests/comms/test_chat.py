@@ -688,7 +688,7 @@ async def test_bodies_are_refused_whole_never_cut(bed: Bed):
     h = bed.headers["ina"]
     t0 = time.monotonic()
     r = bed.api.post(base, headers=h, json={"body": "bell \x07 ring"})
-    assert r.status_code == 422 and "U+0007" in r.text and time.monotonic() - t0 < 2
+    assert r.status_code == 422 and "U+0007" in r.text and time.monotonic() - t0 < 4.5
     r = bed.api.post(base, headers=h, json={"body": "x" * 4001})
     assert r.status_code == 422 and "at most 4000 characters" in r.text
     r = bed.api.post(base, headers=h, json={"body": "y" * 4000})

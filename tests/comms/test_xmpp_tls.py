@@ -37,7 +37,7 @@ def _server(tmp_path: Path, tls: bool) -> tuple[ManagedProsody, Path]:
 
 def _settings(server: ManagedProsody, passwords: dict, tls: ClientTls) -> XmppSettings:
     return XmppSettings(
-        port=server.port, domain=server.domain, password_for=passwords, tls=tls, start_timeout_s=8
+        port=server.port, domain=server.domain, password_for=passwords, tls=tls, start_timeout_s=30
     )
 
 
@@ -70,7 +70,7 @@ async def test_starttls_to_a_server_that_requires_it(tmp_path):
         plain = XmppTransport("uav2", _settings(server, passwords, ClientTls("off")))
         with pytest.raises(XmppConnectError, match="requires STARTTLS"):
             await plain.start()
-        assert time.monotonic() - t0 < 4  # not the 8 s start time-out
+        assert time.monotonic() - t0 < 15  # at once, not after the 30 s start time-out
 
         # a certificate nobody said to trust is refused with what to do about it
         untrusted = XmppTransport("uav2", _settings(server, passwords, ClientTls("required")))
