@@ -6,7 +6,7 @@ import asyncio
 from typing import Annotated, Literal
 
 from argon2 import PasswordHasher
-from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
+from fastapi import APIRouter, Depends, Request, Response, status
 from fastapi.security import OAuth2PasswordRequestForm
 from pydantic import ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
@@ -25,8 +25,9 @@ from uastb.portal.deps import (
     get_throttle,
     unauthorized,
 )
+from uastb.portal.errors import TooManyAttempts
+from uastb.portal.models import UserOut
 from uastb.portal.roles import PERMISSIONS, Perm
-from uastb.portal.routers.users import UserOut
 
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
@@ -93,14 +94,8 @@ async def _login(
     ip = request.client.host if request.client else None
     decision = throttle.attempt(name, ip)
     if decision.retry_after_s is not None:
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
-            detail={
-                "error": "too_many_attempts",
-                "reason": "too many failed logins; try again later",
-                "retry_after_s": decision.retry_after_s,
-            },
-            headers={"Retry-After": str(decision.retry_after_s)},
+        raise TooManyAttempts(
+            "too many failed logins; try again later", retry_after_s=decision.retry_after_s
         )
     if decision.delay_s > 0:
         await asyncio.sleep(decision.delay_s)

@@ -16,7 +16,7 @@ import math
 from typing import Annotated, Literal
 
 import numpy as np
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, Depends
 from pydantic import Field, model_validator
 
 from uastb.domain.messages import (
@@ -32,10 +32,12 @@ from uastb.domain.messages import (
     SteeringCommand,
 )
 from uastb.geo import bearing_deg_to_theta_rad
-from uastb.portal.deps import ApiModel, AuthUser, BodyModel, current_user, require
+from uastb.portal.deps import ApiModel, AuthUser, BodyModel, CurrentUser, SessionDep, require
+from uastb.portal.errors import Forbidden, Invalid, NotFound, Refused
+from uastb.portal.models import ControlOut
 from uastb.portal.roles import Perm, Role, has_perm
-from uastb.portal.routers.sessions import ControlOut
 from uastb.portal.sessions import Position, SessionError, TrainingSession
+from uastb.portal.state import StateDep
 from uastb.scenario.routes import point_problems
 
 router = APIRouter(prefix="/api/sessions/{session_id}", tags=["commands"])
@@ -114,66 +116,51 @@ class Answer(ApiModel):
     station: str | None = Field(None, description='sent from: "gcs" or the operator')
 
 
-def _session(request: Request, session_id: int) -> TrainingSession:
-    try:
-        return request.app.state.sessions.get(session_id)
-    except SessionError as exc:
-        raise HTTPException(404, detail={"error": "not_found", "reason": str(exc)}) from None
-
-
 def _holds_position(
-    request: Request, session_id: int, uav_id: int, user: AuthUser, position: Position
+    sess: TrainingSession, uav_id: int, user: AuthUser, position: Position
 ) -> AuthUser:
     """The user commands the swarm, or holds ``position`` of this UAV; else 403 with a reason."""
     if has_perm(Role(user.role), Perm.COMMAND_SWARM):
         return user
-    sess = _session(request, session_id)
     if not sess.holds(user.name, position, uav_id):
         holder = sess.holder(position, uav_id) or "nobody"
         name = position.value.replace("_", "-")
-        raise HTTPException(
-            403,
-            detail={
-                "error": "forbidden",
-                "reason": f"{user.name} does not hold the {name} position of UAV {uav_id}"
-                f" (held by {holder})",
-            },
+        raise Forbidden(
+            f"{user.name} does not hold the {name} position of UAV {uav_id} (held by {holder})"
         )
     return user
 
 
 def vehicle_commander(
-    request: Request,
-    session_id: int,
     uav_id: int,
     user: Annotated[AuthUser, Depends(require(Perm.STEER_VEHICLE))],
+    sess: SessionDep,
 ) -> AuthUser:
     """STEER_VEHICLE, scoped: the vehicle-operator position of this UAV, or swarm command."""
-    return _holds_position(request, session_id, uav_id, user, Position.VEHICLE_OPERATOR)
+    return _holds_position(sess, uav_id, user, Position.VEHICLE_OPERATOR)
 
 
 def payload_commander(
-    request: Request,
-    session_id: int,
     uav_id: int,
     user: Annotated[AuthUser, Depends(require(Perm.STEER_PAYLOAD))],
+    sess: SessionDep,
 ) -> AuthUser:
     """STEER_PAYLOAD, scoped: the sensor-operator position of this UAV, or swarm command."""
-    return _holds_position(request, session_id, uav_id, user, Position.SENSOR_OPERATOR)
+    return _holds_position(sess, uav_id, user, Position.SENSOR_OPERATOR)
 
 
 async def _send(sess: TrainingSession, uav_ids: list[int], make, user: AuthUser) -> list[dict]:
     try:
         return await sess.command(uav_ids, make, user=user.name)
     except SessionError as exc:
-        raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+        raise Refused(str(exc)) from None
 
 
 def _on_the_map(sess: TrainingSession, lonlat, what: str, obstacles: bool = True) -> None:
     """422 with the reasons when points lie outside the session's area (or in an obstacle)."""
     problems = point_problems(np.asarray(lonlat, dtype=float), sess.scenario, what, obstacles)
     if problems:
-        raise HTTPException(422, detail={"error": "invalid", "reason": "; ".join(problems)})
+        raise Invalid("; ".join(problems))
 
 
 NEAR_THE_MAP_M = 20_000.0
@@ -189,7 +176,7 @@ def _near_the_map(sess: TrainingSession, lon: float, lat: float, what: str) -> N
     off = max(px.min() - x, x - px.max(), py.min() - y, y - py.max(), 0.0)
     if off > NEAR_THE_MAP_M:
         reason = f"{what} is {off / 1000:.0f} km outside the search area (at most 20 km)"
-        raise HTTPException(422, detail={"error": "invalid", "reason": reason})
+        raise Invalid(reason)
 
 
 def _speed_in_limits(sess: TrainingSession, uav_id: int, speed_mps: float | None) -> None:
@@ -200,7 +187,7 @@ def _speed_in_limits(sess: TrainingSession, uav_id: int, speed_mps: float | None
     lo, hi = spec.limits.v_min_mps, spec.limits.v_max_mps
     if not lo <= speed_mps <= hi:
         reason = f"UAV {uav_id} flies {lo:g}–{hi:g} m/s; {speed_mps:g} m/s is outside its limits"
-        raise HTTPException(422, detail={"error": "invalid", "reason": reason})
+        raise Invalid(reason)
 
 
 def _local(sess: TrainingSession, lon: float, lat: float) -> tuple[float, float]:
@@ -210,16 +197,14 @@ def _local(sess: TrainingSession, lon: float, lat: float) -> tuple[float, float]
 
 @router.post("/uavs/{uav_id}/steer", response_model=list[Answer])
 async def steer(
-    session_id: int,
     uav_id: int,
     body: Steer,
-    request: Request,
     user: Annotated[AuthUser, Depends(vehicle_commander)],
+    sess: SessionDep,
 ):
     heading = (
         None if body.heading_deg is None else float(bearing_deg_to_theta_rad(body.heading_deg))
     )
-    sess = _session(request, session_id)
     _speed_in_limits(sess, uav_id, body.speed_mps)
     return await _send(
         sess, [uav_id], lambda t: SteeringCommand(t, heading, body.speed_mps, body.altitude_m), user
@@ -228,31 +213,26 @@ async def steer(
 
 @router.post("/uavs/{uav_id}/mode", response_model=list[Answer])
 async def mode(
-    session_id: int,
     uav_id: int,
     body: Mode,
-    request: Request,
     user: Annotated[AuthUser, Depends(vehicle_commander)],
+    sess: SessionDep,
 ):
     value = {
         "waypoint": FLIGHT_MODE_WAYPOINT,
         "loiter": FLIGHT_MODE_LOITER,
         "autopilot": FLIGHT_MODE_AUTOPILOT,
     }[body.mode]
-    return await _send(
-        _session(request, session_id), [uav_id], lambda t: ModeCommand(t, value), user
-    )
+    return await _send(sess, [uav_id], lambda t: ModeCommand(t, value), user)
 
 
 @router.post("/uavs/{uav_id}/loiter", response_model=list[Answer])
 async def loiter(
-    session_id: int,
     uav_id: int,
     body: Loiter,
-    request: Request,
     user: Annotated[AuthUser, Depends(vehicle_commander)],
+    sess: SessionDep,
 ):
-    sess = _session(request, session_id)
     _on_the_map(sess, [(body.lon_deg, body.lat_deg)], "loiter centre", obstacles=False)
     centre = _local(sess, body.lon_deg, body.lat_deg)
     direction = 1 if body.direction == "ccw" else -1
@@ -263,13 +243,11 @@ async def loiter(
 
 @router.post("/uavs/{uav_id}/route", response_model=list[Answer])
 async def execute_route(
-    session_id: int,
     uav_id: int,
     body: Route,
-    request: Request,
     user: Annotated[AuthUser, Depends(vehicle_commander)],
+    sess: SessionDep,
 ):
-    sess = _session(request, session_id)
     _on_the_map(sess, body.waypoints, "waypoint")
     wps = tuple(_local(sess, lon, lat) for lon, lat in body.waypoints)
     return await _send(sess, [uav_id], lambda t: SearchCommand(t, wps, body.accept_radius_m), user)
@@ -277,14 +255,12 @@ async def execute_route(
 
 @router.post("/uavs/{uav_id}/payload", response_model=list[Answer])
 async def steer_payload(
-    session_id: int,
     uav_id: int,
     body: Payload,
-    request: Request,
     user: Annotated[AuthUser, Depends(payload_commander)],
+    sess: SessionDep,
 ):
     """Payload steering and zoom (#200), or look at a ground point."""
-    sess = _session(request, session_id)
     if body.look_at is not None:
         _near_the_map(sess, *body.look_at, "the look-at point")
     look = _local(sess, *body.look_at) if body.look_at is not None else None
@@ -309,15 +285,14 @@ class Sensor(BodyModel):
 
 @router.post("/uavs/{uav_id}/sensor", response_model=list[Answer])
 async def select_sensor(
-    session_id: int,
     uav_id: int,
     body: Sensor,
-    request: Request,
     user: Annotated[AuthUser, Depends(payload_commander)],
+    sess: SessionDep,
 ):
     """EO/IR sensor selection and IR polarity (#201); the #302 status reports what is active."""
     return await _send(
-        _session(request, session_id),
+        sess,
         [uav_id],
         lambda t: SensorCommand(t, body.sensor, body.ir_polarity),
         user,
@@ -326,25 +301,21 @@ async def select_sensor(
 
 @router.post("/formation", response_model=list[Answer])
 async def formation(
-    session_id: int,
     body: SwarmFormation,
-    request: Request,
     user: Annotated[AuthUser, Depends(require(Perm.COMMAND_SWARM))],
+    sess: SessionDep,
 ):
     """Formation waypoints to the swarm (the seed's cooperative phase)."""
-    sess = _session(request, session_id)
     forms = {f.id: f for f in sess.scenario.formations}
     if not forms:
-        raise HTTPException(422, detail={"error": "invalid", "reason": "scenario has no formation"})
+        raise Invalid("scenario has no formation")
     form = forms.get(body.formation or next(iter(forms)))
     if form is None:
-        raise HTTPException(
-            422, detail={"error": "invalid", "reason": f"unknown formation; have {sorted(forms)}"}
-        )
+        raise Invalid(f"unknown formation; have {sorted(forms)}")
     _on_the_map(sess, body.waypoints, "formation waypoint")
     wps = tuple(_local(sess, lon, lat) for lon, lat in body.waypoints)
     if body.closed and len(wps) < 3:
-        raise HTTPException(422, detail={"error": "invalid", "reason": "a loop needs 3 points"})
+        raise Invalid("a loop needs 3 points")
     slots = tuple((s.uav_id, s.along_m, s.cross_m) for s in form.slots)
     uavs = [s[0] for s in slots]
 
@@ -361,27 +332,23 @@ async def formation(
 
 @router.post("/uavs/{uav_id}/handoff", response_model=HandoffOut)
 async def handoff(
-    session_id: int,
     uav_id: int,
     body: Handoff,
-    request: Request,
-    user: Annotated[AuthUser, Depends(current_user)],
+    user: CurrentUser,
+    sess: SessionDep,
+    state: StateDep,
 ):
     """request (REQUEST_HANDOFF); grant / deny / release by the holder (GRANT_HANDOFF) or an
     instructor. Control of the UAV's station follows the seat over the data link: the previous
     holder's station releases it (#1), the new holder's requests it, the UAV answers (#21)."""
-    sess = _session(request, session_id)
     role = Role(user.role)
     need = Perm.REQUEST_HANDOFF if body.action == "request" else Perm.GRANT_HANDOFF
     override = has_perm(role, Perm.CONTROL_SESSION)
     if not has_perm(role, need) and not override:
-        raise HTTPException(
-            403,
-            detail={"error": "forbidden", "reason": f"a {role} may not {body.action} a handoff"},
-        )
+        raise Forbidden(f"a {role} may not {body.action} a handoff")
     if uav_id not in {u.id for u in sess.scenario.uavs}:
-        raise HTTPException(404, detail={"error": "not_found", "reason": f"no UAV {uav_id}"})
-    db = request.app.state.db
+        raise NotFound(f"no UAV {uav_id}")
+    db = state.db
     position = Position(body.position)
     try:
         if body.action == "request":
@@ -402,9 +369,9 @@ async def handoff(
         else:
             out = sess.deny_handoff(user.name, override, uav_id, body.to, position)
     except PermissionError as exc:
-        raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
+        raise Forbidden(str(exc)) from None
     except SessionError as exc:
-        raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+        raise Refused(str(exc)) from None
     if body.action != "deny":
         # the seat changed hands: STANAG release by the previous holder, request by the next
         out["control"] = [c for c in await sess.sync_control() if c["uav"] == uav_id]
@@ -464,19 +431,17 @@ class InjectOut(ApiModel):
 
 @router.post("/inject", response_model=InjectOut)
 async def inject(
-    session_id: int,
     body: InjectIn,
-    request: Request,
     user: Annotated[AuthUser, Depends(require(Perm.INJECT_EVENTS))],
+    sess: SessionDep,
 ):
     """An instructor inject: a pop-up (moving) obstacle, a new target, a link cut or restored
     (between two UAVs — an S(t) override — or a UAV and the GCS), a UAV lost, wind."""
-    sess = _session(request, session_id)
     args = body.model_dump(exclude={"kind"})
     if body.kind in ("obstacle", "target"):
         _near_the_map(sess, body.lon_deg, body.lat_deg, f"the {body.kind}")
     try:
         rec = await sess.inject(body.kind, user.name, **args)
     except SessionError as exc:
-        raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+        raise Refused(str(exc)) from None
     return {"kind": rec.kind, "t_s": rec.t_s, "id": rec.id, "detail": rec.detail}

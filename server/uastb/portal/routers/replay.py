@@ -21,23 +21,25 @@ from functools import cache
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
+from fastapi import APIRouter, Depends, Query, Request, WebSocket
 from fastapi.responses import HTMLResponse, PlainTextResponse
 from pydantic import Field
+from starlette.requests import HTTPConnection
 from starlette.websockets import WebSocketDisconnect
 
 from uastb.portal import picture
 from uastb.portal.deps import (
     ApiModel,
     AuthUser,
-    open_sockets,
     require,
     seat_refusal,
     websocket_user,
 )
+from uastb.portal.errors import Forbidden, Invalid, NotFound, PortalError, Refused
+from uastb.portal.models import SessionOut
 from uastb.portal.roles import Perm, Role, has_perm
-from uastb.portal.routers.sessions import SessionOut
 from uastb.portal.sessions import ENDED, SessionError, TrainingSession
+from uastb.portal.state import PortalState, StateDep
 from uastb.record import aar
 from uastb.record.store import Recorder, Recording, RecordingError
 
@@ -78,31 +80,28 @@ class BookmarkIn(ApiModel):
     label: str = Field(min_length=1, max_length=200)
 
 
-def _path(request_or_ws, session_id: int) -> Path:
-    manager = request_or_ws.app.state.sessions
-    path = manager.recording_path(session_id)
+def _path(conn: HTTPConnection, session_id: int) -> Path:
+    path = PortalState.of(conn.app).sessions.recording_path(session_id)
     if path is None or not path.is_file():
-        raise HTTPException(
-            404, detail={"error": "not_found", "reason": f"no recording of session {session_id}"}
-        )
+        raise NotFound(f"no recording of session {session_id}")
     return path
 
 
-def _open(request, session_id: int) -> Recording:
+def _open(conn: HTTPConnection, session_id: int) -> Recording:
     try:
-        return Recording(_path(request, session_id))
+        return Recording(_path(conn, session_id))
     except RecordingError as exc:
-        raise HTTPException(422, detail={"error": "invalid", "reason": str(exc)}) from None
+        raise Invalid(str(exc)) from None
 
 
-def _live(request, session_id: int) -> bool:
-    sess = request.app.state.sessions.sessions.get(session_id)
+def _live(conn: HTTPConnection, session_id: int) -> bool:
+    sess = PortalState.of(conn.app).sessions.sessions.get(session_id)
     return sess is not None and sess.state.value in ("running", "paused")
 
 
-def _current(conn, session_id: int) -> TrainingSession | None:
+def _current(conn: HTTPConnection, session_id: int) -> TrainingSession | None:
     """The session while it has not ended (created, running, paused), else None."""
-    sess = conn.app.state.sessions.sessions.get(session_id)
+    sess = PortalState.of(conn.app).sessions.sessions.get(session_id)
     return sess if sess is not None and sess.state not in ENDED else None
 
 
@@ -116,10 +115,7 @@ def seated_while_live(perm: Perm) -> Callable[..., AuthUser]:
         sess = _current(request, session_id)
         why = seat_refusal(user, sess) if sess is not None else None
         if why is not None:
-            required = f"{perm} and, while the session runs, a seat in it"
-            raise HTTPException(
-                403, detail={"error": "forbidden", "required": required, "reason": why}
-            )
+            raise Forbidden(why, required=f"{perm} and, while the session runs, a seat in it")
         return user
 
     # a real object, not a string FastAPI would look up in this module (``holder`` is local)
@@ -204,7 +200,7 @@ def add_bookmark(
         t0, t1 = rec.span()
     if not t0 - 1.0 <= body.t_s <= t1 + 1.0:
         reason = f"t_s {body.t_s:g} is outside the recording ({t0:g}–{t1:g} s of sim time)"
-        raise HTTPException(422, detail={"error": "invalid", "reason": reason})
+        raise Invalid(reason)
     wall = time.time()
     writer = Recorder(path, {})
     try:
@@ -229,14 +225,15 @@ async def branch(
     body: BranchIn,
     request: Request,
     user: Annotated[AuthUser, Depends(require(Perm.CONTROL_SESSION))],
+    state: StateDep,
 ):
     """Take over from here: a new live session from the recording's checkpoint at or before
     ``t_s`` (the world as it was, the seats as they were); its recording names its parent."""
     _path(request, session_id)
     try:
-        sess = await request.app.state.sessions.branch(session_id, body.t_s, user.name)
+        sess = await state.sessions.branch(session_id, body.t_s, user.name)
     except SessionError as exc:
-        raise HTTPException(409, detail={"error": "refused", "reason": str(exc)}) from None
+        raise Refused(str(exc)) from None
     return sess.summary()
 
 
@@ -353,12 +350,13 @@ async def replay(
         return
     try:
         rec = Recording(_path(websocket, session_id))
-    except (HTTPException, RecordingError) as exc:
-        await websocket.close(code=4404, reason=str(getattr(exc, "detail", exc))[:120])
+    except (PortalError, RecordingError) as exc:
+        why = exc.detail() if isinstance(exc, PortalError) else exc
+        await websocket.close(code=4404, reason=str(why)[:120])
         return
     await websocket.accept()
     if sess is not None:  # the seat rule holds until the session ends (re-checked every 2 s)
-        open_sockets(websocket.app).require(
+        PortalState.of(websocket.app).sockets().require(
             websocket, lambda: seat_refusal(user, sess) if sess.state not in ENDED else None
         )
     view = picture.View.of(role)

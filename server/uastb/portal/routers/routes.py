@@ -23,11 +23,21 @@ import time
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from uastb.portal.deps import ApiModel, AuthUser, PortalSettings, require, seat_refusal
+from uastb.portal.deps import ApiModel, AuthUser, PortalSettings, SessionDep, require, seat_refusal
+from uastb.portal.errors import (
+    Exists,
+    Forbidden,
+    InvalidRoute,
+    NotFound,
+    OverLimit,
+    ScenarioBroken,
+    UnsupportedMedia,
+)
 from uastb.portal.roles import Perm, Role, has_perm
+from uastb.portal.state import PortalState, StateDep
 from uastb.scenario.loader import ScenarioError, load_scenario
 from uastb.scenario.routes import MAX_BYTES, RouteDoc, RouteError, validate_route
 from uastb.scenario.schema import Scenario
@@ -87,20 +97,15 @@ def route_id(name: str) -> str:
 
 
 # ---------------------------------------------------------------------------------- errors
-def _invalid(status: int, kind: str, reason: str, line=None, column=None, **extra) -> HTTPException:
-    detail = {"error": "invalid_route", "kind": kind, "reason": reason}
-    return HTTPException(status, detail=detail | {"line": line, "column": column} | extra)
+def _invalid(status: int, kind: str, reason: str, line=None, column=None, **extra) -> InvalidRoute:
+    return InvalidRoute(reason, status=status, kind=kind, line=line, column=column, **extra)
 
 
-def _route_error(exc: RouteError) -> HTTPException:
+def _route_error(exc: RouteError) -> InvalidRoute:
     problems = [{"line": ln, "column": col, "reason": r} for ln, col, r in exc.problems]
     return _invalid(
         _STATUS[exc.kind], exc.kind, exc.reason, exc.line, exc.column, problems=problems
     )
-
-
-def _not_found(reason: str) -> HTTPException:
-    return HTTPException(404, detail={"error": "not_found", "reason": reason})
 
 
 # ---------------------------------------------------------------------------------- body
@@ -124,13 +129,7 @@ async def _upload_bytes(request: Request) -> bytes:
     if ctype == "multipart/form-data":
         return await _multipart_file(request)
     if ctype and ctype not in _XML_TYPES and not ctype.endswith("+xml"):
-        raise HTTPException(
-            415,
-            detail={
-                "error": "unsupported_media_type",
-                "reason": f"send application/xml or multipart/form-data, not {ctype}",
-            },
-        )
+        raise UnsupportedMedia(f"send application/xml or multipart/form-data, not {ctype}")
     return await _read_capped(request, MAX_BYTES)
 
 
@@ -156,27 +155,20 @@ async def _multipart_file(request: Request) -> bytes:
 
 
 # ---------------------------------------------------------------------------------- scenarios
-def _bundled_scenario(request: Request, name: str) -> Scenario:
-    manager = request.app.state.sessions
+def _bundled_scenario(state: PortalState, name: str) -> Scenario:
+    manager = state.sessions
     if name not in manager.scenario_names():
-        raise _not_found(f"no scenario {name!r}; have {manager.scenario_names()}")
+        raise NotFound(f"no scenario {name!r}; have {manager.scenario_names()}")
     path = Path(manager.scenarios_dir) / f"{name}.xml"
     try:
         return _load_cached(str(path), path.stat().st_mtime_ns)
     except (ScenarioError, OSError) as exc:
-        raise HTTPException(500, detail={"error": "scenario", "reason": str(exc)}) from None
+        raise ScenarioBroken(str(exc)) from None
 
 
 @functools.lru_cache(maxsize=16)
 def _load_cached(path: str, _mtime_ns: int) -> Scenario:
     return load_scenario(path)
-
-
-def _session(request: Request, session_id: int):
-    try:
-        return request.app.state.sessions.get(session_id)
-    except (KeyError, ValueError) as exc:
-        raise _not_found(str(exc)) from None
 
 
 async def _validated(data: bytes, scenario: Scenario, source: str) -> RouteDoc:
@@ -214,10 +206,7 @@ class RouteLibrary:
             idx = self.index()
             clash = out.id in idx or any(e["route"]["name"] == out.name for e in idx.values())
             if clash:
-                raise HTTPException(
-                    409,
-                    detail={"error": "exists", "reason": f"route {out.name!r} ({out.id}) exists"},
-                )
+                raise Exists(f"route {out.name!r} ({out.id}) exists")
             self.dir.mkdir(parents=True, exist_ok=True)
             xml_path = self.dir / f"{out.id}.xml"
             _atomic_write(xml_path, data)
@@ -254,28 +243,25 @@ def _atomic_write(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def _library(request: Request) -> RouteLibrary:
-    return RouteLibrary(Path(request.app.state.settings.data_dir) / "routes")
+def _library(state: PortalState) -> RouteLibrary:
+    return RouteLibrary(Path(state.settings.data_dir) / "routes")
 
 
-def _entry(request: Request, name: str) -> dict[str, Any]:
-    entry = _library(request).get(name)
+def _entry(state: PortalState, name: str) -> dict[str, Any]:
+    entry = _library(state).get(name)
     if entry is None:
-        raise _not_found(f"no route {name!r} in the library")
+        raise NotFound(f"no route {name!r} in the library")
     return entry
 
 
 # ---------------------------------------------------------------------------------- session caps
 def seated_uploader(
-    session_id: int,
-    request: Request,
-    user: Annotated[AuthUser, Depends(require(Perm.UPLOAD_ROUTES))],
+    user: Annotated[AuthUser, Depends(require(Perm.UPLOAD_ROUTES))], sess: SessionDep
 ) -> AuthUser:
     """UPLOAD_ROUTES, and a seat in the session (instructors and mission commanders: any)."""
-    why = seat_refusal(user, _session(request, session_id))
+    why = seat_refusal(user, sess)
     if why is not None:
-        required = f"{Perm.UPLOAD_ROUTES} and a seat in the session"
-        raise HTTPException(403, detail={"error": "forbidden", "required": required, "reason": why})
+        raise Forbidden(why, required=f"{Perm.UPLOAD_ROUTES} and a seat in the session")
     return user
 
 
@@ -305,8 +291,7 @@ def _within_caps(routes: dict[str, dict[str, Any]], user: str, size: int, cfg: P
         if would_be > most:
             reason = f"this session takes at most {most} {what} ({limit}); this would be {would_be}"
             status = 413 if "bytes" in limit else 429
-            detail = {"error": "limit", "limit": limit, "max": most, "reason": reason}
-            raise HTTPException(status, detail=detail)
+            raise OverLimit(reason, status=status, limit=limit, max=most)
 
 
 # ---------------------------------------------------------------------------------- endpoints
@@ -314,66 +299,64 @@ def _within_caps(routes: dict[str, dict[str, Any]], user: str, size: int, cfg: P
 async def upload_route(
     request: Request,
     user: Uploader,
+    state: StateDep,
     scenario: Annotated[str, Query(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")] = "kabul",
 ) -> RouteOut:
     """Validate route XML against a bundled scenario and add it to the route library."""
     data = await _upload_bytes(request)
-    sc = _bundled_scenario(request, scenario)
+    sc = _bundled_scenario(state, scenario)
     route = await _validated(data, sc, "upload")
     out = RouteOut.of(route_id(route.name), route, scenario)
-    await run_in_threadpool(_library(request).add, out, data, user.name)
+    await run_in_threadpool(_library(state).add, out, data, user.name)
     return out
 
 
 @router.get("/routes", response_model=list[RouteOut])
-async def list_routes(request: Request, user: Viewer) -> list[dict]:
+async def list_routes(user: Viewer, state: StateDep) -> list[dict]:
     """Every route in the library, by id."""
-    idx = await run_in_threadpool(_library(request).index)
+    idx = await run_in_threadpool(_library(state).index)
     return [idx[k]["route"] for k in sorted(idx)]
 
 
 @router.get("/routes/{name}", response_model=RouteOut)
-async def get_route(name: str, request: Request, user: Viewer) -> dict:
+async def get_route(name: str, user: Viewer, state: StateDep) -> dict:
     """One library route (by id or by exact name)."""
-    return _entry(request, name)["route"]
+    return _entry(state, name)["route"]
 
 
 @router.get("/routes/{name}/xml")
-async def get_route_xml(name: str, request: Request, user: Viewer) -> Response:
+async def get_route_xml(name: str, user: Viewer, state: StateDep) -> Response:
     """The stored XML of a library route, byte for byte."""
-    entry = _entry(request, name)
-    data = await run_in_threadpool(_library(request).xml, entry)
+    entry = _entry(state, name)
+    data = await run_in_threadpool(_library(state).xml, entry)
     return Response(data, media_type="application/xml")
 
 
 @router.delete("/routes/{name}", status_code=204)
-async def delete_route(name: str, request: Request, user: Uploader) -> Response:
+async def delete_route(name: str, user: Uploader, state: StateDep) -> Response:
     """Remove a library route: whoever uploaded it, or an instructor / mission commander."""
-    entry = _entry(request, name)
+    entry = _entry(state, name)
     if entry.get("uploaded_by") != user.name and not has_perm(Role(user.role), Perm.COMMAND_SWARM):
         reason = f"only {entry.get('uploaded_by')} (who uploaded it) or an instructor may delete it"
-        raise HTTPException(403, detail={"error": "forbidden", "reason": reason})
-    await run_in_threadpool(_library(request).remove, entry["route"]["id"])
+        raise Forbidden(reason)
+    await run_in_threadpool(_library(state).remove, entry["route"]["id"])
     return Response(status_code=204)
 
 
 @router.post("/sessions/{session_id}/routes", status_code=201, response_model=RouteOut)
 async def upload_session_route(
-    session_id: int, request: Request, user: SessionUploader
+    request: Request, user: SessionUploader, sess: SessionDep, state: StateDep
 ) -> RouteOut:
     """Validate route XML against the session's scenario and attach it to the session (within
     the caps per user and per session)."""
-    sess = _session(request, session_id)
-    cfg: PortalSettings = request.app.state.settings
+    cfg = state.settings
     data = await _upload_bytes(request)
     _within_caps(getattr(sess, "routes", None) or {}, user.name, len(data), cfg)  # before parsing
-    route = await _validated(data, sess.scenario, f"session {session_id}")
+    route = await _validated(data, sess.scenario, f"session {sess.id}")
     out = RouteOut.of(route_id(route.name), route, sess.scenario.name)
     routes: dict[str, dict[str, Any]] = getattr(sess, "routes", None) or {}
     if out.id in routes:
-        raise HTTPException(
-            409, detail={"error": "exists", "reason": f"session route {out.name!r} exists"}
-        )
+        raise Exists(f"session route {out.name!r} exists")
     _within_caps(routes, user.name, len(data), cfg)  # again: others may have uploaded meanwhile
     routes[out.id] = {"route": route, "out": out, "xml": data, "uploaded_by": user.name}
     sess.routes = routes
@@ -381,7 +364,7 @@ async def upload_session_route(
 
 
 @router.get("/sessions/{session_id}/routes", response_model=list[RouteOut])
-async def list_session_routes(session_id: int, request: Request, user: Viewer) -> list[RouteOut]:
+async def list_session_routes(user: Viewer, sess: SessionDep) -> list[RouteOut]:
     """Routes uploaded to a session."""
-    routes = getattr(_session(request, session_id), "routes", None) or {}
+    routes = getattr(sess, "routes", None) or {}
     return [routes[k]["out"] for k in sorted(routes)]

@@ -11,15 +11,7 @@ import asyncio
 import contextlib
 from typing import Annotated
 
-from fastapi import (
-    APIRouter,
-    Depends,
-    HTTPException,
-    Query,
-    Request,
-    WebSocket,
-    WebSocketDisconnect,
-)
+from fastapi import APIRouter, Depends, Query, WebSocket, WebSocketDisconnect
 from pydantic import Field
 
 from uastb.portal import picture
@@ -28,13 +20,15 @@ from uastb.portal.deps import (
     ApiModel,
     AuthUser,
     BodyModel,
-    current_user,
-    open_sockets,
+    CurrentUser,
+    SessionDep,
     require,
     seat_refusal,
     websocket_user,
 )
-from uastb.portal.livehub import HubRegistry, LiveHub, Subscriber
+from uastb.portal.errors import Forbidden, NotFound, Refused
+from uastb.portal.livehub import LiveHub, Subscriber
+from uastb.portal.models import ControlOut, SessionOut
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import (
     RESUMABLE,
@@ -43,6 +37,7 @@ from uastb.portal.sessions import (
     SessionParams,
     TrainingSession,
 )
+from uastb.portal.state import PortalState, StateDep
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -59,46 +54,6 @@ class CreateSession(BodyModel):
     telemetry_rate_hz: float | None = Field(None, gt=0.1, le=20, description="GCS link rate")
     link_latency_s: float | None = Field(None, ge=0, le=5)
     link_loss: float | None = Field(None, ge=0, lt=1)
-
-
-class DataLinkOut(ApiModel):
-    """The session's data link: down while an endpoint has no XMPP session (its server died
-    and is being restarted); commands then answer no_answer with ``reason``."""
-
-    up: bool
-    down_since_s: float | None = Field(None, description="sim time it went down")
-    endpoints_down: list[str] = Field(default_factory=list, description='e.g. ["gcs", "uav2"]')
-    reason: str | None = Field(None, description='"data link down since mm:ss"')
-
-
-class SessionOut(ApiModel):
-    """A training session as listed (no secrets: positions name users, nothing more)."""
-
-    id: int
-    name: str
-    scenario: str
-    owner: str
-    state: str
-    practice: bool
-    time_scale: float
-    transport: str
-    sim_time_s: float
-    uavs: list[int]
-    positions: dict[str, str]
-    handoff_requests: dict[str, list[str]] = Field(
-        default_factory=dict, description='seat ("vehicle_operator:3") → users asking for it'
-    )
-    error: str | None = None
-    data_link: DataLinkOut | None = None
-
-
-class ControlOut(ApiModel):
-    """Where control of one UAV station went (STANAG #1 release/request, answered by #21)."""
-
-    uav: int
-    station: int = Field(description="0 the air vehicle, 1 its payload")
-    holder: str | None = Field(description='who should hold it: a user, or "gcs"')
-    result: str = Field(description='"granted", "pending" (session not running), or why not')
 
 
 class JoinOut(ApiModel):
@@ -128,97 +83,64 @@ class Join(BodyModel):
     uav_id: int | None = None
 
 
-def manager_of(ws_or_request) -> SessionManager:
-    return ws_or_request.app.state.sessions
-
-
-def _session(request, session_id: int) -> TrainingSession:
-    try:
-        return manager_of(request).get(session_id)
-    except SessionError as exc:
-        raise HTTPException(404, detail={"error": "not_found", "reason": str(exc)}) from None
-
-
-def _refuse(exc: Exception, status: int = 409):
-    raise HTTPException(status, detail={"error": "refused", "reason": str(exc)}) from None
-
-
 def _may_control(user, sess: TrainingSession) -> None:
     """Instructors control any session; a trainee only the practice session they created."""
     if has_perm(Role(user.role), Perm.CONTROL_SESSION):
         return
     if sess.params.practice and sess.owner == user.name:
         return
-    raise HTTPException(
-        403,
-        detail={
-            "error": "forbidden",
-            "reason": f"a {user.role} may control only practice sessions of their own",
-        },
-    )
+    raise Forbidden(f"a {user.role} may control only practice sessions of their own")
+
+
+Viewer = Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
 
 
 @router.get("", response_model=list[SessionOut])
-async def list_sessions(
-    request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
-):
-    return [s.summary() for s in manager_of(request).sessions.values()]
+async def list_sessions(user: Viewer, state: StateDep):
+    return [s.summary() for s in state.sessions.sessions.values()]
 
 
 @router.get("/history", response_model=list[RecordOut])
-async def session_history(
-    request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
-):
+async def session_history(user: Viewer, state: StateDep):
     """Records of every session, including those of before a server restart."""
-    return manager_of(request).history()
+    return state.sessions.history()
 
 
 @router.get("/scenarios", response_model=list[str])
-async def list_scenarios(
-    request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
-):
-    return manager_of(request).scenario_names()
+async def list_scenarios(user: Viewer, state: StateDep):
+    return state.sessions.scenario_names()
 
 
 @router.post("", status_code=201, response_model=SessionOut)
 async def create_session(
     body: CreateSession,
-    request: Request,
     user: Annotated[AuthUser, Depends(require(Perm.CREATE_SESSION))],
+    state: StateDep,
 ):
     role = Role(user.role)
     if not body.practice and not has_perm(role, Perm.CONTROL_SESSION):
-        raise HTTPException(
-            403,
-            detail={
-                "error": "forbidden",
-                "reason": f"a {role} may create practice sessions only (practice: true)",
-            },
-        )
+        raise Forbidden(f"a {role} may create practice sessions only (practice: true)")
     try:
-        sess = manager_of(request).create(user.name, SessionParams(**body.model_dump()))
+        sess = state.sessions.create(user.name, SessionParams(**body.model_dump()))
     except SessionError as exc:
-        _refuse(exc, 422)
+        raise Refused(str(exc), status=422) from None
     return sess.summary()
 
 
 @router.get("/{session_id}", response_model=SessionOut)
-async def get_session(
-    session_id: int, request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
-):
-    return _session(request, session_id).summary()
+async def get_session(user: Viewer, sess: SessionDep):
+    return sess.summary()
 
 
-async def _control(request: Request, session_id: int, user: AuthUser, action) -> dict:
+async def _control(sess: TrainingSession, user: AuthUser, action) -> dict:
     """Apply a life-cycle action to a session the user may control; 409 if the state forbids it."""
-    sess = _session(request, session_id)
     _may_control(user, sess)
     try:
         result = action(sess)
         if asyncio.iscoroutine(result):
             await result
     except SessionError as exc:
-        _refuse(exc)
+        raise Refused(str(exc)) from None
     return sess.summary()
 
 
@@ -275,12 +197,10 @@ class SceneOut(ApiModel):
 
 
 @router.get("/{session_id}/scene", response_model=SceneOut)
-async def get_scene(
-    session_id: int, request: Request, user: Annotated[AuthUser, Depends(require(Perm.VIEW_MAP))]
-):
+async def get_scene(session_id: int, user: Viewer, state: StateDep):
     """The static layers of the session's map (the live picture carries what moves); for a
     session of before a restart, from the scenario its recording kept."""
-    manager = manager_of(request)
+    manager = state.sessions
     if session_id in manager.sessions:
         return picture.scene(manager.sessions[session_id].scenario)
     from uastb.record.store import Recording, RecordingError
@@ -291,89 +211,65 @@ async def get_scene(
         with Recording(path) as rec:
             scenario = Scenario.model_validate(rec.meta["scenario"])
     except (RecordingError, KeyError, TypeError, ValueError):
-        _session(request, session_id)  # the 404 of an unknown session
+        manager.get(session_id)  # the 404 of an unknown session (SessionError)
         raise
     return picture.scene(scenario)
 
 
 @router.post("/{session_id}/start", response_model=SessionOut)
-async def start_session(
-    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
-):
-    return await _control(request, session_id, user, lambda s: s.start())
+async def start_session(user: CurrentUser, sess: SessionDep):
+    return await _control(sess, user, lambda s: s.start())
 
 
 @router.post("/{session_id}/pause", response_model=SessionOut)
-async def pause_session(
-    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
-):
-    return await _control(request, session_id, user, lambda s: s.pause())
+async def pause_session(user: CurrentUser, sess: SessionDep):
+    return await _control(sess, user, lambda s: s.pause())
 
 
 @router.post("/{session_id}/resume", response_model=SessionOut)
-async def resume_session(
-    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
-):
+async def resume_session(session_id: int, user: CurrentUser, state: StateDep):
     """A paused session runs on; an interrupted one (the server went down under it) or one in
     error (its data-link server could not be restarted) goes on from its last checkpoint, with
     its seats."""
-    manager = manager_of(request)
+    manager = state.sessions
     live = manager.sessions.get(session_id)
     if live is not None and live.state.value not in RESUMABLE:
-        return await _control(request, session_id, user, lambda s: s.resume())
+        return await _control(live, user, lambda s: s.resume())
     return await _resume_interrupted(manager, session_id, user)
 
 
 async def _resume_interrupted(manager: SessionManager, session_id: int, user: AuthUser) -> dict:
     record = manager.records.get(session_id) if manager.records is not None else None
     if record is None:
-        raise HTTPException(
-            404, detail={"error": "not_found", "reason": f"no session {session_id}"}
-        )
+        raise NotFound(f"no session {session_id}")
     practice_of_own = record["params"].get("practice") and record["owner"] == user.name
     if not (has_perm(Role(user.role), Perm.CONTROL_SESSION) or practice_of_own):
-        raise HTTPException(
-            403,
-            detail={
-                "error": "forbidden",
-                "reason": f"a {user.role} may resume only practice sessions of their own",
-            },
-        )
+        raise Forbidden(f"a {user.role} may resume only practice sessions of their own")
     try:
         sess = await manager.resume_interrupted(session_id)
     except SessionError as exc:
-        _refuse(exc)
+        raise Refused(str(exc)) from None
     return sess.summary()
 
 
 @router.post("/{session_id}/stop", response_model=SessionOut)
-async def stop_session(
-    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
-):
-    return await _control(request, session_id, user, lambda s: s.stop())
+async def stop_session(user: CurrentUser, sess: SessionDep):
+    return await _control(sess, user, lambda s: s.stop())
 
 
 @router.put("/{session_id}/time_scale", response_model=SessionOut)
-async def set_time_scale(
-    session_id: int,
-    body: TimeScale,
-    request: Request,
-    user: Annotated[AuthUser, Depends(current_user)],
-):
-    return await _control(request, session_id, user, lambda s: s.set_time_scale(body.time_scale))
+async def set_time_scale(body: TimeScale, user: CurrentUser, sess: SessionDep):
+    return await _control(sess, user, lambda s: s.set_time_scale(body.time_scale))
 
 
 @router.post("/{session_id}/join", response_model=JoinOut)
-async def join_session(
-    session_id: int, body: Join, request: Request, user: Annotated[AuthUser, Depends(current_user)]
-):
-    sess = _session(request, session_id)
+async def join_session(body: Join, user: CurrentUser, sess: SessionDep):
     try:
         key = sess.join(user.name, Role(user.role), body.position, body.uav_id)
     except PermissionError as exc:
-        raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
+        raise Forbidden(str(exc)) from None
     except SessionError as exc:
-        _refuse(exc)
+        raise Refused(str(exc)) from None
     control = await sess.sync_control()  # the seat's UAV station moves to the user's station
     mine = [c for c in control if c["uav"] == body.uav_id and c["holder"] == user.name]
     return {"position": key, "session": sess.summary(), "control": mine}
@@ -391,36 +287,32 @@ class AssignOut(JoinOut):
 
 @router.post("/{session_id}/assign", response_model=AssignOut)
 async def assign_position(
-    session_id: int,
     body: Assign,
-    request: Request,
     user: Annotated[AuthUser, Depends(require(Perm.ASSIGN_POSITIONS))],
+    sess: SessionDep,
+    state: StateDep,
 ):
     """Put a trainee in a seat (instructors); its previous holder loses it, control follows."""
     from uastb.portal.db import find_user
 
-    sess = _session(request, session_id)
-    with request.app.state.db.session() as s:
+    with state.db.session() as s:
         target = find_user(s, body.user)
         role = Role(target.role) if target is not None else None
     if role is None:
-        raise HTTPException(404, detail={"error": "not_found", "reason": f"no user {body.user}"})
+        raise NotFound(f"no user {body.user}")
     try:
         out = sess.assign(body.user, role, body.position, body.uav_id, by=user.name)
     except PermissionError as exc:
-        raise HTTPException(403, detail={"error": "forbidden", "reason": str(exc)}) from None
+        raise Forbidden(str(exc)) from None
     except SessionError as exc:
-        _refuse(exc)
+        raise Refused(str(exc)) from None
     control = await sess.sync_control()
     mine = [c for c in control if c["uav"] == body.uav_id and c["holder"] == body.user]
     return out | {"session": sess.summary(), "control": mine}
 
 
 @router.post("/{session_id}/leave", response_model=SessionOut)
-async def leave_session(
-    session_id: int, request: Request, user: Annotated[AuthUser, Depends(current_user)]
-):
-    sess = _session(request, session_id)
+async def leave_session(user: CurrentUser, sess: SessionDep):
     sess.leave(user.name)
     await sess.sync_control()  # control of a seat left empty goes back to the GCS
     return sess.summary()
@@ -428,10 +320,7 @@ async def leave_session(
 
 def _live_hub(websocket: WebSocket, sess: TrainingSession) -> LiveHub:
     """The session's broadcast hub on this loop (made on the first subscriber)."""
-    state = websocket.app.state
-    registry = getattr(state, "live_hubs", None)
-    if registry is None:
-        registry = state.live_hubs = HubRegistry()
+    registry = PortalState.of(websocket.app).hubs()
 
     def make(on_empty) -> LiveHub:
         def version() -> tuple:
@@ -478,8 +367,9 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
     if user is None:
         return
     role = Role(user.role)
+    state = PortalState.of(websocket.app)
     try:
-        sess = manager_of(websocket).get(session_id)
+        sess = state.sessions.get(session_id)
     except SessionError as exc:
         await websocket.close(code=4404, reason=str(exc))
         return
@@ -495,7 +385,7 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
                 return None
             return f"{user.name} no longer holds a seat in session {sess.id}; join it again"
 
-        open_sockets(websocket.app).require(websocket, still_seated)
+        state.sockets().require(websocket, still_seated)
     hub = _live_hub(websocket, sess)
     sub = hub.subscribe(role, 1.0 / rate_hz, websocket.send_text)
     try:

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from datetime import datetime
 from typing import Annotated
 
 from argon2 import PasswordHasher
-from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
+from fastapi import APIRouter, Depends, Request, Response, status
 from pydantic import ConfigDict, Field, model_validator
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -17,7 +16,6 @@ from starlette.concurrency import run_in_threadpool
 from uastb.portal import security
 from uastb.portal.db import NAME_PATTERN, Database, User, enabled_instructor_count, find_user
 from uastb.portal.deps import (
-    ApiModel,
     AuthUser,
     BodyModel,
     get_db,
@@ -25,7 +23,10 @@ from uastb.portal.deps import (
     open_sockets,
     require,
 )
+from uastb.portal.errors import Exists, Forbidden, LastInstructor, NotFound
+from uastb.portal.models import UserOut
 from uastb.portal.roles import Perm, Role, can_take, may_manage_account
+from uastb.portal.state import PortalState
 
 log = logging.getLogger(__name__)
 CHAT_RECONCILE_TIMEOUT_S = 10.0
@@ -35,16 +36,6 @@ router = APIRouter(prefix="/api/users", tags=["users"])
 Password = Annotated[
     str, Field(min_length=security.MIN_PASSWORD_LEN, max_length=security.MAX_PASSWORD_LEN)
 ]
-
-
-class UserOut(ApiModel):
-    """A user as the API shows it (no credentials of any kind)."""
-
-    model_config = ConfigDict(from_attributes=True)
-    name: str
-    role: Role
-    disabled: bool
-    created_at: datetime
 
 
 class UserWithPassword(UserOut):
@@ -86,33 +77,21 @@ Hasher = Annotated[PasswordHasher, Depends(get_hasher)]
 def _get(s: Session, name: str) -> User:
     user = find_user(s, name)
     if user is None:
-        raise HTTPException(
-            status.HTTP_404_NOT_FOUND, detail={"error": "not_found", "reason": f"no user '{name}'"}
-        )
+        raise NotFound(f"no user '{name}'")
     return user
 
 
 def _guard_last_instructor(s: Session, user: User, action: str) -> None:
     if user.role is Role.INSTRUCTOR and not user.disabled and enabled_instructor_count(s) <= 1:
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            detail={
-                "error": "last_instructor",
-                "reason": f"cannot {action} '{user.name}': it is the last enabled instructor",
-            },
-        )
+        raise LastInstructor(f"cannot {action} '{user.name}': it is the last enabled instructor")
 
 
 def _may_manage(who: AuthUser, current: Role | None, new: Role | None, name: str) -> None:
     """403 unless ``who`` may manage that account (roles.may_manage_account)."""
     if not may_manage_account(who.role, current, new):
-        raise HTTPException(
-            status.HTTP_403_FORBIDDEN,
-            detail={
-                "error": "forbidden",
-                "reason": f"only an instructor may create, promote, change or delete an "
-                f"instructor account ('{name}')",
-            },
+        raise Forbidden(
+            f"only an instructor may create, promote, change or delete an "
+            f"instructor account ('{name}')"
         )
 
 
@@ -132,10 +111,7 @@ def create_user(body: UserCreate, who: ManageUsers, db: Db, hasher: Hasher) -> U
     pw_hash = security.hash_password(body.password or generated or "", hasher)
     with db.session() as s:
         if find_user(s, body.name) is not None:
-            raise HTTPException(
-                status.HTTP_409_CONFLICT,
-                detail={"error": "exists", "reason": f"user '{body.name}' exists"},
-            )
+            raise Exists(f"user '{body.name}' exists")
         user = User(name=body.name, role=body.role, password_hash=pw_hash)
         s.add(user)
         s.flush()
@@ -163,7 +139,7 @@ async def _chat_accounts_follow(app) -> None:
     """The chat server's XMPP accounts follow the change before the answer goes out: a new
     password replaces the old XMPP one, a disabled or deleted account logs in no more, and
     their XMPP sessions end (comms.chat.ChatService.reconcile_accounts)."""
-    comms = getattr(app.state, "comms", None)
+    comms = PortalState.of(app).comms
     if comms is None:
         return
     try:
@@ -175,7 +151,7 @@ async def _chat_accounts_follow(app) -> None:
 async def _unseat(app, name: str, keep=lambda position: False) -> None:
     """The account leaves the session seats it may no longer hold (all of them when disabled
     or deleted); their UAVs go back to the GCS."""
-    manager = getattr(app.state, "sessions", None)
+    manager = getattr(PortalState.of(app), "sessions", None)  # none: the accounts layer alone
     if manager is None:
         return
     left = [sess for sess in list(manager.sessions.values()) if sess.remove_user(name, keep)]
