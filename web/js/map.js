@@ -2,6 +2,7 @@
 // obstacles, targets, footprints, ground-truth ghosts, selection, follow and map-click tools.
 
 import { gridStep, turn } from "./geo.js";
+import { linkLost } from "./meta.js";
 
 const L = window.L;
 const TILE_KEY = "uastb.tileUrl";
@@ -289,7 +290,7 @@ export class MissionMap {
       v.trail.addLatLng(latlng);
       if (pts.length > TRAIL_POINTS) v.trail.setLatLngs(pts.slice(-TRAIL_POINTS));
     }
-    const stale = u.link_age_s > 3 || (u.health?.warnings || []).includes("link lost");
+    const stale = linkLost(u);
     const node = v.marker.getElement()?.querySelector(".uav-marker");
     if (node) {
       node.dataset.bearing = String(u.bearing_deg);

@@ -1,35 +1,31 @@
-// A mirror of server/uastb/portal/roles.py, for display only (the server refuses anyway).
+// The role table, for display only (the server refuses anyway): read from the server's
+// GET /api/meta (meta.js), never copied here; server/uastb/portal/roles.py is the one table.
 
-const ALL = [
-  "manage_users", "create_session", "control_session", "assign_positions", "view_map",
-  "view_sensor", "view_truth", "steer_vehicle", "steer_payload", "command_swarm",
-  "inject_events", "upload_routes", "request_handoff", "grant_handoff", "chat",
-];
+import { META } from "./meta.js";
 
-export const PERMISSIONS = {
-  instructor: ALL,
-  mission_commander: ALL,
-  vehicle_operator: ["view_map", "view_sensor", "steer_vehicle", "upload_routes",
-    "request_handoff", "grant_handoff", "chat", "create_session"],
-  sensor_operator: ["view_map", "view_sensor", "steer_payload", "request_handoff",
-    "grant_handoff", "chat", "create_session"],
-  observer: ["view_map", "view_sensor", "chat"],
-  planner: ["view_map", "chat"],
-};
-
-export const ROLES = Object.keys(PERMISSIONS);
-
-const COMMAND = ["instructor", "mission_commander"];
-/** Session positions a trainee can join, and the account roles that may take each. */
-export const POSITION_ROLES = {
-  vehicle_operator: [...COMMAND, "vehicle_operator"],
-  sensor_operator: [...COMMAND, "sensor_operator"],
-  observer: ROLES.filter((r) => r !== "planner"),
-  planner: ROLES,
-};
-export const PER_UAV = ["vehicle_operator", "sensor_operator"];
+/** Role → the permissions it holds. */
+export const PERMISSIONS = META.permissions;
+/** Account roles, in the server's order. */
+export const ROLES = META.roles;
+/** Session position → the account roles that may take it. */
+export const POSITION_ROLES = META.position_roles;
+/** Positions held for one UAV (their seat key names the UAV; the others name the user). */
+export const PER_UAV = META.per_uav;
+const COMMAND = META.command_roles;
+const SEP = META.seat_key.separator;
 
 export const has = (role, perm) => (PERMISSIONS[role] || []).includes(perm);
 export const canTake = (role, position) => (POSITION_ROLES[position] || []).includes(role);
 export const isCommand = (role) => COMMAND.includes(role);
 export const label = (s) => (s || "").replaceAll("_", " ");
+
+/** A seat's key: "vehicle_operator:3" (per-UAV positions) or "observer:alice" (per user). */
+export const seatKey = (position, of) => `${position}${SEP}${of}`;
+/** {position, of} of a seat key; `of` is the UAV id (a number) for per-UAV positions. */
+export function parseSeat(key) {
+  const s = String(key || "");
+  const i = s.indexOf(SEP);
+  const position = i < 0 ? s : s.slice(0, i);
+  const rest = i < 0 ? "" : s.slice(i + SEP.length);
+  return { position, of: PER_UAV.includes(position) ? Number(rest) : rest };
+}

@@ -1,5 +1,6 @@
 // Primary and secondary displays: the inertial-states table of all UAVs and the health panel.
 
+import { linkLost } from "./meta.js";
 import { el, num } from "./ui.js";
 
 const COLUMNS = [
@@ -41,7 +42,7 @@ export class StatesTable {
         const text = f(view);
         if (row.cells[i].textContent !== text) row.cells[i].textContent = text;
       });
-      const stale = u.link_age_s > 3 || (u.health?.warnings || []).includes("link lost");
+      const stale = linkLost(u);
       row.classList.toggle("stale", stale);
       row.classList.toggle("selected", u.id === selected);
       row.setAttribute("aria-selected", String(u.id === selected));

@@ -1,6 +1,7 @@
 // The replay timeline: recorded events described by category, a seek bar over the recording's
 // span with a marker per event, and a filterable list of events; both seek when clicked.
 
+import { META } from "./meta.js";
 import { clock, el, field, num } from "./ui.js";
 
 /** Event categories shown on the timeline, in filter order: key → label. */
@@ -14,11 +15,13 @@ export const CATEGORIES = {
   session: "Session",
 };
 
-const SEAT_KINDS = ["join", "leave", "assign", "control"];
+// The recording's kinds (server/uastb/record/events.py): seat changes, and the handoffs.
+const SEAT_KINDS = META.events.seat;
+const HANDOFF_KINDS = META.events.handoff;
 
 export function category(kind) {
   if (kind === "command" || kind === "inject" || kind === "chat" || kind === "bookmark" || kind === "sim") return kind;
-  if (SEAT_KINDS.includes(kind) || kind.startsWith("handoff")) return "seat";
+  if (SEAT_KINDS.includes(kind) || HANDOFF_KINDS.includes(kind)) return "seat";
   return "session";
 }
 

@@ -17,6 +17,7 @@ from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.deps import PortalSettings, install
 from uastb.portal.routers import commands as commands_router
 from uastb.portal.routers import comms as comms_router
+from uastb.portal.routers import meta as meta_router
 from uastb.portal.routers import replay as replay_router
 from uastb.portal.routers import routes as routes_router
 from uastb.portal.routers import sessions as sessions_router
@@ -110,6 +111,7 @@ def create_app(
     app.include_router(comms_router.router)
     # the 3D view and sensor camera (viser on loopback, behind the portal)
     app.include_router(view3d_router.router)
+    app.include_router(meta_router.router)  # static facts for the pages (public)
     app.include_router(web_router)
 
     @app.get("/api/health", tags=["meta"])

@@ -7,6 +7,7 @@ import { mountComms } from "../comms.js";
 import { mountSensorCamera, mountView3d } from "../view3d.js";
 import { handoffPanel } from "../handoff.js";
 import { MissionMap, setTileUrl, tileUrl } from "../map.js";
+import { linkLost } from "../meta.js";
 import { mapLegend } from "../legend.js";
 import { has, isCommand, label } from "../roles.js";
 import { sensorConsole } from "../sensor.js";
@@ -334,7 +335,7 @@ async function main() {
     if (pic.t_s !== undefined) $("#sim-time").textContent = clock(pic.t_s);
     $("#phase").textContent = pic.phase || "–";
     $("#coverage").textContent = pic.search ? `${Math.round(pic.search.progress * 100)} %` : "–";
-    const lost = (pic.uavs || []).filter((u) => u.link_age_s > 3 || (u.health?.warnings || []).includes("link lost"));
+    const lost = (pic.uavs || []).filter(linkLost);
     const warn = $("#stale-warning");
     warn.hidden = !lost.length;
     warn.textContent = lost.length ? `⚠ link lost: ${lost.map((u) => names(u.id)).join(", ")} (stale positions)` : "";

@@ -3,7 +3,7 @@
 // a seat held is opened, not joined again); commanders open any session directly.
 
 import { ApiError, get, logout, me, post } from "../api.js";
-import { PER_UAV, canTake, has, isCommand, label } from "../roles.js";
+import { PER_UAV, canTake, has, isCommand, label, seatKey } from "../roles.js";
 import { $, clock, el, field, reallyDo, userBadge } from "../ui.js";
 
 let user = null;
@@ -21,7 +21,7 @@ const heldBy = (s) => Object.keys(s.positions).find((k) => s.positions[k] === us
 async function join(s, position, uavId) {
   const sessionId = s.id;
   const held = heldBy(s);
-  const wanted = PER_UAV.includes(position) ? `${position}:${uavId}` : `${position}:${user.name}`;
+  const wanted = seatKey(position, PER_UAV.includes(position) ? uavId : user.name);
   if (held && held !== wanted && !reallyDo(`Take ${seatName(wanted)} in "${s.name}"? You hold ${seatName(held)} there: `
     + "joining gives it up (one seat per person in a session).")) return;
   const msg = $("#lobby-message");
