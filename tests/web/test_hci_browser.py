@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uastb.scenario.routes import inside_polygon
+from uastb.autonomy.polygon import points_in_polygon
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -162,7 +162,7 @@ class AreaScreen:
         m_lat = 110_574.0
 
         def ok(lon: float, lat: float) -> bool:
-            if not inside_polygon(self.area, np.array([[lon, lat]]))[0]:
+            if not points_in_polygon(np.array([[lon, lat]]), self.area)[0]:
                 return False
             for o in self.scene["obstacles"]:
                 d = math.hypot((lon - o["lon_deg"]) * m_lon, (lat - o["lat_deg"]) * m_lat)

@@ -9,31 +9,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import ConvexHull, cKDTree
 
+from uastb.autonomy.polygon import distance_to_boundary, points_in_polygon
+
 # ---------------------------------------------------------------------- polygon helpers
-
-
-def points_in_polygon(points: ArrayLike, polygon_m: ArrayLike) -> NDArray[np.bool_]:
-    """Even–odd ray-casting test, vectorised over points (k, 2) for a simple polygon (n, 2)."""
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    poly = np.asarray(polygon_m, dtype=float)
-    x, y = pts[:, 0:1], pts[:, 1:2]
-    x0, y0 = poly[:, 0], poly[:, 1]
-    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
-    straddle = (y0 > y) != (y1 > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
-    return np.logical_xor.reduce(straddle & (x < x_cross), axis=1)
-
-
-def distance_to_boundary(points: ArrayLike, polygon_m: ArrayLike) -> NDArray[np.float64]:
-    """Euclidean distance (m) from points (k, 2) to the polygon's edges."""
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    a = np.asarray(polygon_m, dtype=float)
-    ab = np.roll(a, -1, axis=0) - a
-    ap = pts[:, None, :] - a[None, :, :]
-    t = np.clip(np.einsum("kij,ij->ki", ap, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
-    d = ap - t[..., None] * ab[None]
-    return np.sqrt(np.min(np.einsum("kij,kij->ki", d, d), axis=1))
 
 
 def _project_into_hull(points: NDArray[np.float64], polygon: NDArray[np.float64]) -> NDArray:

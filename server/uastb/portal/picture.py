@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uastb.autonomy.polygon import points_in_polygon
 from uastb.domain.defaults import LINK_LOST_S
 from uastb.domain.messages import FormationCommand, LoiterCommand, SearchCommand
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.jsonsafe import replace_non_finite
 from uastb.portal.roles import Perm, Role, has_perm
-from uastb.scenario.routes import inside_polygon
 from uastb.scenario.schema import Scenario, SearchAreaSpec
 from uastb.sim.snapshot import Snapshot
 
@@ -87,7 +87,7 @@ def _outside_area(snap: Snapshot, frame: FastLocalMap, scenario: Scenario) -> fr
     uids = list(snap.reports)
     pts = np.array([(snap.reports[u].x_m, snap.reports[u].y_m) for u in uids])
     area = _area_m(frame, scenario.area)
-    inside = inside_polygon(area, pts)
+    inside = points_in_polygon(pts, area)
     return frozenset(u for u, ok in zip(uids, inside, strict=True) if not ok)
 
 

@@ -17,6 +17,7 @@ from lxml import etree
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from uastb.autonomy.path import ReferencePath
+from uastb.autonomy.polygon import distance_to_boundary, points_in_polygon
 from uastb.resources import routes_dir
 from uastb.scenario.loader import _attrs, _loc_text, _local, _parser, first_validation_error
 from uastb.scenario.schema import FormationSpec, Scenario, SpecError
@@ -473,31 +474,11 @@ class _Geometry:
         return np.column_stack([np.atleast_1d(x), np.atleast_1d(y)])
 
 
-def inside_polygon(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Even-odd ray casting: (m,) bool, True where a point lies inside the polygon."""
-    x, y = pts[:, 0:1], pts[:, 1:2]
-    x1, y1 = poly[:, 0], poly[:, 1]
-    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    straddles = (y1 > y) != (y2 > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
-    return np.count_nonzero(straddles & (x < x_cross), axis=1) % 2 == 1
-
-
-def _boundary_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """(m,) distance (m) from each point to the nearest polygon edge."""
-    a = poly[None, :, :]
-    ab = np.roll(poly, -1, axis=0)[None, :, :] - a
-    ap = pts[:, None, :] - a
-    t = np.clip(np.sum(ap * ab, axis=2) / np.sum(ab * ab, axis=2), 0.0, 1.0)
-    return np.min(np.linalg.norm(ap - t[..., None] * ab, axis=2), axis=1)
-
-
 def _point_problems(pts: np.ndarray, geo: _Geometry, key: str, what: str) -> list[Problem]:
     """Points outside the area (or closer than the margin to its edge) or inside an obstacle."""
     out = []
-    inside = inside_polygon(geo.polygon_m, pts)
-    edge = _boundary_distance(geo.polygon_m, pts)
+    inside = points_in_polygon(pts, geo.polygon_m)
+    edge = distance_to_boundary(pts, geo.polygon_m)
     for i, (x, y) in enumerate(pts):
         if not inside[i]:
             out.append(Problem((key, i), f"{what} {i + 1} is outside the search area"))

@@ -9,6 +9,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from uastb.autonomy.polygon import signed_area
 from uastb.domain.defaults import DEFAULT_ALT_M
 from uastb.geo import LocalFrame, bearing_deg_to_theta_rad
 
@@ -136,7 +137,7 @@ class SearchAreaSpec(BaseModel):
         if bad is not None:
             i, j = bad
             raise SpecError(("polygon", j), f"polygon edge {i}-{i + 1} crosses edge {j}-{j + 1}")
-        if abs(_signed_area(pts)) <= 1e-12:
+        if abs(signed_area(pts)) <= 1e-12:
             raise SpecError(("polygon",), "polygon has zero area")
         return self
 
@@ -422,14 +423,6 @@ def _by_id(items: tuple, item_id: str, what: str):
         if item.id == item_id:
             return item
     raise KeyError(f"no {what} with id {item_id!r}")
-
-
-def _signed_area(pts: list[tuple[float, float]]) -> float:
-    """Shoelace formula (units of the coordinates squared)."""
-    n = len(pts)
-    return 0.5 * sum(
-        pts[i][0] * pts[(i + 1) % n][1] - pts[(i + 1) % n][0] * pts[i][1] for i in range(n)
-    )
 
 
 def _self_intersection(pts: list[tuple[float, float]]) -> tuple[int, int] | None:
