@@ -368,8 +368,6 @@ async def handoff(
             out = sess.grant_handoff(user.name, override, uav_id, body.to, to_role, position)
         else:
             out = sess.deny_handoff(user.name, override, uav_id, body.to, position)
-    except PermissionError as exc:
-        raise Forbidden(str(exc)) from None
     except SessionError as exc:
         raise Refused(str(exc)) from None
     if body.action != "deny":

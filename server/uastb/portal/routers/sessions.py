@@ -266,8 +266,6 @@ async def set_time_scale(body: TimeScale, user: CurrentUser, sess: SessionDep):
 async def join_session(body: Join, user: CurrentUser, sess: SessionDep):
     try:
         key = sess.join(user.name, Role(user.role), body.position, body.uav_id)
-    except PermissionError as exc:
-        raise Forbidden(str(exc)) from None
     except SessionError as exc:
         raise Refused(str(exc)) from None
     control = await sess.sync_control()  # the seat's UAV station moves to the user's station
@@ -302,8 +300,6 @@ async def assign_position(
         raise NotFound(f"no user {body.user}")
     try:
         out = sess.assign(body.user, role, body.position, body.uav_id, by=user.name)
-    except PermissionError as exc:
-        raise Forbidden(str(exc)) from None
     except SessionError as exc:
         raise Refused(str(exc)) from None
     control = await sess.sync_control()
