@@ -6,7 +6,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uastb.domain.loi import Loi
+from uastb.domain.messages import (
+    ModeCommand,
+    PayloadCommand,
+    SensorCommand,
+    StateReport,
+    SteeringCommand,
+)
 from uastb.sim.authority import (
+    REQUIRED_LOI,
     VEHICLE_STATION,
     AuthorityError,
     AuthorityTable,
@@ -58,7 +66,7 @@ def test_override_only_by_privileged_station():
     assert not refused.granted and "override not permitted" in refused.reason
     taken = t.request(INSTRUCTOR, 1, VEHICLE_STATION, Loi.VEHICLE, StationMode.OVERRIDE)
     assert taken.granted and taken.revoked == GCS_A and t.holder(1) == INSTRUCTOR
-    assert not t.check_command(GCS_A, 1, 43).granted
+    assert not t.check_command(GCS_A, 1, SteeringCommand).granted
 
 
 def test_release_and_handoff():
@@ -78,16 +86,26 @@ def test_vehicle_and_payload_are_held_separately():
     t.request(GCS_A, 1, VEHICLE_STATION, Loi.VEHICLE, StationMode.REQUEST)
     p = t.request(GCS_B, 1, 1, Loi.PAYLOAD, StationMode.REQUEST)
     assert p.granted and t.holder(1, 1) == GCS_B
-    assert t.check_command(GCS_B, 1, 200).granted  # payload steering
-    assert not t.check_command(GCS_B, 1, 43).granted  # vehicle steering needs the vehicle
-    assert t.check_command(GCS_A, 1, 43).granted
-    assert not t.check_command(GCS_A, 1, 201).granted
+    assert t.check_command(GCS_B, 1, PayloadCommand).granted  # payload steering
+    assert not t.check_command(
+        GCS_B, 1, SteeringCommand
+    ).granted  # vehicle steering needs the vehicle
+    assert t.check_command(GCS_A, 1, SteeringCommand).granted
+    assert not t.check_command(GCS_A, 1, SensorCommand).granted
     assert sorted(t.held_by(GCS_B)) == [(1, 1)]
 
 
 def test_command_without_loi_rejected_with_reason():
-    d = table().check_command(GCS_A, 2, 42)
+    d = table().check_command(GCS_A, 2, ModeCommand)
     assert not d.granted and "needs LOI 4" in d.reason and "held by nobody" in d.reason
+
+
+def test_every_command_type_is_gated_and_other_messages_need_no_loi():
+    t = table()
+    for kind, (station, loi) in REQUIRED_LOI.items():
+        d = t.check_command(GCS_A, 1, kind)
+        assert not d.granted and d.station == station and f"needs LOI {int(loi)}" in d.reason
+    assert t.check_command(GCS_A, 1, StateReport).granted  # not a command: no LOI needed
 
 
 def test_unknown_station_raises():

@@ -1,6 +1,7 @@
 """Domain messages ↔ STANAG datagrams: every mapping round-trips within the wire precision."""
 
 import math
+import random
 
 import pytest
 from hypothesis import given, settings
@@ -22,8 +23,13 @@ from uastb.domain.messages import (
     TourComplete,
 )
 from uastb.geo import LocalFrame
-from uastb.stanag.adapters import WireAdapter, entity_id, stanag_id
-from uastb.stanag.codec import StanagDecodeError
+from uastb.sim.authority import REQUIRED_LOI
+from uastb.stanag import adapters
+from uastb.stanag.adapters import DECODERS, ENCODERS, WireAdapter, entity_id, stanag_id
+from uastb.stanag.codec import StanagDecodeError, registered_numbers
+from uastb.stanag.fuzz import domain_messages
+from uastb.stanag.tables import VEHICLE_OPERATING_STATES
+from uastb.stanag.types import StanagDefinitionError
 from uastb.stanag.wrapper import decode_datagram
 
 ADAPTER = WireAdapter(LocalFrame(69.184143, 34.537651), {1: 1200.0})
@@ -168,3 +174,30 @@ def test_state_report_carries_energy_level_and_use(ts, level, rate):
     got = _roundtrip(3, GCS_ID, rep)  # #3002 propulsion energy level / usage rate
     assert got.energy_pct == pytest.approx(level, abs=0.0016)
     assert got.energy_rate_pctps == pytest.approx(rate, abs=0.0002)
+
+
+def test_encoders_and_decoders_are_symmetric_dispatch_tables():
+    samples = domain_messages(random.Random(3))
+    assert {type(m) for _, _, m in samples} == set(ENCODERS)  # every domain message encodes
+    leading = {decode_datagram(ADAPTER.encode(*sample))[0].number for sample in samples}
+    assert leading == set(DECODERS) <= set(registered_numbers())  # each decoder has its message
+    with pytest.raises(StanagDefinitionError, match="mapped twice"):
+        adapters._registry("leading message", [(42, None), (42, None)])
+
+
+def test_command_types_carry_the_number_that_leads_their_datagram():
+    for src, dst, msg in domain_messages(random.Random(4)):
+        if type(msg) in REQUIRED_LOI:
+            first = decode_datagram(ADAPTER.encode(src, dst, msg))[0]
+            assert first.number == type(msg).MESSAGE_NUMBER, type(msg).__name__
+    assert {k.MESSAGE_NUMBER for k in REQUIRED_LOI} <= set(DECODERS)
+
+
+def test_energy_beyond_the_field_range_is_clamped_to_it():
+    field = VEHICLE_OPERATING_STATES.by_name["current_propulsion_energy_usage_rate_pctps"]
+    rep = StateReport(3, 1.0, 10.0, 20.0, 0.3, 30.0, 0.01, FlightMode.SEARCH, 180.0, 1e3)
+    got = _roundtrip(3, GCS_ID, rep)
+    assert got.energy_pct == pytest.approx(100.0, abs=0.0016)  # a full tank, not 104.856
+    assert got.energy_rate_pctps == pytest.approx(field.value_max)
+    low = _roundtrip(3, GCS_ID, StateReport(3, 1.0, 0, 0, 0, 0, 0, FlightMode.IDLE, -5.0, -1.0))
+    assert (low.energy_pct, low.energy_rate_pctps) == (0.0, 0.0)

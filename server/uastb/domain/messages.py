@@ -3,13 +3,17 @@
 These are the test bed's *domain* types. The STANAG 4586 adapters map them to and from wire
 messages; inside the simulation they travel through a link model that decides what arrives.
 All positions are local ENU metres about the scenario origin, headings θ counter-clockwise from
-east in radians, times in simulation seconds.
+east in radians, times in simulation seconds. The one wire fact kept here: each command type's
+``MESSAGE_NUMBER``, the STANAG message that carries it, by which a ``CommandAck`` names the
+command it answers (the VSM in sim/ acknowledges without a wire layer; stanag's tests check that
+the adapters lead each command's datagram with it).
 """
 
 from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -106,6 +110,8 @@ class TargetReport:
 class SearchCommand:
     """GCS → UAV: fly this ordered list of coverage waypoints (a mission upload)."""
 
+    MESSAGE_NUMBER: ClassVar[int] = 800  # #800 Mission Upload Command leads it on the wire
+
     t_s: float
     waypoints_m: tuple[tuple[float, float], ...]
     accept_radius_m: float
@@ -123,6 +129,8 @@ class TourComplete:
 class LoiterCommand:
     """GCS → UAV: go to and orbit a circle (a loiter waypoint)."""
 
+    MESSAGE_NUMBER: ClassVar[int] = 800  # #800 Mission Upload Command leads it on the wire
+
     t_s: float
     centre_m: tuple[float, float]
     radius_m: float
@@ -138,6 +146,8 @@ class FormationCommand:
     before the first waypoint) at ``speed_mps``, starting at the lead-in's start at ``t_start_s``.
     ``slots`` maps UAV id → (along-track, cross-track) offsets in the path's Frenet frame.
     """
+
+    MESSAGE_NUMBER: ClassVar[int] = 50001  # #50001 Formation Command leads it on the wire
 
     t_s: float
     route_id: str
@@ -164,6 +174,8 @@ class ReferenceBeacon:
 class SteeringCommand:
     """Operator → UAV via the GCS: fly this heading/speed (STANAG #43); None keeps the current."""
 
+    MESSAGE_NUMBER: ClassVar[int] = 43  # #43 Vehicle Steering Command leads it on the wire
+
     t_s: float
     heading_rad: float | None  # θ, counter-clockwise from east
     speed_mps: float | None
@@ -178,6 +190,8 @@ FLIGHT_MODE_WAYPOINT, FLIGHT_MODE_LOITER, FLIGHT_MODE_AUTOPILOT = 11, 12, 15
 class ModeCommand:
     """Operator → UAV through the GCS: change the flight path control mode (STANAG #42)."""
 
+    MESSAGE_NUMBER: ClassVar[int] = 42  # #42 Vehicle Operating Mode Command leads it on the wire
+
     t_s: float
     mode: int
 
@@ -190,6 +204,8 @@ class PayloadCommand:
     (−π/2 = straight down); ``look_at_m`` points the boresight at a ground point instead.
     """
 
+    MESSAGE_NUMBER: ClassVar[int] = 200  # #200 Payload Steering Command leads it on the wire
+
     t_s: float
     azimuth_rad: float | None = None
     elevation_rad: float | None = None
@@ -200,6 +216,8 @@ class PayloadCommand:
 @dataclass(frozen=True, slots=True)
 class SensorCommand:
     """Sensor operator → UAV: select the EO (day) or IR (thermal) sensor, IR polarity (#201)."""
+
+    MESSAGE_NUMBER: ClassVar[int] = 201  # #201 EO/IR/Laser Payload Command leads it on the wire
 
     t_s: float
     sensor: str = "eo"  # "eo" or "ir"

@@ -34,9 +34,18 @@ class ControlError(RuntimeError):
     """Control could not be moved (no answer in time, a denial, no station left)."""
 
 
+def slot_of(command: type) -> int:
+    """The controlled station (0 vehicle, 1 payload) a command of this type acts on."""
+    return REQUIRED_LOI.get(command, (VEHICLE_STATION, Loi.VEHICLE))[0]
+
+
+_SLOT_OF_NUMBER = {kind.MESSAGE_NUMBER: slot_of(kind) for kind in REQUIRED_LOI}
+
+
 def slot_of_message(number: int) -> int:
-    """The controlled station (0 vehicle, 1 payload) a command message acts on."""
-    return REQUIRED_LOI.get(number, (VEHICLE_STATION, Loi.VEHICLE))[0]
+    """``slot_of`` by the command's message number; kept for portal.sessions /
+    portal.command_desk until they call ``slot_of(type(msg))`` (issue 15 item 2)."""
+    return _SLOT_OF_NUMBER.get(number, VEHICLE_STATION)
 
 
 @dataclass

@@ -10,8 +10,9 @@ Authorisation Response exchange), as an explicit state machine with no I/O:
   else holds the station; an OVERRIDE by a station with the override privilege takes the station
   from its holder, who is told it lost it; RELEASE frees the station (only its holder may);
   ``handoff`` moves it from the holder to another authorised station in one step;
-- a command message is accepted only from a station holding the LOI that message needs
-  (``REQUIRED_LOI``); everything else is rejected with a reason (a #17000 "not authorised").
+- a command is accepted only from a station holding the LOI its type needs (``REQUIRED_LOI``,
+  keyed by the domain command type); everything else is rejected with a reason (a #17000 "not
+  authorised").
 
 Requests are processed one at a time in arrival order, so two stations racing for the same UAV
 get one grant and one denial.
@@ -23,6 +24,15 @@ import enum
 from dataclasses import dataclass, field
 
 from uastb.domain.loi import Loi
+from uastb.domain.messages import (
+    FormationCommand,
+    LoiterCommand,
+    ModeCommand,
+    PayloadCommand,
+    SearchCommand,
+    SensorCommand,
+    SteeringCommand,
+)
 
 VEHICLE_STATION = 0
 """Controlled Station 0 is the air vehicle; payload stations are numbered from 1."""
@@ -36,20 +46,17 @@ class StationMode(enum.IntEnum):
     OVERRIDE = 2
 
 
-REQUIRED_LOI: dict[int, tuple[int, Loi]] = {
-    # message number → (station it acts on: 0 vehicle, 1 payload, LOI needed)
-    41: (VEHICLE_STATION, Loi.VEHICLE),  # Loiter Configuration
-    42: (VEHICLE_STATION, Loi.VEHICLE),  # Vehicle Operating Mode Command
-    43: (VEHICLE_STATION, Loi.VEHICLE),  # Vehicle Steering Command
-    800: (VEHICLE_STATION, Loi.VEHICLE),  # Mission Upload Command
-    801: (VEHICLE_STATION, Loi.VEHICLE),  # AV Route
-    802: (VEHICLE_STATION, Loi.VEHICLE),  # AV Position Waypoint
-    803: (VEHICLE_STATION, Loi.VEHICLE),  # AV Loiter Waypoint
-    50001: (VEHICLE_STATION, Loi.VEHICLE),  # Formation Command (private)
-    50002: (VEHICLE_STATION, Loi.VEHICLE),  # Formation Slot (private)
-    200: (1, Loi.PAYLOAD),  # Payload Steering Command
-    201: (1, Loi.PAYLOAD),  # EO/IR/Laser Payload Command
+REQUIRED_LOI: dict[type, tuple[int, Loi]] = {
+    # command type → (station it acts on: 0 vehicle, 1 payload; the LOI it needs)
+    SearchCommand: (VEHICLE_STATION, Loi.VEHICLE),  # a mission upload
+    LoiterCommand: (VEHICLE_STATION, Loi.VEHICLE),  # a mission upload (loiter waypoint)
+    FormationCommand: (VEHICLE_STATION, Loi.VEHICLE),  # route and slots
+    SteeringCommand: (VEHICLE_STATION, Loi.VEHICLE),
+    ModeCommand: (VEHICLE_STATION, Loi.VEHICLE),  # flight path control mode
+    PayloadCommand: (1, Loi.PAYLOAD),  # payload steering
+    SensorCommand: (1, Loi.PAYLOAD),  # EO/IR sensor selection
 }
+"""The commands a VSM gates; any other message needs no LOI."""
 
 
 class AuthorityError(ValueError):
@@ -165,9 +172,9 @@ class AuthorityTable:
         return Decision(True, to_id, vehicle_id, station, loi, auth, "handoff", from_id)
 
     # -- command gating ------------------------------------------------------------------------
-    def check_command(self, station_id: int, vehicle_id: int, message_number: int) -> Decision:
-        """May ``station_id`` send this command message to the vehicle? (reference §5.2 item 6)."""
-        need = REQUIRED_LOI.get(message_number)
+    def check_command(self, station_id: int, vehicle_id: int, command: type) -> Decision:
+        """May ``station_id`` send a command of this type to the vehicle? (reference §5.2 6)."""
+        need = REQUIRED_LOI.get(command)
         auth = self.authorised_loi(station_id)
         if need is None:
             return Decision(True, station_id, vehicle_id, VEHICLE_STATION, 0, auth, "no LOI needed")
@@ -176,7 +183,7 @@ class AuthorityTable:
         if slot.holder == station_id and slot.loi >= loi:
             return Decision(True, station_id, vehicle_id, station, slot.loi, auth)
         why = (
-            f"#{message_number} needs LOI {int(loi)} on station {station} of vehicle "
+            f"{command.__name__} needs LOI {int(loi)} on station {station} of vehicle "
             f"{vehicle_id}; held by {slot.holder if slot.holder is not None else 'nobody'}"
         )
         return Decision(False, station_id, vehicle_id, station, 0, auth, why)

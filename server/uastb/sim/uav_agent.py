@@ -52,19 +52,13 @@ from uastb.domain.messages import (
     TargetReport,
     TourComplete,
 )
-from uastb.sim.authority import AuthorityTable, StationMode
+from uastb.sim.authority import REQUIRED_LOI, AuthorityTable, StationMode
 from uastb.sim.formation_task import FormationTask, same_formation
 
-COMMAND_NUMBER = {
-    SearchCommand: 800,
-    LoiterCommand: 800,
-    FormationCommand: 50001,
-    SteeringCommand: 43,
-    ModeCommand: 42,
-    PayloadCommand: 200,
-    SensorCommand: 201,
-}
-"""STANAG message that carries each command (its LOI need: sim.authority.REQUIRED_LOI)."""
+COMMAND_NUMBER = {kind: kind.MESSAGE_NUMBER for kind in REQUIRED_LOI}
+"""Kept for the portal's command correlation (portal.sessions / portal.command_desk) until it asks
+``type(msg).MESSAGE_NUMBER`` (issue 15 item 2); the numbers live on the command types
+(uastb.domain.messages), the LOI rule in sim.authority. Nothing in sim/ uses it."""
 ACK_ACCEPTED, ACK_NOT_AUTHORISED = 0, 2
 
 
@@ -164,10 +158,11 @@ class UavAgent:
         if isinstance(msg, AuthorisationRequest):
             self._authorise(t_s, msg, source)
             return
-        number = COMMAND_NUMBER.get(type(msg))
-        if number is not None:
-            decision = self.authority.check_command(source, self.uav_id, number)
+        kind = type(msg)
+        if kind in REQUIRED_LOI:  # a command: the ack names it by its message number
+            decision = self.authority.check_command(source, self.uav_id, kind)
             ack = ACK_ACCEPTED if decision.granted else ACK_NOT_AUTHORISED
+            number = kind.MESSAGE_NUMBER
             self.outbox.append((source, CommandAck(t_s, number, msg.t_s, ack)))
             if not decision.granted:
                 self.rejected.append((t_s, source, number, decision.reason))

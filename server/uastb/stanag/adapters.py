@@ -26,6 +26,10 @@ AgentTick          #4000 (the agent's own vehicle state) + #50010 Agent Tick
 AgentTickDone      #43 Vehicle Steering Command (speed, turn rate) + #3002 (mode) + #50011
 =================  ==========================================================================
 
+``ENCODERS`` (domain type → encoder) and ``DECODERS`` (number of a datagram's first message →
+decoder) are the two dispatch tables, both refusing a key given twice at import; message numbers
+and enumeration codes come from the definitions in stanag/tables.py, clamps from field ranges.
+
 Local ENU metres and θ (counter-clockwise from east) become WGS-84 latitude/longitude and
 bearings here, through the scenario's LocalFrame and uastb.geo; simulation seconds become Ed 3
 time stamps (seconds since 2000) offset by ``SIM_EPOCH_S2000``. Entity IDs: UAV k ↔ STANAG ID
@@ -35,8 +39,9 @@ time stamps (seconds since 2000) offset by ``SIM_EPOCH_S2000``. Entity IDs: UAV 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 from uastb.domain.messages import (
     ENV_ID,
@@ -66,12 +71,58 @@ from uastb.domain.messages import (
     TourComplete,
 )
 from uastb.geo import FastLocalMap, LocalFrame
-from uastb.stanag.codec import StanagDecodeError
+from uastb.stanag.tables import (
+    AGENT_TICK,
+    AGENT_TICK_DONE,
+    ALTITUDE_COMMAND_TYPE,
+    ALTITUDE_TYPE,
+    AV_LOITER_WAYPOINT,
+    AV_POSITION_WAYPOINT,
+    AV_ROUTE,
+    CUCS_AUTHORISATION_REQUEST,
+    EO_IR_LASER_OPERATING_STATE,
+    EO_IR_LASER_PAYLOAD_COMMAND,
+    FORMATION_COMMAND,
+    FORMATION_SLOT,
+    HEADING_COMMAND_TYPE,
+    IMAGE_OUTPUT,
+    INERTIAL_STATES,
+    IR_POLARITY,
+    LOCATION_TYPE,
+    LOITER_DIRECTION,
+    LOITER_TYPE,
+    MESSAGE_ACKNOWLEDGEMENT,
+    MISSION_PLAN_MODE,
+    MISSION_UPLOAD_COMMAND,
+    OBSTACLE_TRACK,
+    OBSTACLE_TRACK_SET,
+    PAYLOAD_STEERING_COMMAND,
+    REFERENCE_BEACON,
+    ROUTE_TYPE,
+    SEARCH_PARAMETERS,
+    SPEED_TYPE,
+    SYSTEM_OPERATING_MODE,
+    TARGET_REPORT,
+    TOUR_COMPLETE,
+    VEHICLE_OPERATING_MODE_COMMAND,
+    VEHICLE_OPERATING_STATES,
+    VEHICLE_STEERING_COMMAND,
+    VSM_AUTHORISATION_RESPONSE,
+)
+from uastb.stanag.types import Field, MessageDef, StanagDecodeError, StanagDefinitionError
 from uastb.stanag.wrapper import Envelope, compose_id, decode_datagram, encode_datagram
 
-SENSOR_CODES = {"eo": 1, "ir": 2}  # #201 Addressed Sensor / Image Output, #302 states
+
+def _code(values: Mapping[int, str], name: str) -> int:
+    """The code of a named value in one of tables.py's enumerations."""
+    (code,) = (k for k, v in values.items() if v == name)
+    return code
+
+
+SENSOR_CODES = {v: k for k, v in IMAGE_OUTPUT.items() if v in ("eo", "ir")}
+"""#201 Addressed Sensor and Image Output, #302 states: eo 1, ir 2 (the same codes in both)."""
 SENSOR_NAMES = {v: k for k, v in SENSOR_CODES.items()}
-POLARITY_CODES = {"black_hot": 0, "white_hot": 1}
+POLARITY_CODES = {v: k for k, v in IR_POLARITY.items()}
 POLARITY_NAMES = {v: k for k, v in POLARITY_CODES.items()}
 SIM_EPOCH_S2000 = 852_076_800.0
 """Simulation t = 0 is 2027-01-01T00:00:00Z on the wire (seconds since 2000-01-01)."""
@@ -80,10 +131,29 @@ GCS_STANAG_ID = compose_id(OWNING_ID, 0x00FF00)
 ENV_STANAG_ID = compose_id(OWNING_ID, 0x00FFFF)
 AV_STATE_MODE_BASE = 10  # #3002 AV State 10–255 are VSM specific: 10 + index of the FlightMode
 _MODES = tuple(FlightMode)
-_LOAD_MISSION = 2
-_LOITER_CIRCULAR = 1
-_CLOCKWISE, _COUNTER_CLOCKWISE = 1, 2
-_WGS84 = 3
+_LOAD_MISSION = _code(MISSION_PLAN_MODE, "load_mission")
+_LOITER_CIRCULAR = _code(LOITER_TYPE, "circular")
+_CLOCKWISE = _code(LOITER_DIRECTION, "clockwise")
+_COUNTER_CLOCKWISE = _code(LOITER_DIRECTION, "counter_clockwise")
+_WGS84 = _code(ALTITUDE_TYPE, "wgs84")
+_ABSOLUTE = _code(LOCATION_TYPE, "absolute")
+_FLIGHT_ROUTE = _code(ROUTE_TYPE, "flight")
+_NO_HEADING = _code(HEADING_COMMAND_TYPE, "none")
+_HEADING = _code(HEADING_COMMAND_TYPE, "heading")
+_HEADING_RATE = _code(HEADING_COMMAND_TYPE, "heading_rate")
+_NO_ALTITUDE = _code(ALTITUDE_COMMAND_TYPE, "none")
+_ALTITUDE = _code(ALTITUDE_COMMAND_TYPE, "altitude")
+_TRUE_AIRSPEED = _code(SPEED_TYPE, "tas")
+_ACTIVE = _code(SYSTEM_OPERATING_MODE, "active")
+_PAYLOAD_STATION = 0x01  # #200/#201/#302 Station Number bit map: payload station 1
+_ENERGY_LEVEL = VEHICLE_OPERATING_STATES.by_name["current_propulsion_energy_level_pct"]
+_ENERGY_RATE = VEHICLE_OPERATING_STATES.by_name["current_propulsion_energy_usage_rate_pctps"]
+_FULL_PCT = 100.0
+
+
+def _within(f: Field, value: float, most: float = math.inf) -> float:
+    """``value`` clamped to what field ``f`` can carry (and to ``most``)."""
+    return min(max(value, f.value_min), f.value_max, most)
 
 
 def stanag_id(entity: int) -> int:
@@ -125,13 +195,21 @@ def _station(bitmap: int) -> int:
     return 0 if bitmap == 0 else bitmap.bit_length()
 
 
-_SINGLE = frozenset({50003, 50006, 50007, 43, 200, 302, 201, 42, 1, 21, 17000})
-"""Leading messages of domain messages that travel alone in their datagram."""
 _MALFORMED = (IndexError, ValueError, TypeError, ArithmeticError, StopIteration)
 
 
-def _layout(envs: Sequence[Envelope], *runs: tuple[int, int]) -> None:
-    """The datagram must be exactly these runs of (message number, how many), in order."""
+def _layout(envs: Sequence[Envelope], *runs: tuple[MessageDef, int]) -> None:
+    """The datagram must be exactly these runs of (message, how many), in order."""
+    _runs(envs, [(d.number, count) for d, count in runs])
+
+
+def _alone(envs: Sequence[Envelope]) -> dict:
+    """The values of the datagram's one message (for domain messages that travel alone)."""
+    _runs(envs, [(envs[0].number, 1)])
+    return envs[0].values
+
+
+def _runs(envs: Sequence[Envelope], runs: Sequence[tuple[int, int]]) -> None:
     numbers = [e.number for e in envs]
     i = 0
     for number, count in runs:
@@ -204,10 +282,10 @@ class WireAdapter:
         return encode_datagram([Envelope(src, dst, n, v) for n, v in bodies])
 
     def _bodies(self, msg: Message) -> list[tuple[int, dict]]:
-        enc = getattr(self, f"_enc_{type(msg).__name__}", None)
+        enc = ENCODERS.get(type(msg))
         if enc is None:
             raise TypeError(f"no STANAG mapping for {type(msg).__name__}")
-        return enc(msg)
+        return enc(self, msg)
 
     def _enc_StateReport(self, m: StateReport) -> list[tuple[int, dict]]:
         ts = self._ts(m.t_s)
@@ -225,18 +303,18 @@ class WireAdapter:
         operating = {
             "time_stamp_s": ts,
             "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode),
-            "current_propulsion_energy_level_pct": min(max(m.energy_pct, 0.0), 100.0),
-            "current_propulsion_energy_usage_rate_pctps": min(max(m.energy_rate_pctps, 0.0), 13.0),
+            _ENERGY_LEVEL.name: _within(_ENERGY_LEVEL, m.energy_pct, _FULL_PCT),
+            _ENERGY_RATE.name: _within(_ENERGY_RATE, m.energy_rate_pctps),
         }
-        return [(4000, inertial), (3002, operating)]
+        return [(INERTIAL_STATES.number, inertial), (VEHICLE_OPERATING_STATES.number, operating)]
 
     def _enc_ObstacleTracks(self, m: ObstacleTracks) -> list[tuple[int, dict]]:
         ts = self._ts(m.t_s)
-        out = [(50009, {"time_stamp_s": ts, "track_count": len(m.tracks)})]
+        out = [(OBSTACLE_TRACK_SET.number, {"time_stamp_s": ts, "track_count": len(m.tracks)})]
         for tr in m.tracks:
             out.append(
                 (
-                    50004,
+                    OBSTACLE_TRACK.number,
                     {
                         "time_stamp_s": self._ts(tr.t_s),
                         "track_id": tr.track_id,
@@ -253,7 +331,7 @@ class WireAdapter:
     def _target(self, reporter: int, t_s: float, target_id: str, x: float, y: float):
         return [
             (
-                50003,
+                TARGET_REPORT.number,
                 {
                     "time_stamp_s": self._ts(t_s),
                     "reporter_id": reporter,
@@ -275,7 +353,7 @@ class WireAdapter:
             "waypoint_number": number,
             "waypoint_to_latitude_rad": self._latlon(x, y)["latitude_rad"],
             "waypoint_to_longitude_rad": self._latlon(x, y)["longitude_rad"],
-            "location_type": 0,
+            "location_type": _ABSOLUTE,
             "next_waypoint": next_wp,
         }
 
@@ -283,24 +361,32 @@ class WireAdapter:
         ts = self._ts(m.t_s)
         n = len(m.waypoints_m)
         out = [
-            (800, {"time_stamp_s": ts, "mission_plan_mode": _LOAD_MISSION, "waypoint_number": n}),
             (
-                50008,
+                MISSION_UPLOAD_COMMAND.number,
+                {"time_stamp_s": ts, "mission_plan_mode": _LOAD_MISSION, "waypoint_number": n},
+            ),
+            (
+                SEARCH_PARAMETERS.number,
                 {"time_stamp_s": ts, "accept_radius_m": m.accept_radius_m, "waypoint_count": n},
             ),
         ]
         for k, (x, y) in enumerate(m.waypoints_m, start=1):
-            out.append((802, self._waypoint(ts, k, x, y, k + 1 if k < n else 0)))
+            out.append(
+                (AV_POSITION_WAYPOINT.number, self._waypoint(ts, k, x, y, k + 1 if k < n else 0))
+            )
         return out
 
     def _enc_LoiterCommand(self, m: LoiterCommand) -> list[tuple[int, dict]]:
         ts = self._ts(m.t_s)
         direction = _COUNTER_CLOCKWISE if m.direction > 0 else _CLOCKWISE
         return [
-            (800, {"time_stamp_s": ts, "mission_plan_mode": _LOAD_MISSION, "waypoint_number": 1}),
-            (802, self._waypoint(ts, 1, *m.centre_m, 0)),
             (
-                803,
+                MISSION_UPLOAD_COMMAND.number,
+                {"time_stamp_s": ts, "mission_plan_mode": _LOAD_MISSION, "waypoint_number": 1},
+            ),
+            (AV_POSITION_WAYPOINT.number, self._waypoint(ts, 1, *m.centre_m, 0)),
+            (
+                AV_LOITER_WAYPOINT.number,
                 {
                     "time_stamp_s": ts,
                     "waypoint_number": 1,
@@ -316,7 +402,7 @@ class WireAdapter:
         n = len(m.waypoints_m)
         out = [
             (
-                50001,
+                FORMATION_COMMAND.number,
                 {
                     "time_stamp_s": ts,
                     "route_id": m.route_id,
@@ -330,22 +416,22 @@ class WireAdapter:
                 },
             ),
             (
-                801,
+                AV_ROUTE.number,
                 {
                     "time_stamp_s": ts,
                     "initial_waypoint_number": 1,
                     "route_id": m.route_id,
-                    "route_type": 2,
+                    "route_type": _FLIGHT_ROUTE,
                 },
             ),
         ]
         for k, (x, y) in enumerate(m.waypoints_m, start=1):
             nxt = k + 1 if k < n else (1 if m.closed else 0)
-            out.append((802, self._waypoint(ts, k, x, y, nxt)))
+            out.append((AV_POSITION_WAYPOINT.number, self._waypoint(ts, k, x, y, nxt)))
         for k, (uid, along, cross) in enumerate(m.slots, start=1):
             out.append(
                 (
-                    50002,
+                    FORMATION_SLOT.number,
                     {
                         "time_stamp_s": ts,
                         "uav_id": uid,
@@ -358,15 +444,15 @@ class WireAdapter:
         return out
 
     def _enc_TourComplete(self, m: TourComplete) -> list[tuple[int, dict]]:
-        return [(50006, {"time_stamp_s": self._ts(m.t_s), "uav_id": m.uav_id})]
+        return [(TOUR_COMPLETE.number, {"time_stamp_s": self._ts(m.t_s), "uav_id": m.uav_id})]
 
     def _enc_ReferenceBeacon(self, m: ReferenceBeacon) -> list[tuple[int, dict]]:
-        return [(50007, {"time_stamp_s": self._ts(m.t_s)})]
+        return [(REFERENCE_BEACON.number, {"time_stamp_s": self._ts(m.t_s)})]
 
     def _enc_AuthorisationRequest(self, m: AuthorisationRequest) -> list[tuple[int, dict]]:
         return [
             (
-                1,
+                CUCS_AUTHORISATION_REQUEST.number,
                 {
                     "time_stamp_s": self._ts(m.t_s),
                     "vsm_id": stanag_id(m.vehicle_id),
@@ -380,7 +466,7 @@ class WireAdapter:
     def _enc_AuthorisationResponse(self, m: AuthorisationResponse) -> list[tuple[int, dict]]:
         return [
             (
-                21,
+                VSM_AUTHORISATION_RESPONSE.number,
                 {
                     "time_stamp_s": self._ts(m.t_s),
                     "vsm_id": stanag_id(m.vehicle_id),
@@ -403,13 +489,13 @@ class WireAdapter:
             "expected_datagrams": m.expected,
             "agent_key": m.agent_key,
         }
-        return [(50010, tick), inertial]
+        return [(AGENT_TICK.number, tick), inertial]
 
     def _enc_AgentTickDone(self, m: AgentTickDone) -> list[tuple[int, dict]]:
         ts = self._ts(m.t_s)
         return [
             (
-                50011,
+                AGENT_TICK_DONE.number,
                 {
                     "time_stamp_s": ts,
                     "tick": m.tick,
@@ -419,41 +505,49 @@ class WireAdapter:
                 },
             ),
             (
-                43,
+                VEHICLE_STEERING_COMMAND.number,
                 {
                     "time_stamp_s": ts,
-                    "heading_command_type": 5,
+                    "heading_command_type": _HEADING_RATE,
                     "commanded_speed_mps": m.v1_mps,
                     "commanded_turn_rate_radps": -m.v2_rps,
-                    "altitude_command_type": 1,
+                    "altitude_command_type": _ALTITUDE,
                     "commanded_altitude_m": m.alt_m,
                     "altitude_type": _WGS84,
                 },
             ),
-            (3002, {"time_stamp_s": ts, "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode)}),
+            (
+                VEHICLE_OPERATING_STATES.number,
+                {"time_stamp_s": ts, "av_state": AV_STATE_MODE_BASE + _MODES.index(m.mode)},
+            ),
         ]
 
     def _enc_SteeringCommand(self, m: SteeringCommand) -> list[tuple[int, dict]]:
         v: dict = {
             "time_stamp_s": self._ts(m.t_s),
-            "heading_command_type": 0,
-            "altitude_command_type": 0,
+            "heading_command_type": _NO_HEADING,
+            "altitude_command_type": _NO_ALTITUDE,
         }
         if m.heading_rad is not None:
-            v.update(heading_command_type=1, commanded_heading_rad=math.pi / 2 - m.heading_rad)
+            v.update(
+                heading_command_type=_HEADING, commanded_heading_rad=math.pi / 2 - m.heading_rad
+            )
         if m.speed_mps is not None:
-            v.update(commanded_speed_mps=m.speed_mps, speed_type=1)
+            v.update(commanded_speed_mps=m.speed_mps, speed_type=_TRUE_AIRSPEED)
         if m.altitude_m is not None:
             v.update(
-                altitude_command_type=1, commanded_altitude_m=m.altitude_m, altitude_type=_WGS84
+                altitude_command_type=_ALTITUDE,
+                commanded_altitude_m=m.altitude_m,
+                altitude_type=_WGS84,
             )
-        return [(43, v)]
+        return [(VEHICLE_STEERING_COMMAND.number, v)]
 
     def _enc_ModeCommand(self, m: ModeCommand) -> list[tuple[int, dict]]:
-        return [(42, {"time_stamp_s": self._ts(m.t_s), "select_flight_path_control_mode": m.mode})]
+        v = {"time_stamp_s": self._ts(m.t_s), "select_flight_path_control_mode": m.mode}
+        return [(VEHICLE_OPERATING_MODE_COMMAND.number, v)]
 
     def _enc_PayloadCommand(self, m: PayloadCommand) -> list[tuple[int, dict]]:
-        v: dict = {"time_stamp_s": self._ts(m.t_s), "station_number": 1}
+        v: dict = {"time_stamp_s": self._ts(m.t_s), "station_number": _PAYLOAD_STATION}
         if m.azimuth_rad is not None:
             v["set_centreline_azimuth_angle_rad"] = m.azimuth_rad
         if m.elevation_rad is not None:
@@ -462,26 +556,26 @@ class WireAdapter:
             v["set_horizontal_fov_rad"] = m.hfov_rad
         if m.look_at_m is not None:
             v.update(self._latlon(*m.look_at_m))
-        return [(200, v)]
+        return [(PAYLOAD_STEERING_COMMAND.number, v)]
 
     def _enc_SensorCommand(self, m: SensorCommand) -> list[tuple[int, dict]]:
         code = SENSOR_CODES[m.sensor]
         v = {
             "time_stamp_s": self._ts(m.t_s),
-            "station_number": 1,
+            "station_number": _PAYLOAD_STATION,
             "addressed_sensor": code,
-            "system_operating_mode": 5,  # active
+            "system_operating_mode": _ACTIVE,
             "set_ir_polarity": POLARITY_CODES[m.ir_polarity],
-            "image_output": code,  # 1 EO, 2 IR
+            "image_output": code,
         }
-        return [(201, v)]
+        return [(EO_IR_LASER_PAYLOAD_COMMAND.number, v)]
 
     def _enc_PayloadStatus(self, m: PayloadStatus) -> list[tuple[int, dict]]:
         v: dict = {
             "time_stamp_s": self._ts(m.t_s),
-            "station_number": 1,
+            "station_number": _PAYLOAD_STATION,
             "addressed_sensor": SENSOR_CODES[m.sensor],
-            "system_operating_mode_state": 5,
+            "system_operating_mode_state": _ACTIVE,
             "ir_polarity_status": POLARITY_CODES[m.ir_polarity],
             "image_output_state": SENSOR_CODES[m.sensor],
             "actual_centreline_azimuth_angle_rad": m.azimuth_rad,
@@ -490,12 +584,12 @@ class WireAdapter:
         }
         if m.centre_m is not None:
             v.update(self._latlon(*m.centre_m))
-        return [(302, v)]
+        return [(EO_IR_LASER_OPERATING_STATE.number, v)]
 
     def _enc_CommandAck(self, m: CommandAck) -> list[tuple[int, dict]]:
         return [
             (
-                17000,
+                MESSAGE_ACKNOWLEDGEMENT.number,
                 {
                     "time_stamp_s": self._ts(m.t_s),
                     "original_message_time_stamp_s": self._ts(m.original_t_s),
@@ -529,145 +623,167 @@ class WireAdapter:
         return Delivered(entity_id(src), entity_id(dst), msg)
 
     def _message(self, envs: Sequence[Envelope]) -> Message:
-        first = envs[0]
-        v = first.values
-        kind = first.number
-        if kind in _SINGLE:
-            _layout(envs, (kind, 1))
-        if kind == 4000:
-            _layout(envs, (4000, 1), (3002, 1))
-            op = envs[1].values
-            theta = math.remainder(math.pi / 2 - v["heading_rad"], 2 * math.pi)
-            x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
-            mode = _mode(op["av_state"])
-            speed = math.hypot(v["u_speed_mps"], v["v_speed_mps"])
-            return StateReport(
-                entity_id(first.source_id),
-                self._t(v["time_stamp_s"]),
-                x,
-                y,
-                theta,
-                speed,
-                -v["turn_rate_radps"],
-                mode,
-                op.get("current_propulsion_energy_level_pct", 100.0),
-                op.get("current_propulsion_energy_usage_rate_pctps", 0.0),
-                v["altitude_m"],
-                -v["w_speed_mps"],
-            )
-        if kind == 50009:
-            _layout(envs, (50009, 1), (50004, v["track_count"]))
-            tracks = [self._track(e.values) for e in envs[1:]]
-            return ObstacleTracks(self._t(v["time_stamp_s"]), tuple(tracks))
-        if kind == 50003:
-            x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
-            t = self._t(v["time_stamp_s"])
-            if v["reporter_id"] == ENV_STANAG_ID:
-                return TargetDetection(t, v["target_id"], x, y)
-            return TargetReport(entity_id(v["reporter_id"]), t, v["target_id"], x, y)
-        if kind == 800:
-            return self._mission(envs)
-        if kind == 50001:
-            return self._formation(envs)
-        if kind == 50006:
-            return TourComplete(v["uav_id"], self._t(v["time_stamp_s"]))
-        if kind == 50007:
-            return ReferenceBeacon(self._t(v["time_stamp_s"]))
-        if kind == 50010:
-            _layout(envs, (50010, 1), (4000, 1))
-            v4 = envs[1].values
-            x, y = self._xy(v4["latitude_rad"], v4["longitude_rad"])
-            return AgentTick(
-                self._t(v["time_stamp_s"]),
-                v["tick"],
-                x,
-                y,
-                math.remainder(math.pi / 2 - v4["heading_rad"], 2 * math.pi),
-                math.hypot(v4["u_speed_mps"], v4["v_speed_mps"]),
-                -v4["turn_rate_radps"],
-                v["expected_datagrams"],
-                v["agent_key"],
-            )
-        if kind == 50011:
-            _layout(envs, (50011, 1), (43, 1), (3002, 1))
-            steer, op = envs[1].values, envs[2].values
-            return AgentTickDone(
-                self._t(v["time_stamp_s"]),
-                v["tick"],
-                steer["commanded_speed_mps"],
-                -steer["commanded_turn_rate_radps"],
-                _mode(op["av_state"]),
-                v["datagrams_sent"],
-                v["planner_fallbacks"],
-                steer.get("commanded_altitude_m", 1000.0),
-                v["agent_key"],
-            )
-        if kind == 43:
-            heading = None
-            if v.get("heading_command_type") == 1:
-                heading = math.remainder(math.pi / 2 - v["commanded_heading_rad"], 2 * math.pi)
-            alt = v.get("commanded_altitude_m") if v.get("altitude_command_type") == 1 else None
-            return SteeringCommand(
-                self._t(v["time_stamp_s"]), heading, v.get("commanded_speed_mps"), alt
-            )
-        if kind == 200:
-            look = None
-            if "latitude_rad" in v:
-                look = self._xy(v["latitude_rad"], v["longitude_rad"])
-            return PayloadCommand(
-                self._t(v["time_stamp_s"]),
-                v.get("set_centreline_azimuth_angle_rad"),
-                v.get("set_centreline_elevation_angle_rad"),
-                v.get("set_horizontal_fov_rad"),
-                look,
-            )
-        if kind == 302:
-            centre = None
-            if "latitude_rad" in v:
-                centre = self._xy(v["latitude_rad"], v["longitude_rad"])
-            return PayloadStatus(
-                entity_id(first.source_id),
-                self._t(v["time_stamp_s"]),
-                v["actual_centreline_azimuth_angle_rad"],
-                v["actual_centreline_elevation_angle_rad"],
-                v["actual_horizontal_fov_rad"],
-                centre,
-                SENSOR_NAMES.get(v.get("image_output_state", 1), "eo"),
-                POLARITY_NAMES.get(v.get("ir_polarity_status", 1), "white_hot"),
-            )
-        if kind == 201:
-            return SensorCommand(
-                self._t(v["time_stamp_s"]),
-                SENSOR_NAMES.get(v.get("image_output", 1), "eo"),
-                POLARITY_NAMES.get(v.get("set_ir_polarity", 1), "white_hot"),
-            )
-        if kind == 42:
-            return ModeCommand(self._t(v["time_stamp_s"]), v["select_flight_path_control_mode"])
-        if kind == 1:
-            return AuthorisationRequest(
-                self._t(v["time_stamp_s"]),
-                entity_id(v["vsm_id"]),
-                _station(v["controlled_station"]),
-                loi_level(v["requested_handover_loi"]),
-                v["controlled_station_mode"],
-            )
-        if kind == 21:
-            return AuthorisationResponse(
-                self._t(v["time_stamp_s"]),
-                entity_id(v["vsm_id"]),
-                _station(v["controlled_station"]),
-                loi_level(v["loi_authorized"]),
-                loi_level(v["loi_granted"]),
-                bool(v["controlled_station_mode"]),
-            )
-        if kind == 17000:
-            return CommandAck(
-                self._t(v["time_stamp_s"]),
-                v["original_message_type"],
-                self._t(v["original_message_time_stamp_s"]),
-                v["acknowledgement_type"],
-            )
-        raise StanagDecodeError(f"#{kind} does not start a test-bed message")
+        dec = DECODERS.get(envs[0].number)
+        if dec is None:
+            raise StanagDecodeError(f"#{envs[0].number} does not start a test-bed message")
+        return dec(self, envs)
+
+    def _dec_inertial_states(self, envs: Sequence[Envelope]) -> StateReport:
+        _layout(envs, (INERTIAL_STATES, 1), (VEHICLE_OPERATING_STATES, 1))
+        v, op = envs[0].values, envs[1].values
+        theta = math.remainder(math.pi / 2 - v["heading_rad"], 2 * math.pi)
+        x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
+        mode = _mode(op["av_state"])
+        speed = math.hypot(v["u_speed_mps"], v["v_speed_mps"])
+        return StateReport(
+            entity_id(envs[0].source_id),
+            self._t(v["time_stamp_s"]),
+            x,
+            y,
+            theta,
+            speed,
+            -v["turn_rate_radps"],
+            mode,
+            op.get(_ENERGY_LEVEL.name, _FULL_PCT),
+            op.get(_ENERGY_RATE.name, 0.0),
+            v["altitude_m"],
+            -v["w_speed_mps"],
+        )
+
+    def _dec_obstacle_track_set(self, envs: Sequence[Envelope]) -> ObstacleTracks:
+        v = envs[0].values
+        _layout(envs, (OBSTACLE_TRACK_SET, 1), (OBSTACLE_TRACK, v["track_count"]))
+        tracks = [self._track(e.values) for e in envs[1:]]
+        return ObstacleTracks(self._t(v["time_stamp_s"]), tuple(tracks))
+
+    def _dec_target_report(self, envs: Sequence[Envelope]) -> TargetDetection | TargetReport:
+        v = _alone(envs)
+        x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
+        t = self._t(v["time_stamp_s"])
+        if v["reporter_id"] == ENV_STANAG_ID:
+            return TargetDetection(t, v["target_id"], x, y)
+        return TargetReport(entity_id(v["reporter_id"]), t, v["target_id"], x, y)
+
+    def _dec_tour_complete(self, envs: Sequence[Envelope]) -> TourComplete:
+        v = _alone(envs)
+        return TourComplete(v["uav_id"], self._t(v["time_stamp_s"]))
+
+    def _dec_reference_beacon(self, envs: Sequence[Envelope]) -> ReferenceBeacon:
+        return ReferenceBeacon(self._t(_alone(envs)["time_stamp_s"]))
+
+    def _dec_agent_tick(self, envs: Sequence[Envelope]) -> AgentTick:
+        _layout(envs, (AGENT_TICK, 1), (INERTIAL_STATES, 1))
+        v, v4 = envs[0].values, envs[1].values
+        x, y = self._xy(v4["latitude_rad"], v4["longitude_rad"])
+        return AgentTick(
+            self._t(v["time_stamp_s"]),
+            v["tick"],
+            x,
+            y,
+            math.remainder(math.pi / 2 - v4["heading_rad"], 2 * math.pi),
+            math.hypot(v4["u_speed_mps"], v4["v_speed_mps"]),
+            -v4["turn_rate_radps"],
+            v["expected_datagrams"],
+            v["agent_key"],
+        )
+
+    def _dec_agent_tick_done(self, envs: Sequence[Envelope]) -> AgentTickDone:
+        _layout(
+            envs, (AGENT_TICK_DONE, 1), (VEHICLE_STEERING_COMMAND, 1), (VEHICLE_OPERATING_STATES, 1)
+        )
+        v, steer, op = envs[0].values, envs[1].values, envs[2].values
+        return AgentTickDone(
+            self._t(v["time_stamp_s"]),
+            v["tick"],
+            steer["commanded_speed_mps"],
+            -steer["commanded_turn_rate_radps"],
+            _mode(op["av_state"]),
+            v["datagrams_sent"],
+            v["planner_fallbacks"],
+            steer.get("commanded_altitude_m", 1000.0),
+            v["agent_key"],
+        )
+
+    def _dec_steering_command(self, envs: Sequence[Envelope]) -> SteeringCommand:
+        v = _alone(envs)
+        heading = None
+        if v.get("heading_command_type") == _HEADING:
+            heading = math.remainder(math.pi / 2 - v["commanded_heading_rad"], 2 * math.pi)
+        alt = v.get("commanded_altitude_m") if v.get("altitude_command_type") == _ALTITUDE else None
+        return SteeringCommand(
+            self._t(v["time_stamp_s"]), heading, v.get("commanded_speed_mps"), alt
+        )
+
+    def _dec_payload_steering_command(self, envs: Sequence[Envelope]) -> PayloadCommand:
+        v = _alone(envs)
+        look = None
+        if "latitude_rad" in v:
+            look = self._xy(v["latitude_rad"], v["longitude_rad"])
+        return PayloadCommand(
+            self._t(v["time_stamp_s"]),
+            v.get("set_centreline_azimuth_angle_rad"),
+            v.get("set_centreline_elevation_angle_rad"),
+            v.get("set_horizontal_fov_rad"),
+            look,
+        )
+
+    def _dec_eo_ir_laser_operating_state(self, envs: Sequence[Envelope]) -> PayloadStatus:
+        v = _alone(envs)
+        centre = None
+        if "latitude_rad" in v:
+            centre = self._xy(v["latitude_rad"], v["longitude_rad"])
+        return PayloadStatus(
+            entity_id(envs[0].source_id),
+            self._t(v["time_stamp_s"]),
+            v["actual_centreline_azimuth_angle_rad"],
+            v["actual_centreline_elevation_angle_rad"],
+            v["actual_horizontal_fov_rad"],
+            centre,
+            SENSOR_NAMES.get(v.get("image_output_state"), "eo"),
+            POLARITY_NAMES.get(v.get("ir_polarity_status"), "white_hot"),
+        )
+
+    def _dec_eo_ir_laser_payload_command(self, envs: Sequence[Envelope]) -> SensorCommand:
+        v = _alone(envs)
+        return SensorCommand(
+            self._t(v["time_stamp_s"]),
+            SENSOR_NAMES.get(v.get("image_output"), "eo"),
+            POLARITY_NAMES.get(v.get("set_ir_polarity"), "white_hot"),
+        )
+
+    def _dec_vehicle_operating_mode_command(self, envs: Sequence[Envelope]) -> ModeCommand:
+        v = _alone(envs)
+        return ModeCommand(self._t(v["time_stamp_s"]), v["select_flight_path_control_mode"])
+
+    def _dec_cucs_authorisation_request(self, envs: Sequence[Envelope]) -> AuthorisationRequest:
+        v = _alone(envs)
+        return AuthorisationRequest(
+            self._t(v["time_stamp_s"]),
+            entity_id(v["vsm_id"]),
+            _station(v["controlled_station"]),
+            loi_level(v["requested_handover_loi"]),
+            v["controlled_station_mode"],
+        )
+
+    def _dec_vsm_authorisation_response(self, envs: Sequence[Envelope]) -> AuthorisationResponse:
+        v = _alone(envs)
+        return AuthorisationResponse(
+            self._t(v["time_stamp_s"]),
+            entity_id(v["vsm_id"]),
+            _station(v["controlled_station"]),
+            loi_level(v["loi_authorized"]),
+            loi_level(v["loi_granted"]),
+            bool(v["controlled_station_mode"]),
+        )
+
+    def _dec_message_acknowledgement(self, envs: Sequence[Envelope]) -> CommandAck:
+        v = _alone(envs)
+        return CommandAck(
+            self._t(v["time_stamp_s"]),
+            v["original_message_type"],
+            self._t(v["original_message_time_stamp_s"]),
+            v["acknowledgement_type"],
+        )
 
     def _track(self, v: dict) -> ObstacleTrack:
         x, y = self._xy(v["latitude_rad"], v["longitude_rad"])
@@ -683,17 +799,22 @@ class WireAdapter:
         )
 
     def _points(self, envs: Sequence[Envelope]) -> tuple[tuple[float, float], ...]:
-        wps = [e.values for e in envs if e.number == 802]
+        wps = [e.values for e in envs if e.number == AV_POSITION_WAYPOINT.number]
         _numbered(wps, "waypoint_number", "#802 waypoints")
         return tuple(
             self._xy(w["waypoint_to_latitude_rad"], w["waypoint_to_longitude_rad"]) for w in wps
         )
 
-    def _mission(self, envs: Sequence[Envelope]) -> Message:
+    def _dec_mission_upload_command(self, envs: Sequence[Envelope]) -> Message:
         head = envs[0].values
         t = self._t(head["time_stamp_s"])
-        if any(e.number == 803 for e in envs):
-            _layout(envs, (800, 1), (802, 1), (803, 1))
+        if any(e.number == AV_LOITER_WAYPOINT.number for e in envs):
+            _layout(
+                envs,
+                (MISSION_UPLOAD_COMMAND, 1),
+                (AV_POSITION_WAYPOINT, 1),
+                (AV_LOITER_WAYPOINT, 1),
+            )
             lw = envs[2].values
             radius = lw["loiter_radius_m"]
             if head["waypoint_number"] != 1 or lw["waypoint_number"] != 1 or not radius > 0:
@@ -702,16 +823,24 @@ class WireAdapter:
             return LoiterCommand(t, self._points(envs)[0], radius, direction, None)
         params = envs[1].values if len(envs) > 1 else {}
         n = params.get("waypoint_count", -1)
-        _layout(envs, (800, 1), (50008, 1), (802, n))
+        _layout(
+            envs, (MISSION_UPLOAD_COMMAND, 1), (SEARCH_PARAMETERS, 1), (AV_POSITION_WAYPOINT, n)
+        )
         if head["waypoint_number"] != n:
             raise StanagDecodeError("search tour upload: #800 and #50008 counts differ")
         return SearchCommand(t, self._points(envs), params["accept_radius_m"])
 
-    def _formation(self, envs: Sequence[Envelope]) -> FormationCommand:
+    def _dec_formation_command(self, envs: Sequence[Envelope]) -> FormationCommand:
         v = envs[0].values
-        n_wp = sum(e.number == 802 for e in envs)
-        _layout(envs, (50001, 1), (801, 1), (802, n_wp), (50002, v["slot_count"]))
-        slots = [e.values for e in envs if e.number == 50002]
+        n_wp = sum(e.number == AV_POSITION_WAYPOINT.number for e in envs)
+        _layout(
+            envs,
+            (FORMATION_COMMAND, 1),
+            (AV_ROUTE, 1),
+            (AV_POSITION_WAYPOINT, n_wp),
+            (FORMATION_SLOT, v["slot_count"]),
+        )
+        slots = [e.values for e in envs if e.number == FORMATION_SLOT.number]
         _numbered(slots, "slot_index", "#50002 formation slots")
         return FormationCommand(
             t_s=self._t(v["time_stamp_s"]),
@@ -724,3 +853,74 @@ class WireAdapter:
             speed_mps=v["speed_mps"],
             slots=tuple((s["uav_id"], s["along_m"], s["cross_m"]) for s in slots),
         )
+
+
+# -- the two registries: domain type → encoder, leading message number → decoder ----------------
+
+_K = TypeVar("_K")
+_V = TypeVar("_V")
+Encoder = Callable[[WireAdapter, Any], list[tuple[int, dict]]]
+Decoder = Callable[[WireAdapter, Sequence[Envelope]], Message]
+
+
+def _registry(what: str, entries: Iterable[tuple[_K, _V]]) -> dict[_K, _V]:
+    """A dispatch table that refuses a key given twice (at import, like the message registry)."""
+    table: dict[_K, _V] = {}
+    for key, value in entries:
+        if key in table:
+            raise StanagDefinitionError(f"{what} {key!r} mapped twice")
+        table[key] = value
+    return table
+
+
+A = WireAdapter
+ENCODERS: dict[type, Encoder] = _registry(
+    "domain type",
+    [
+        (StateReport, A._enc_StateReport),
+        (ObstacleTracks, A._enc_ObstacleTracks),
+        (TargetDetection, A._enc_TargetDetection),
+        (TargetReport, A._enc_TargetReport),
+        (SearchCommand, A._enc_SearchCommand),
+        (LoiterCommand, A._enc_LoiterCommand),
+        (FormationCommand, A._enc_FormationCommand),
+        (TourComplete, A._enc_TourComplete),
+        (ReferenceBeacon, A._enc_ReferenceBeacon),
+        (AuthorisationRequest, A._enc_AuthorisationRequest),
+        (AuthorisationResponse, A._enc_AuthorisationResponse),
+        (CommandAck, A._enc_CommandAck),
+        (SteeringCommand, A._enc_SteeringCommand),
+        (ModeCommand, A._enc_ModeCommand),
+        (PayloadCommand, A._enc_PayloadCommand),
+        (SensorCommand, A._enc_SensorCommand),
+        (PayloadStatus, A._enc_PayloadStatus),
+        (AgentTick, A._enc_AgentTick),
+        (AgentTickDone, A._enc_AgentTickDone),
+    ],
+)
+"""How each domain message becomes the bodies of its datagram (the module docstring's table)."""
+
+DECODERS: dict[int, Decoder] = _registry(
+    "leading message",
+    [
+        (INERTIAL_STATES.number, A._dec_inertial_states),  # StateReport
+        (OBSTACLE_TRACK_SET.number, A._dec_obstacle_track_set),  # ObstacleTracks
+        (TARGET_REPORT.number, A._dec_target_report),  # TargetDetection, TargetReport
+        (MISSION_UPLOAD_COMMAND.number, A._dec_mission_upload_command),  # Search/LoiterCommand
+        (FORMATION_COMMAND.number, A._dec_formation_command),  # FormationCommand
+        (TOUR_COMPLETE.number, A._dec_tour_complete),
+        (REFERENCE_BEACON.number, A._dec_reference_beacon),
+        (CUCS_AUTHORISATION_REQUEST.number, A._dec_cucs_authorisation_request),
+        (VSM_AUTHORISATION_RESPONSE.number, A._dec_vsm_authorisation_response),
+        (MESSAGE_ACKNOWLEDGEMENT.number, A._dec_message_acknowledgement),  # CommandAck
+        (VEHICLE_STEERING_COMMAND.number, A._dec_steering_command),  # SteeringCommand
+        (VEHICLE_OPERATING_MODE_COMMAND.number, A._dec_vehicle_operating_mode_command),
+        (PAYLOAD_STEERING_COMMAND.number, A._dec_payload_steering_command),  # PayloadCommand
+        (EO_IR_LASER_PAYLOAD_COMMAND.number, A._dec_eo_ir_laser_payload_command),  # SensorCommand
+        (EO_IR_LASER_OPERATING_STATE.number, A._dec_eo_ir_laser_operating_state),  # PayloadStatus
+        (AGENT_TICK.number, A._dec_agent_tick),
+        (AGENT_TICK_DONE.number, A._dec_agent_tick_done),
+    ],
+)
+"""Which decoder reads a datagram, by the number of its first message (decode's inverse)."""
+del A
