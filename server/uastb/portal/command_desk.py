@@ -18,9 +18,8 @@ from collections.abc import Callable
 
 from uastb.domain.messages import GCS_ID, CommandAck
 from uastb.domain.seat import Seat
-from uastb.portal.control import SENSOR_SEAT, VEHICLE_SEAT, ControlDesk, slot_of_message
+from uastb.portal.control import SENSOR_SEAT, VEHICLE_SEAT, ControlDesk, slot_of
 from uastb.record.events import EventKind
-from uastb.sim.uav_agent import COMMAND_NUMBER
 
 ACK_NAMES = {0: "accepted", 1: "rejected", 2: "not_authorised", 3: "malformed"}
 
@@ -71,8 +70,8 @@ class CommandDesk:
         """Send ``make(t_s)`` to each UAV of ``uav_ids`` and await the answers (sim loop)."""
         t = sim.t_s
         msg = make(t)
-        number = COMMAND_NUMBER[type(msg)]
-        station = slot_of_message(number)
+        number = type(msg).MESSAGE_NUMBER  # the STANAG message the command travels as
+        station = slot_of(type(msg))
         answers: dict[int, dict] = {}
         sent: dict[int, int] = {}  # UAV → source station
         for uid in uav_ids:

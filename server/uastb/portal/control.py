@@ -39,15 +39,6 @@ def slot_of(command: type) -> int:
     return REQUIRED_LOI.get(command, (VEHICLE_STATION, Loi.VEHICLE))[0]
 
 
-_SLOT_OF_NUMBER = {kind.MESSAGE_NUMBER: slot_of(kind) for kind in REQUIRED_LOI}
-
-
-def slot_of_message(number: int) -> int:
-    """``slot_of`` by the command's message number; kept for portal.sessions /
-    portal.command_desk until they call ``slot_of(type(msg))`` (issue 15 item 2)."""
-    return _SLOT_OF_NUMBER.get(number, VEHICLE_STATION)
-
-
 @dataclass
 class ControlDesk:
     """Stations of a session's operators and the moves of control between them."""

@@ -55,10 +55,6 @@ from uastb.domain.messages import (
 from uastb.sim.authority import REQUIRED_LOI, AuthorityTable, StationMode
 from uastb.sim.formation_task import FormationTask, same_formation
 
-COMMAND_NUMBER = {kind: kind.MESSAGE_NUMBER for kind in REQUIRED_LOI}
-"""Kept for the portal's command correlation (portal.sessions / portal.command_desk) until it asks
-``type(msg).MESSAGE_NUMBER`` (issue 15 item 2); the numbers live on the command types
-(uastb.domain.messages), the LOI rule in sim.authority. Nothing in sim/ uses it."""
 ACK_ACCEPTED, ACK_NOT_AUTHORISED = 0, 2
 
 
