@@ -27,6 +27,7 @@ from uastb.autonomy.guidance import GuidanceCommand, TrajectoryFollower
 from uastb.autonomy.kinematics import UavLimits, lookahead_controls, saturate, wrap_angle
 from uastb.autonomy.targets import loiter_guidance
 from uastb.autonomy.trajectory import PlannerConfig
+from uastb.domain.defaults import DEFAULT_ALT_M
 from uastb.domain.messages import (
     FLIGHT_MODE_AUTOPILOT,
     FLIGHT_MODE_LOITER,
@@ -85,7 +86,7 @@ class AgentConfig:
     reflex_horizon_s: float = 12.0
     reflex_period_s: float = 0.5
     reflex_buffer_m: float = 25.0  # [PROP] a resolution keeps this beyond the separation
-    altitude_m: float = 1000.0  # where it flies until an operator steers another altitude
+    altitude_m: float = DEFAULT_ALT_M  # where it flies until an operator steers another altitude
     climb_rate_mps: float = 5.0  # [PROP] altitude changes at most this fast, up or down
     min_altitude_m: float = 100.0  # [PROP] steering below this is held at it
     payload_status_period_s: float = 1.0

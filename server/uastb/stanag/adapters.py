@@ -43,6 +43,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+from uastb.domain.defaults import DEFAULT_ALT_M
 from uastb.domain.messages import (
     ENV_ID,
     GCS_ID,
@@ -700,7 +701,7 @@ class WireAdapter:
             _mode(op["av_state"]),
             v["datagrams_sent"],
             v["planner_fallbacks"],
-            steer.get("commanded_altitude_m", 1000.0),
+            steer.get("commanded_altitude_m", DEFAULT_ALT_M),
             v["agent_key"],
         )
 
