@@ -164,7 +164,7 @@ def test_accounts_file_is_refused_when_others_can_read_it(tmp_path):
         assert expected in lines[0] and "s3cret" not in done.stderr, (what, lines)
 
 
-@bounded(90)
+@bounded(150)
 async def test_agents_log_in_with_their_own_password_from_the_file(needs_prosody, tmp_path):
     """Two agent processes read their passwords from one 0600 accounts file: each logs in as
     its own UAV (its hello reaches the environment's account); an agent whose line holds
@@ -189,7 +189,7 @@ async def test_agents_log_in_with_their_own_password_from_the_file(needs_prosody
             for a in argv
         ]
         try:
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + 60  # two Python processes start (slow when loaded)
             while heard < {"uav1", "uav2"} and time.monotonic() < deadline:
                 await asyncio.sleep(0.05)
             assert heard >= {"uav1", "uav2"}

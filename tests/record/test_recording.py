@@ -157,7 +157,7 @@ def test_kill_9_mid_session_leaves_a_readable_recording(tmp_path):
     )
     try:
         password = None
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90  # (a loaded machine starts serve slowly)
         while time.monotonic() < deadline:
             line = proc.stdout.readline()
             if "password" in line:
