@@ -169,7 +169,7 @@ def parse_room(localpart: str) -> tuple[int, str] | None:
 
 
 class Directory(Protocol):
-    """The portal side: accounts, channel tables and message storage (portal.routers.comms).
+    """The portal side: accounts, channel tables and message storage (portal.comms_service).
 
     ``accounts`` and ``store_message`` block (they run in a worker thread); ``channel_ids``
     and ``rights`` are pure and cheap."""

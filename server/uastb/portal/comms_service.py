@@ -34,6 +34,7 @@ from uastb.comms.chat import ChatError, ChatService, ChatSettings, body_problem,
 from uastb.portal import channels as chan
 from uastb.portal.db import ChatMessage, Database, User
 from uastb.portal.state import PortalState
+from uastb.record.events import EventKind
 
 _TURN_TTL_S = 12 * 3600
 MAX_ID = 2**62
@@ -158,7 +159,7 @@ class PortalDirectory:
             row = _row(m)
         sess = self.sessions.sessions.get(sid) if self.sessions is not None else None
         if sess is not None:  # on the session's recording, on the sim-time axis
-            sess.note("chat", sender, channel=channel, text=body, via=via, id=row["id"])
+            sess.note(EventKind.CHAT, sender, channel=channel, text=body, via=via, id=row["id"])
         return row
 
     def history(self, sid: int, channel: str, after_id: int = 0, limit: int = 500) -> list[dict]:

@@ -4,7 +4,7 @@ Design. One ``ViserServer`` per portal, bound to 127.0.0.1 on an OS-assigned por
 node is *client-scoped* (``client.scene``): a browser sees only what was built for its binding
 (session, user, kind of view, selected UAV), so sessions and roles never leak into each other and
 choosing a session or a UAV only rebinds or rebuilds that one client. Clients reach the server
-only through the portal's proxy (portal.routers.view3d), which authenticates the user, checks the
+only through the portal's proxy (portal.view3d_service), which authenticates the user, checks the
 seat, and opens the upstream websocket on ``/t/<ticket>`` with a single-use ticket naming the
 binding; a connection without a valid ticket (or with another Host than the loopback address) is
 closed before any scene node is sent. A background thread reads the sessions' latest snapshots at
