@@ -56,6 +56,12 @@ case "$cmd" in
             as_root apt-get update -qq
             DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq chromium
         fi
-        exec "$VENV/bin/python" -m pytest "$@" ;;
+        if [ $# -gt 0 ]; then exec "$VENV/bin/python" -m pytest "$@"; fi
+        # The whole suite: the browser tests in a process of their own, so what the earlier
+        # tests' in-process portals leave behind cannot slow their page waits.
+        rc=0
+        "$VENV/bin/python" -m pytest --ignore=tests/web || rc=$?
+        "$VENV/bin/python" -m pytest tests/web || rc=$?
+        exit $rc ;;
     *)     echo "usage: server/bootstrap.sh {run|test|setup} [args...]" >&2; exit 2 ;;
 esac

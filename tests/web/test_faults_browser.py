@@ -71,7 +71,7 @@ def test_data_link_down_banner_then_back_then_error_with_its_reason(portal, tab,
         # the instructor resumes it from the HCI: its last checkpoint, on a new data link
         page.click("#resume-session")
         page.wait_for_function(
-            "document.querySelector('#session-state').textContent === 'running'", timeout=30_000
+            "document.querySelector('#session-state')?.textContent === 'running'", timeout=30_000
         )
         assert page.locator("#ended-banner").is_hidden()
         summary = portal.api.get(f"/api/sessions/{sid}", headers=inst).json()

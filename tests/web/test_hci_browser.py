@@ -356,7 +356,8 @@ def test_drawn_route_and_loiter_zone(tab, portal):
     page.get_by_role("button", name="Send loiter zone").click()
     page.wait_for_function(
         "() => document.querySelectorAll('#vehicle-console ol.acklog li[data-result=accepted]')"
-        ".length >= 2"
+        ".length >= 2",
+        timeout=30_000,  # the UAV's #17000 for the loiter zone: a tick or two on a busy machine
     )
     page.locator("path.loiter-zone").first.wait_for()
     tab.clean()
@@ -735,7 +736,7 @@ def test_hci_opens_the_3d_view_and_the_sensor_camera(tab, portal, artifacts):
     page.wait_for_selector(".sensor-camera [data-state]", timeout=30_000)
     page.wait_for_selector('.sensor-camera [data-state="open"]', timeout=45_000)
     page.wait_for_timeout(4000)  # software WebGL: let the first frames render for the picture
-    page.screenshot(path=str(artifacts / "hci-observer-sensor-camera.png"))
+    page.screenshot(path=str(artifacts / "hci-observer-sensor-camera.png"), timeout=30_000)
     tab.clean()
 
 
