@@ -151,25 +151,33 @@ def _add_tls_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _external_xmpp(args: argparse.Namespace):
+    """The external XMPP server the --xmpp-* arguments name (runtime.ExternalXmpp);
+    CredentialsError when its accounts file is unsafe or malformed."""
+    from uastb.runtime import ExternalXmpp
+
+    return ExternalXmpp.from_credentials(
+        args.xmpp_host,
+        args.xmpp_port,
+        args.xmpp_domain,
+        args.xmpp_accounts,
+        tls_mode=args.xmpp_tls,
+        ca_file=args.xmpp_ca,
+    )
+
+
 def _simulate_on_wire(args: argparse.Namespace, scenario, progress):
     import asyncio
 
     from uastb.comms.wire import entity_name
-    from uastb.runtime import CredentialsError, ExternalXmpp, entities, run_mission
+    from uastb.runtime import CredentialsError, entities, run_mission
 
     transport = args.transport
     external = None
     remote = {int(x) for x in args.remote_agents.split(",") if x.strip()}
     if transport == "xmpp" and args.xmpp_host:
         try:
-            external = ExternalXmpp.from_credentials(
-                args.xmpp_host,
-                args.xmpp_port,
-                args.xmpp_domain,
-                args.xmpp_accounts,
-                tls_mode=args.xmpp_tls,
-                ca_file=args.xmpp_ca,
-            )
+            external = _external_xmpp(args)
         except CredentialsError as exc:
             print(f"uastb: {exc}", file=sys.stderr)
             raise SystemExit(2) from None
@@ -222,7 +230,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
 
     from uastb.comms.remote import AgentRefused, new_agent_key, run_agent
     from uastb.comms.xmpp import XmppConnectError, XmppSettings, XmppTransport
-    from uastb.runtime import CredentialsError, ExternalXmpp
+    from uastb.runtime import CredentialsError
     from uastb.scenario.loader import ScenarioError, load_scenario
 
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
@@ -236,14 +244,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         return 2
     name = f"uav{args.uav}"
     try:
-        server = ExternalXmpp.from_credentials(
-            args.xmpp_host,
-            args.xmpp_port,
-            args.xmpp_domain,
-            args.xmpp_accounts,
-            tls_mode=args.xmpp_tls,
-            ca_file=args.xmpp_ca,
-        )
+        server = _external_xmpp(args)
         password = server.password_for(name)
     except CredentialsError as exc:
         print(

@@ -689,12 +689,12 @@ class ChatService:
 
     async def provision(self, name: str) -> dict:
         """Create (or refresh) ``name``'s XMPP account: its JID and password, and the server."""
-        accounts = await self.accounts()
+        await self.reconcile_accounts()  # reloads the accounts (a password changed just now?)
+        accounts = self._accounts
         if name not in accounts:
             raise ChatError(f"no enabled account {name!r} with a unique XMPP name")
         if self.server is None or not self.online:
             raise ChatError(self.reason or "the chat XMPP server is not running")
-        await self.reconcile_accounts()  # e.g. a password changed a moment ago
         pw = self._password(name, accounts)
         async with self._account_lock:
             if self._provisioned.get(name) != pw:
