@@ -29,3 +29,13 @@ export function parseSeat(key) {
   const rest = i < 0 ? "" : s.slice(i + SEP.length);
   return { position, of: PER_UAV.includes(position) ? Number(rest) : rest };
 }
+
+/** The seat `name` holds in a session's positions: {kind, uav} (uav null for a seat per user), or null. */
+export function heldSeat(positions, name) {
+  for (const [key, holder] of Object.entries(positions || {})) {
+    if (holder !== name) continue;
+    const { position, of } = parseSeat(key);
+    return { kind: position, uav: PER_UAV.includes(position) ? of : null };
+  }
+  return null;
+}
