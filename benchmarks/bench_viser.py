@@ -39,8 +39,8 @@ import numpy as np
 
 from uastb.domain.messages import FlightMode, PayloadStatus, SearchCommand, StateReport
 from uastb.scenario.loader import load_scenario
-from uastb.sim.snapshot import Snapshot, from_reports
-from uastb.viz import scene as sc
+from uastb.views import scene as sc
+from uastb.views.snapshot import Snapshot, from_reports
 from uastb.viz.server import Binding, View3DServer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,7 +193,7 @@ def main() -> None:
     swarm = Swarm(args.uavs)
     scenario = load_scenario(ROOT / "scenarios" / "kabul.xml")
     static = sc.static_scene(scenario)
-    flags = sc.ViewFlags(sensor=True, truth=False)
+    flags = sc.ViewFlags(map=True, sensor=True, truth=False)
 
     builds = []
     for _ in range(200):

@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from uastb.geo import FastLocalMap
-from uastb.portal import picture
 from uastb.portal.roles import Role
 from uastb.portal.sessions import SessionParams, TrainingSession
 from uastb.scenario.loader import load_scenario
 from uastb.sim.simulation import Simulation
-from uastb.sim.snapshot import take
+from uastb.views import picture
+from uastb.views.flags import ViewFlags
+from uastb.views.snapshot import take
 
 ROOT = Path(__file__).resolve().parents[2]
 KABUL = load_scenario(ROOT / "scenarios" / "kabul.xml")
@@ -54,7 +55,7 @@ def test_picture_is_tailored_by_view(flown):
     frame = FastLocalMap(flown.frame)
 
     def pic(role: Role) -> dict:
-        return picture.build(snap, KABUL, frame, {}, picture.View.of(role))
+        return picture.build(snap, KABUL, frame, {}, ViewFlags.of(role))
 
     observer, planner, instructor = pic(Role.OBSERVER), pic(Role.PLANNER), pic(Role.INSTRUCTOR)
     assert len(observer["uavs"]) == 6
@@ -81,11 +82,13 @@ def test_cache_keeps_views_apart(flown):
     sess = TrainingSession(1, "instructor", SessionParams(), KABUL)
     sess._map = FastLocalMap(flown.frame)
     sess.snapshot = take(flown, 3, {})
-    observer = json.loads(sess.picture_json(Role.OBSERVER))
-    planner = json.loads(sess.picture_json(Role.PLANNER))  # same instant, built after observer
+    observer = json.loads(sess.picture_json(ViewFlags.of(Role.OBSERVER)))
+    # same instant, built after observer
+    planner = json.loads(sess.picture_json(ViewFlags.of(Role.PLANNER)))
     assert any("payload" in u for u in observer["uavs"])
     assert not any("payload" in u for u in planner["uavs"])
-    assert sess.picture_json(Role.OBSERVER) is sess.picture_json(Role.OBSERVER)  # shared
+    seen = ViewFlags.of(Role.OBSERVER)
+    assert sess.picture_json(seen) is sess.picture_json(seen)  # shared
 
 
 def test_scene_has_the_static_layers():
@@ -113,7 +116,7 @@ def test_every_flight_mode_has_an_operator_label(flown):
 
     assert set(picture.MODE_LABELS) == {m.value for m in FlightMode}
     pic = picture.build(
-        take(flown, 3, {}), KABUL, FastLocalMap(flown.frame), {}, picture.View.of(Role.OBSERVER)
+        take(flown, 3, {}), KABUL, FastLocalMap(flown.frame), {}, ViewFlags.of(Role.OBSERVER)
     )
     assert all(u["mode_label"] == picture.MODE_LABELS[u["mode"]] for u in pic["uavs"])
 
@@ -125,7 +128,7 @@ def test_a_uav_outside_the_area_is_warned_and_obstacles_say_whether_they_move(fl
     snap = take(flown, 11, {})
     far = dataclasses.replace(snap.reports[1], x_m=snap.reports[1].x_m + 50_000.0)
     snap = dataclasses.replace(snap, reports=types.MappingProxyType({**snap.reports, 1: far}))
-    pic = picture.build(snap, KABUL, FastLocalMap(flown.frame), {}, picture.View.of(Role.OBSERVER))
+    pic = picture.build(snap, KABUL, FastLocalMap(flown.frame), {}, ViewFlags.of(Role.OBSERVER))
     warned = {u["id"] for u in pic["uavs"] if "outside the search area" in u["health"]["warnings"]}
     assert warned == {1}
     assert all(

@@ -3,31 +3,41 @@ incursions, target find times, coverage, per-trainee commands, latencies, seats 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from uastb.domain.messages import FlightMode, StateReport
 from uastb.record import aar
 from uastb.record.store import Recorder, Recording
 from uastb.scenario.loader import load_scenario
+from uastb.views.snapshot import from_reports
 
 ROOT = Path(__file__).resolve().parents[2]
 CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")
 
 
-def _truth(t: float, x2: float, found: dict) -> dict:
+def _snapshot(k: int, t: float, x2: float, found: dict):
     # UAV 1 fixed at the origin; UAV 2 moves along x; an obstacle of r = 100 at (500, 0)
-    return {
-        "ids": [1, 2],
-        "uav": [[0, 0, 0, 30, 0, True, 100 - t / 10, 0], [x2, 0, 0, 30, 0, True, 100, 1]],
-        "obstacles": [["o1", 500.0, 0.0, 100.0]],
-        "targets": [["t1", 0, 0], ["t2", 9, 9]],
-        "found": found,
-        "coverage": t / 100,
-        "phase": "search",
-        "formation_rms_m": None,
+    reports = {
+        1: StateReport(1, t, 0.0, 0.0, 0.0, 30.0, 0.0, FlightMode.SEARCH, 100 - t / 10),
+        2: StateReport(2, t, x2, 0.0, 0.0, 30.0, 0.0, FlightMode.SEARCH, 100.0),
     }
+    snap = from_reports(
+        k,
+        t,
+        reports,
+        found=found,
+        obstacles=np.array([[500.0, 0.0, 0.0, 0.0, 100.0]]),
+        targets=np.array([[0.0, 0.0, 0.0, 0.0], [9.0, 9.0, 0.0, 0.0]]),
+        coverage_fraction=t / 100,
+    )
+    return dataclasses.replace(
+        snap, obstacle_ids=("o1",), target_ids=("t1", "t2"), planner_fallbacks=np.array([0, 1])
+    )
 
 
 @pytest.fixture
@@ -43,8 +53,8 @@ def rec(tmp_path):
     )
     for k in range(11):  # t = 0 … 10 s; UAV 2 from x = 250 to 650 (through the obstacle)
         t = float(k)
-        found = {"t1": 4.0} if t >= 4 else {}
-        w.frame(t, json.dumps({"type": "picture"}), _truth(t, 250 + 40 * k, found))
+        found = {"t1": (0.0, 0.0, 4.0, 1)} if t >= 4 else {}
+        w.frame(_snapshot(k, t, 250 + 40 * k, found), {"session": {"id": 7}, "stations": {}})
     w.event(0.0, "sim", None, {"text": "phase 1: search started"}, 0.0)
     w.event(1.0, "join", "ann", {"position": "vehicle_operator:1"}, 1.0)
     w.event(

@@ -1,7 +1,8 @@
 """Every session records (one SQLite file on the sim-time axis): frames at a fixed sim rate with
-the picture and the truth, every STANAG datagram, operator actions with their acknowledgements,
-seats, injects, life cycle. Seeking lands on the right frame, recorded positions are the world's,
-and a server killed with SIGKILL mid-session leaves a readable file missing at most ~1 s."""
+the snapshot (GCS knowledge and truth), every STANAG datagram, operator actions with their
+acknowledgements, seats, injects, life cycle. Seeking lands on the right frame, recorded
+positions are the world's, and a server killed with SIGKILL mid-session leaves a readable file
+missing at most ~1 s."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import json
 import os
 import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import time
@@ -89,12 +91,13 @@ def test_a_session_records_frames_traffic_and_actions(client, tmp_path):
         assert abs(n - (t1 - t0) / 0.5) <= 3  # one frame per 0.5 s of sim time
         # seek: the frame at t is the last one at or before t
         for q in (0.0, 7.3, 20.0, 33.9):
-            t, pic, truth = rec.frame_at(q)
-            assert t <= q + 1e-9 and q - t < 0.5 + 1e-6
-            assert pic["type"] == "picture" and "truth" in pic  # the instructors' full picture
+            t, snap, context = rec.frame_at(q)
+            assert t <= q + 1e-9 and q - t < 0.5 + 1e-6 and snap.t_s == t
+            assert context["session"]["id"] == sid  # the summary a replayed picture carries
+            assert snap.truth_xy_m.shape == (len(snap.uav_ids), 2)  # the truth is recorded
             if round(t, 2) in truth_at:  # positions are the world's at that instant
                 x, y = truth_at[round(t, 2)]
-                assert truth["uav"][0][:2] == pytest.approx([x, y], abs=0.01)
+                assert snap.truth_xy_m[0].tolist() == pytest.approx([x, y], abs=0.01)
         kinds = [e.kind for e in rec.events()]
         for k in ("state", "join", "command", "inject", "control"):
             assert k in kinds, k
@@ -121,6 +124,23 @@ def test_not_a_recording_is_refused_clearly(tmp_path):
         Recording(bad)
     with pytest.raises(RecordingError):
         Recording(tmp_path / "missing.sqlite3")
+
+
+def test_a_recording_of_an_older_version_is_refused_saying_why(tmp_path):
+    """Recordings of before snapshots were recorded (format 1: frames of pictures) are refused
+    with the format, what it held and what to do — not a KeyError on a missing column."""
+    old = tmp_path / "session-1.sqlite3"
+    with sqlite3.connect(old) as db:
+        db.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+        db.execute("INSERT INTO meta VALUES ('format', 'uastb-recording-1')")
+        db.execute(
+            "CREATE TABLE frames (seq INTEGER PRIMARY KEY, t_s REAL, picture BLOB, truth TEXT)"
+        )
+    with pytest.raises(RecordingError) as got:
+        Recording(old)
+    text = str(got.value)
+    assert "older version" in text and "uastb-recording-1" in text
+    assert "uastb-recording-2" in text and "frames of the instructors' picture" in text
 
 
 def _free_port() -> int:
@@ -192,8 +212,8 @@ def test_kill_9_mid_session_leaves_a_readable_recording(tmp_path):
         _t0, t1 = rec.span()
         # committed at least every 0.5 s of wall time: at most ~1 s of wall (× the scale) lost
         assert t1 >= seen - scale * 1.0 - 0.5, (t1, seen)
-        _t, pic, _truth = rec.frame_at(t1)
-        assert pic["type"] == "picture" and len(pic["uavs"]) == 6
+        _t, snap, _context = rec.frame_at(t1)
+        assert len(snap.reports) == 6 and len(snap.uav_ids) == 6
         assert json.dumps(rec.meta["params"])
 
 

@@ -14,12 +14,13 @@ import pytest
 from simsteps import step_for
 from uastb.domain.messages import GCS_ID, SteeringCommand
 from uastb.geo import FastLocalMap
-from uastb.portal import picture
 from uastb.portal.roles import Role
 from uastb.scenario.loader import load_scenario
 from uastb.sim.simulation import Simulation
-from uastb.sim.snapshot import take
 from uastb.sim.world import IDLE_POWER, LIFT_TO_DRAG, World
+from uastb.views import picture
+from uastb.views.flags import ViewFlags
+from uastb.views.snapshot import take
 
 ROOT = Path(__file__).resolve().parents[2]
 CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")
@@ -109,7 +110,7 @@ def test_energy_reaches_the_gcs_and_the_picture_warns_at_bingo():
     assert rep.energy_pct == pytest.approx(15.0, abs=0.05)  # the report carries the gauge
     assert rep.energy_rate_pctps > 0
     snap = take(sim, 1, {})
-    pic = picture.build(snap, CROSSING, FastLocalMap(sim.frame), {}, picture.View.of(Role.PLANNER))
+    pic = picture.build(snap, CROSSING, FastLocalMap(sim.frame), {}, ViewFlags.of(Role.PLANNER))
     health = next(u for u in pic["uavs"] if u["id"] == uid)["health"]
     assert health["engine"] == "running" and health["energy_pct"] == pytest.approx(15.0, abs=0.1)
     assert any("bingo" in w for w in health["warnings"])

@@ -1,4 +1,4 @@
-"""Gimbal camera and aircraft attitude math (uastb.viz.camera) against closed forms."""
+"""Gimbal camera and aircraft attitude math (uastb.views.camera) against closed forms."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uastb.viz import camera as cam
+from uastb.views import camera as cam
 
 angles = st.floats(-math.pi, math.pi, allow_nan=False)
 down = st.floats(-math.pi / 2 + 1e-3, -0.05, allow_nan=False)

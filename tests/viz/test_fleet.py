@@ -1,4 +1,4 @@
-"""The batched 3D scene: the fleet arrays of a frame (uastb.viz.scene) and what a feeding pass
+"""The batched 3D scene: the fleet arrays of a frame (uastb.views.scene) and what a feeding pass
 sends per client (uastb.viz.server.ClientView, against a recording stand-in for viser)."""
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ from hypothesis import strategies as st
 from vizsnap import look, snapshot
 
 from uastb.scenario.loader import load_scenario
-from uastb.viz import camera
-from uastb.viz import scene as sc
+from uastb.views import camera
+from uastb.views import scene as sc
 from uastb.viz import server as vs
 
 REPO = Path(__file__).resolve().parents[2]
-MAP = sc.ViewFlags(sensor=False, truth=False)
-SENSOR = sc.ViewFlags(sensor=True, truth=False)
+MAP = sc.ViewFlags(map=True, sensor=False, truth=False)
+SENSOR = sc.ViewFlags(map=True, sensor=True, truth=False)
 PAL = sc.PALETTES["map"]
 
 

@@ -1,4 +1,4 @@
-"""Snapshot → 3D scene specs (uastb.viz.scene): what each view shows, from the GCS picture."""
+"""Snapshot → 3D scene specs (uastb.views.scene): what each view shows, from the GCS picture."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ import pytest
 from vizsnap import LoiterCommand, SearchCommand, look, snapshot
 
 from uastb.scenario.loader import load_scenario
-from uastb.viz import camera
-from uastb.viz import scene as sc
+from uastb.views import camera
+from uastb.views import scene as sc
 
 REPO = Path(__file__).resolve().parents[2]
-MAP = sc.ViewFlags(sensor=False, truth=False)
-SENSOR = sc.ViewFlags(sensor=True, truth=False)
-TRUTH = sc.ViewFlags(sensor=True, truth=True)
+MAP = sc.ViewFlags(map=True, sensor=False, truth=False)
+SENSOR = sc.ViewFlags(map=True, sensor=True, truth=False)
+TRUTH = sc.ViewFlags(map=True, sensor=True, truth=True)
 
 
 @pytest.fixture(scope="module")

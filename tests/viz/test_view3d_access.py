@@ -148,9 +148,9 @@ def test_direct_connections_to_viser_get_nothing(portal):
 
 
 def viz_flags():
-    from uastb.viz.scene import ViewFlags
+    from uastb.views.flags import ViewFlags
 
-    return ViewFlags(sensor=True, truth=False)
+    return ViewFlags(map=True, sensor=True, truth=False)
 
 
 def test_each_seat_gets_its_own_scene(portal):

@@ -31,9 +31,9 @@ def _recorded(portal, min_span_s: float = 12.0) -> Recording:
 
 
 def _truth_xy(rec: Recording, t_s: float, uid: int) -> tuple[float, float]:
-    _t, _pic, truth = rec.frame_at(t_s)
-    row = truth["uav"][truth["ids"].index(uid)]
-    return row[0], row[1]
+    _t, snap, _context = rec.frame_at(t_s)
+    x, y = snap.truth_xy_m[snap.uav_ids.index(uid)]
+    return float(x), float(y)
 
 
 def _wait_at(view, xy, timeout_s: float = 5.0, tol_m: float = 5.0) -> float:

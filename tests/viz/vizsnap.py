@@ -13,7 +13,7 @@ from uastb.domain.messages import (
     SearchCommand,
     StateReport,
 )
-from uastb.sim.snapshot import Snapshot, from_reports
+from uastb.views.snapshot import Snapshot, from_reports
 
 
 def snapshot(

@@ -1,6 +1,6 @@
 """Plane polygon maths, one copy for every layer: the coverage search (autonomy.coverage), the
 route checks (scenario.routes), the search-area validation (scenario.schema) and the GCS
-picture (portal.picture). Points are ``(k, 2)`` and a polygon ``(n, 2)`` of vertices in order
+picture (views.picture). Points are ``(k, 2)`` and a polygon ``(n, 2)`` of vertices in order
 (not repeated at the end), in any one unit (local metres, or degrees). Arguments run points
 first, polygon second."""
 

@@ -19,14 +19,13 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from uastb.portal.roles import Perm, Role, has_perm
+from uastb.portal.roles import COMMAND_ROLES, Perm, Role, has_perm
 
 ALL = "all"
 OPERATIONS = "operations"
 INSTRUCTORS = "instructors"
 CREW_PREFIX = "crew-"
 
-COMMAND_ROLES = frozenset({Role.INSTRUCTOR, Role.MISSION_COMMANDER})
 CREW_SEATS = frozenset({"vehicle_operator", "sensor_operator"})
 
 

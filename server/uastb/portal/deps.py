@@ -25,11 +25,10 @@ from starlette.websockets import WebSocket, WebSocketState
 
 from uastb.portal import security
 from uastb.portal.bodylimit import MAX_BODY_BYTES
-from uastb.portal.channels import COMMAND_ROLES
 from uastb.portal.db import DB_FILENAME, Database
 from uastb.portal.errors import Forbidden, NotFound, PortalError, install_error_handlers
 from uastb.portal.jsonsafe import replace_non_finite
-from uastb.portal.roles import Perm, Role, explain, has_perm
+from uastb.portal.roles import COMMAND_ROLES, Perm, Role, explain, has_perm
 from uastb.portal.sessions import SessionError, TrainingSession
 from uastb.portal.state import PortalState, StateDep
 

@@ -1,5 +1,5 @@
 """What a training session shows the portal's threads: the latest immutable snapshot of its
-world (sim.snapshot), who to tell when there is a new one, and each view's picture built once
+world (views.snapshot), who to tell when there is a new one, and each view's picture built once
 per snapshot.
 
 The simulation loop publishes; any thread reads ``snapshot`` (a reference swap, never a half
@@ -12,8 +12,8 @@ import contextlib
 import logging
 from collections.abc import Callable, Hashable
 
-from uastb.sim.snapshot import Snapshot
-from uastb.sim.snapshot import take as take_snapshot
+from uastb.views.snapshot import Snapshot
+from uastb.views.snapshot import take as take_snapshot
 
 log = logging.getLogger(__name__)
 

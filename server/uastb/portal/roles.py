@@ -72,7 +72,9 @@ PERMISSIONS: dict[Role, frozenset[Perm]] = {
 }
 """The permission matrix (seed §5). Every check in the portal reads this table."""
 
-_COMMAND = frozenset({Role.INSTRUCTOR, Role.MISSION_COMMANDER})
+COMMAND_ROLES = frozenset({Role.INSTRUCTOR, Role.MISSION_COMMANDER})
+"""Roles that command the whole session (any UAV, any seat, all channels)."""
+_COMMAND = COMMAND_ROLES
 
 POSITION_ROLES: dict[Position, frozenset[Role]] = {
     Position.INSTRUCTOR: frozenset({Role.INSTRUCTOR}),

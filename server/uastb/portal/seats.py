@@ -52,6 +52,13 @@ class SeatBoard:
     def holds(self, user: str, position: Position | str, uav_id: int) -> bool:
         return self.holder(position, uav_id) == user
 
+    def seat_of(self, user: str) -> Seat | None:
+        """The seat ``user`` holds (one per user), or None."""
+        for key, holder in self.positions.items():
+            if holder == user:
+                return Seat.parse(key)
+        return None
+
     def join(self, user: str, role: Role, position: str, uav_id: int | None = None) -> str:
         """``user`` takes a seat (leaving any other: one seat per user); its key."""
         try:

@@ -3,7 +3,7 @@ the sim-time axis, written from the simulation loop.
 
 Events (record.events) may be noted from any thread; they wait in a queue until the next
 ``record`` call writes them, with the world's own log lines and, every ``frame_period_s`` of sim
-time, a frame (the instructor's picture and the truth). Every ``checkpoint_every_s`` of sim time
+time, a frame (the session's snapshot and its context). Every ``checkpoint_every_s`` of sim time
 — never inside a tick — and when the session ends, a checkpoint (sim.checkpoint) is stored, from
 which the session can be resumed or branched.
 """
@@ -21,6 +21,7 @@ from uastb.record.events import EventKind
 from uastb.record.store import DatagramTap, Recorder
 from uastb.sim import checkpoint
 from uastb.stanag.adapters import entity_id
+from uastb.views.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
 
@@ -75,11 +76,11 @@ class SessionRecorder:
     def record(
         self,
         mission,
-        frame: Callable[[], tuple[str, dict]],
+        frame: Callable[[], tuple[Snapshot, dict]],
         state: Callable[[], dict],
         final: bool = False,
     ) -> None:
-        """Write what is due (sim loop): a frame (``frame()`` → picture JSON, truth) every
+        """Write what is due (sim loop): a frame (``frame()`` → snapshot, context) every
         ``frame_period_s``, a checkpoint (with the session's ``state()``) when due, the world's
         new log lines and the queued events."""
         rec = self._recorder
@@ -87,8 +88,8 @@ class SessionRecorder:
             return
         sim = mission.sim
         if final or sim.t_s + 1e-9 >= self._next_frame_t:
-            picture_json, truth = frame()
-            rec.frame(sim.t_s, picture_json, truth)
+            snap, context = frame()
+            rec.frame(snap, context)
             self._next_frame_t = sim.t_s + self.frame_period_s
         self._maybe_checkpoint(mission, state, final)
         new = sim.events[self._sim_events_seen :]

@@ -4,11 +4,11 @@ A session owns one WireMission (its own world, its own data link: in-process bus
 managed Prosody, so sessions are isolated) and a task that paces the lockstep ticks against the
 wall clock × ``time_scale``. The world runs on the simulation thread's loop (portal.simthread), so
 the portal's loop only serves; after ticks the session publishes an immutable snapshot
-(sim.snapshot) that the portal's threads read. Its state follows an explicit transition table;
+(views.snapshot) that the portal's threads read. Its state follows an explicit transition table;
 an illegal change raises SessionError. Trainees take positions (vehicle or sensor operator of one
 UAV, observer, planner) as their role permits. ``picture()`` is the GCS's picture of the latest
-snapshot — what the data link delivered — tailored by role (portal.picture); instructors may
-add ground truth.
+snapshot — what the data link delivered — tailored to the viewer (views.picture, views.flags);
+instructors may add ground truth.
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ from pathlib import Path
 from uastb.domain.messages import GCS_ID
 from uastb.domain.seat import PER_UAV, Position
 from uastb.geo import FastLocalMap
-from uastb.portal import picture
 from uastb.portal.command_desk import ACK_NAMES, CommandDesk
 from uastb.portal.control import ControlDesk
 from uastb.portal.publication import Publication
@@ -37,7 +36,6 @@ from uastb.portal.seats import SeatBoard, SessionError
 from uastb.portal.session_recorder import SessionRecorder
 from uastb.portal.simthread import SimulationThread
 from uastb.record.events import EventKind
-from uastb.record.frames import truth_frame
 from uastb.record.store import Recording, RecordingError
 from uastb.runtime import WireMission
 from uastb.scenario.customise import Customisation, CustomisationError
@@ -46,7 +44,9 @@ from uastb.scenario.schema import Scenario
 from uastb.sim import checkpoint, injects
 from uastb.sim.checkpoint import Checkpoint, CheckpointError
 from uastb.sim.injects import Inject
-from uastb.sim.snapshot import Snapshot
+from uastb.views import picture
+from uastb.views.flags import ViewFlags
+from uastb.views.snapshot import Snapshot
 
 __all__ = [
     "ACK_NAMES",
@@ -246,12 +246,13 @@ class TrainingSession:
         snap = self.snapshot
         self.recorder.note(snap.t_s if snap is not None else 0.0, kind, actor, data)
 
-    def _frame(self) -> tuple[str, dict]:
-        """A recorded frame: the instructor's picture and the truth, of the world as it is."""
+    def _frame(self) -> tuple[Snapshot, dict]:
+        """A recorded frame: the snapshot of the world as it is and its context (the session
+        summary, who sits at each control station) — what a replay builds pictures from."""
         sim = self.mission.sim
         if self.snapshot is None or self.snapshot.t_s < sim.t_s:
             self._publish()
-        return self.picture_json(Role.INSTRUCTOR), truth_frame(sim)
+        return self.snapshot, {"session": self.summary(), "stations": self.desk.names()}
 
     def _record(self, final: bool = False) -> None:
         self.recorder.record(self.mission, self._frame, self.checkpoint_state, final)
@@ -686,8 +687,8 @@ class TrainingSession:
         """Stop calling ``notify`` (idempotent)."""
         self.publication.unwatch(notify)
 
-    def picture(self, role: Role) -> dict:
-        """The GCS picture (what arrived over the data link) of the latest snapshot, for a role."""
+    def picture(self, view: ViewFlags) -> dict:
+        """The GCS picture (what arrived over the data link) of the latest snapshot, for a view."""
         if self._map is None and self.mission is not None:
             self._map = FastLocalMap(self.mission.sim.frame)
         return picture.build(
@@ -695,15 +696,14 @@ class TrainingSession:
             self.scenario,
             self._map,
             self.summary(),
-            picture.View.of(role),
+            view,
             self.desk.names(),
         )
 
-    def picture_json(self, role: Role) -> str:
-        """``picture(role)`` serialised; built once per snapshot and view, shared by clients."""
-        view = picture.View.of(role)
+    def picture_json(self, view: ViewFlags) -> str:
+        """``picture(view)`` serialised; built once per snapshot and view, shared by clients."""
         return self.publication.cached(
-            self.state.value, view, lambda: picture.to_json(self.picture(role))
+            self.state.value, view, lambda: picture.to_json(self.picture(view))
         )
 
 

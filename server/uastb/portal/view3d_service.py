@@ -27,16 +27,14 @@ from typing import Literal
 from fastapi import FastAPI, WebSocket
 from starlette.concurrency import run_in_threadpool
 
-from uastb.portal.channels import COMMAND_ROLES
 from uastb.portal.deps import AuthUser
 from uastb.portal.errors import Forbidden, Invalid, NotFound
-from uastb.portal.roles import PERMISSIONS, Perm, Role, position_perms
+from uastb.portal.roles import COMMAND_ROLES, Role
 from uastb.portal.sessions import SessionError, TrainingSession
 from uastb.portal.state import PortalState
 from uastb.record.store import Recording, RecordingError
 from uastb.scenario.schema import Scenario
-from uastb.viz import replay as rp
-from uastb.viz import scene as sc
+from uastb.views.flags import ViewFlags
 from uastb.viz.server import View3DServer
 
 KEY_RE = re.compile(r"^[A-Za-z0-9_-]{8,64}$")
@@ -50,39 +48,26 @@ PAGE_HEADERS = {
 
 
 # -- access ---------------------------------------------------------------------------------------
-def seat_of(sess: TrainingSession, user: str) -> str | None:
-    """The position kind ("observer", "sensor_operator" …) the user holds in the session."""
-    for key, holder in sess.positions.items():
-        if holder == user:
-            return key.split(":", 1)[0]
-    return None
-
-
-def view_flags(user_name: str, role: Role | str, sess: TrainingSession, kind: str) -> sc.ViewFlags:
+def view_flags(user_name: str, role: Role | str, sess: TrainingSession, kind: str) -> ViewFlags:
     """What this user may see of the session in a view of ``kind``; raises Forbidden otherwise."""
     role = Role(role)
-    if role in COMMAND_ROLES:
-        perms = PERMISSIONS[role]
-    else:
-        seat = seat_of(sess, user_name)
-        if seat is None:
-            raise Forbidden(f"{user_name} holds no seat in session {sess.id}")
-        perms = PERMISSIONS[role] & position_perms(seat)
-    if Perm.VIEW_MAP not in perms:
-        raise Forbidden("this seat may not view the map")
-    if kind == "sensor" and Perm.VIEW_SENSOR not in perms:
-        raise Forbidden("this seat may not view sensor output")
-    return sc.ViewFlags(sensor=Perm.VIEW_SENSOR in perms, truth=Perm.VIEW_TRUTH in perms)
+    seat = sess.seats.seat_of(user_name)
+    if role not in COMMAND_ROLES and seat is None:
+        raise Forbidden(f"{user_name} holds no seat in session {sess.id}")
+    return _allowed(ViewFlags.of(role, None if seat is None else seat.position), kind, "seat")
 
 
-def replay_flags(role: Role | str, kind: str) -> sc.ViewFlags:
+def replay_flags(role: Role | str, kind: str) -> ViewFlags:
     """What a role may see of a recording in a view of ``kind`` (no seats in a replay)."""
-    perms = PERMISSIONS[Role(role)]
-    if Perm.VIEW_MAP not in perms:
-        raise Forbidden("this role may not view the map")
-    if kind == "sensor" and Perm.VIEW_SENSOR not in perms:
-        raise Forbidden("this role may not view sensor output")
-    return sc.ViewFlags(sensor=Perm.VIEW_SENSOR in perms, truth=Perm.VIEW_TRUTH in perms)
+    return _allowed(ViewFlags.of(role), kind, "role")
+
+
+def _allowed(flags: ViewFlags, kind: str, who: str) -> ViewFlags:
+    if not flags.map:
+        raise Forbidden(f"this {who} may not view the map")
+    if kind == "sensor" and not flags.sensor:
+        raise Forbidden(f"this {who} may not view sensor output")
+    return flags
 
 
 def recording_path(state: PortalState, session_id: int) -> Path | None:
@@ -109,7 +94,7 @@ def access(
     kind: str,
     key: str | None,
     replay: bool = False,
-) -> tuple[TrainingSession | None, sc.ViewFlags]:
+) -> tuple[TrainingSession | None, ViewFlags]:
     """(live session or None, view flags) of a view; raises NotFound or Forbidden."""
     if kind not in ("map", "sensor"):
         raise NotFound(f"no 3D view {kind!r}")
@@ -140,8 +125,7 @@ def replay_scene(state: PortalState, session_id: int, t_s: float) -> tuple[Scena
         raise Invalid(str(exc)) from None
     if got is None:
         return scenario, None
-    t, picture, truth = got
-    return scenario, rp.snapshot_of(t, picture, truth, scenario.frame())
+    return scenario, got[1]
 
 
 # -- the viser server -----------------------------------------------------------------------------

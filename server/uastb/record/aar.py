@@ -1,6 +1,6 @@
 """After-action review of a recorded session: what happened, per session and per trainee.
 
-Everything is computed from the recording alone (frames' truth, events), so a session of
+Everything is computed from the recording alone (the frames' snapshots, events), so a session of
 before a restart, or one still running, is reviewed the same way:
 
 - coverage over time, time to find each target (from the start and from the search phase),
@@ -31,21 +31,27 @@ from uastb.scenario.schema import Scenario
 
 
 def _series(rec: Recording):
-    """Arrays over the frames: t (k,), xy (k, n, 2), alive (k, n), obstacles per frame …"""
+    """Arrays over the frames' snapshots: t (k,), xy (k, n, 2), alive (k, n), obstacles per
+    frame (id, x, y, r), found (target → first report time) …"""
     ts, xy, alive, energy, cover, form, obstacles, found, fallbacks = ([] for _ in range(9))
     ids: list[int] = []
-    for t, tr in rec.truth():
-        ids = tr["ids"]
-        rows = np.array([r[:7] for r in tr["uav"]], dtype=float)
-        ts.append(t)
-        xy.append(rows[:, 0:2])
-        alive.append(rows[:, 5] > 0.5)
-        energy.append(rows[:, 6])
-        fallbacks.append([r[7] for r in tr["uav"]])
-        cover.append(tr["coverage"])
-        form.append(tr.get("formation_rms_m"))
-        obstacles.append(tr["obstacles"])
-        found.append(tr["found"])
+    for snap in rec.snapshots():
+        ids = list(snap.uav_ids)
+        n = len(ids)
+        ts.append(snap.t_s)
+        xy.append(snap.truth_xy_m)
+        alive.append(snap.alive)
+        energy.append(_or(snap.truth_energy_pct, n, 100.0))
+        fallbacks.append(_or(snap.planner_fallbacks, n, 0).astype(int).tolist())
+        cover.append(snap.coverage_fraction)
+        form.append(snap.formation_rms_m)
+        obstacles.append(
+            [
+                (oid, float(row[0]), float(row[1]), float(row[4]))
+                for oid, row in zip(snap.obstacle_ids, snap.obstacles, strict=True)
+            ]
+        )
+        found.append({tid: float(v[2]) for tid, v in snap.found.items()})
     return {
         "t": np.array(ts),
         "ids": ids,
@@ -58,6 +64,11 @@ def _series(rec: Recording):
         "found": found,
         "fallbacks": fallbacks,
     }
+
+
+def _or(values: np.ndarray | None, n: int, default: float) -> np.ndarray:
+    """A per-UAV truth array, or ``default`` for each UAV when the snapshot has none."""
+    return np.full(n, default) if values is None else np.asarray(values)
 
 
 def _separation(xy: np.ndarray, alive: np.ndarray) -> np.ndarray:
@@ -215,7 +226,7 @@ def review(rec: Recording) -> dict:
         (e.t_s for e in events if e.kind == K.SIM and "search started" in e.data.get("text", "")),
         None,
     )
-    targets = [tid for tid, _x, _y in (next(rec.truth())[1]["targets"])]
+    targets = list(next(rec.snapshots()).target_ids)
     fallbacks_end = s["fallbacks"][-1]
     form = [(float(tk), f) for tk, f in zip(t, s["formation"], strict=True) if f is not None]
     finite_sep = sep[np.isfinite(sep)]
@@ -401,13 +412,18 @@ def tracks_csv(rec: Recording) -> str:
     frame = _frame_of(rec)
     alt = _alt(rec)
     lines = ["t_s,uav,lon_deg,lat_deg,alt_m,bearing_deg,speed_mps,turn_rate_rps,alive,energy_pct"]
-    for t, tr in rec.truth():
-        for uid, r in zip(tr["ids"], tr["uav"], strict=True):
-            lon, lat = frame.to_geodetic(r[0], r[1])
-            bearing = float(theta_rad_to_bearing_deg(r[2]))
+    for snap in rec.snapshots():
+        n = len(snap.uav_ids)
+        speed = _or(snap.truth_speed_mps, n, np.nan)
+        omega = _or(snap.truth_turn_rate_rps, n, np.nan)
+        energy = _or(snap.truth_energy_pct, n, np.nan)
+        lon, lat = frame.to_geodetic(snap.truth_xy_m[:, 0], snap.truth_xy_m[:, 1])
+        bearing = theta_rad_to_bearing_deg(snap.truth_theta_rad)
+        for k, uid in enumerate(snap.uav_ids):
             lines.append(
-                f"{t:.2f},{uid},{float(lon):.7f},{float(lat):.7f},{alt.get(uid, 0.0):.0f},"
-                f"{bearing:.2f},{r[3]:.2f},{r[4]:.5f},{int(r[5])},{r[6]:.2f}"
+                f"{snap.t_s:.2f},{uid},{float(lon[k]):.7f},{float(lat[k]):.7f},"
+                f"{alt.get(uid, 0.0):.0f},{float(bearing[k]):.2f},{speed[k]:.2f},"
+                f"{omega[k]:.5f},{int(snap.alive[k])},{energy[k]:.2f}"
             )
     return "\n".join(lines) + "\n"
 
@@ -420,11 +436,11 @@ def tracks_kml(rec: Recording) -> str:
     alt = _alt(rec)
     epoch = datetime(2027, 1, 1, tzinfo=UTC)  # sim t = 0, as on the wire
     per: dict[int, list[tuple[float, float, float]]] = defaultdict(list)
-    for t, tr in rec.truth():
-        for uid, r in zip(tr["ids"], tr["uav"], strict=True):
-            if r[5]:
-                lon, lat = frame.to_geodetic(r[0], r[1])
-                per[uid].append((t, float(lon), float(lat)))
+    for snap in rec.snapshots():
+        lon, lat = frame.to_geodetic(snap.truth_xy_m[:, 0], snap.truth_xy_m[:, 1])
+        for k, uid in enumerate(snap.uav_ids):
+            if snap.alive[k]:
+                per[uid].append((snap.t_s, float(lon[k]), float(lat[k])))
     name = html.escape(str(rec.meta.get("name", "session")))
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',

@@ -1,14 +1,15 @@
 """A session's recording: one append-only SQLite file on the sim-time axis.
 
 Tables: ``meta`` (what was recorded: session, scenario, parameters, format), ``frames`` (at a
-fixed sim-time rate: the full GCS picture — as instructors saw it, ground truth included — and
-the truth in local metres for review), ``stanag`` (every datagram that crossed the data link),
-``events`` (life cycle, seats and handoffs, operator commands with their acknowledgements,
-injects, detections and phases, chat, bookmarks), ``checkpoints`` (the whole simulation and the
-session's own state every few seconds of sim time, uastb.sim.checkpoint) and ``resumes`` (a
-session resumed from a checkpoint after a crash). Rows are only ever inserted: the frames and
-datagrams recorded after a resume's checkpoint before the crash stay in the file, but readers
-see the timeline the session went on with (the one resumed).
+fixed sim-time rate: the session's Snapshot — views.snapshot's versioned JSON, GCS knowledge and
+ground truth — and its context: the session summary and who sat at which control station; a
+replay builds each viewer's picture from them with the live code), ``stanag`` (every datagram
+that crossed the data link), ``events`` (life cycle, seats and handoffs, operator commands with
+their acknowledgements, injects, detections and phases, chat, bookmarks), ``checkpoints`` (the
+whole simulation and the session's own state every few seconds of sim time,
+uastb.sim.checkpoint) and ``resumes`` (a session resumed from a checkpoint after a crash). Rows
+are only ever inserted: the frames and datagrams recorded after a resume's checkpoint before the
+crash stay in the file, but readers see the timeline the session went on with (the one resumed).
 
 Durability: WAL journal, ``synchronous=NORMAL``; the writer commits at least every
 ``commit_every_s`` of wall time, so a server killed mid-session (kill -9) loses at most that
@@ -26,12 +27,19 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-FORMAT = "uastb-recording-1"
+from uastb.views import snapshot as snapshots
+from uastb.views.snapshot import Snapshot, SnapshotFormatError
+
+FORMAT = "uastb-recording-2"
+OLD_FORMATS = {
+    "uastb-recording-1": "frames of the instructors' picture, before snapshots were recorded",
+}
+"""Formats of recordings made by earlier versions (refused, saying which and why)."""
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS frames (
-    seq INTEGER PRIMARY KEY, t_s REAL NOT NULL, picture BLOB NOT NULL, truth TEXT NOT NULL);
+    seq INTEGER PRIMARY KEY, t_s REAL NOT NULL, snapshot BLOB NOT NULL, context BLOB NOT NULL);
 CREATE INDEX IF NOT EXISTS frames_t ON frames (t_s);
 CREATE TABLE IF NOT EXISTS stanag (
     seq INTEGER PRIMARY KEY, t_s REAL NOT NULL, src INTEGER NOT NULL, dst INTEGER NOT NULL,
@@ -85,11 +93,11 @@ class Recorder:
         self.closed = False
 
     # -- appending -------------------------------------------------------------------------------
-    def frame(self, t_s: float, picture_json: str, truth: dict) -> None:
-        blob = zlib.compress(picture_json.encode(), 6)
+    def frame(self, snap: Snapshot, context: dict) -> None:
+        """A frame at the snapshot's sim time: the snapshot and its ``context`` (JSON data)."""
         self._db.execute(
-            "INSERT INTO frames (t_s, picture, truth) VALUES (?, ?, ?)",
-            (t_s, blob, json.dumps(truth, separators=(",", ":"))),
+            "INSERT INTO frames (t_s, snapshot, context) VALUES (?, ?, ?)",
+            (snap.t_s, _pack(snapshots.to_json(snap)), _pack(context)),
         )
         self._pending += 1
 
@@ -200,8 +208,15 @@ class Recording:
             meta = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
         except sqlite3.DatabaseError as exc:
             raise RecordingError(f"{self.path}: not a recording ({exc})") from None
-        if meta.get("format") != FORMAT:
-            raise RecordingError(f"{self.path}: format {meta.get('format')!r}, not {FORMAT}")
+        got = meta.get("format")
+        if got in OLD_FORMATS:
+            raise RecordingError(
+                f"{self.path.name} was recorded by an older version of the test bed (format"
+                f" {got}: {OLD_FORMATS[got]}); this version replays {FORMAT} recordings only"
+                " — open it with the version that made it"
+            )
+        if got != FORMAT:
+            raise RecordingError(f"{self.path}: format {got!r}, not {FORMAT}")
         self.meta = {k: _maybe_json(v) for k, v in meta.items()}
         tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master")}
         self._resumable = {"checkpoints", "resumes"} <= tables  # older recordings have neither
@@ -239,30 +254,47 @@ class Recording:
             f"SELECT COUNT(*) FROM frames WHERE {self._kept('frames')}"
         ).fetchone()[0]
 
-    def frame_at(self, t_s: float) -> tuple[float, dict, dict] | None:
-        """The last frame at or before ``t_s`` (the first frame before the recording starts):
-        (its sim time, the picture, the truth)."""
+    def frame_time_at(self, t_s: float) -> float | None:
+        """Sim time of the frame ``frame_at(t_s)`` would read (None: no frames yet)."""
+        kept = self._kept("frames")
         row = self._db.execute(
-            f"SELECT t_s, picture, truth FROM frames WHERE t_s <= ? AND {self._kept('frames')}"
-            " ORDER BY t_s DESC LIMIT 1",
+            f"SELECT MAX(t_s) FROM frames WHERE t_s <= ? AND {kept}", (t_s,)
+        ).fetchone()
+        if row[0] is None:
+            row = self._db.execute(f"SELECT MIN(t_s) FROM frames WHERE {kept}").fetchone()
+        return row[0]
+
+    def frame_at(self, t_s: float, memo: dict | None = None) -> tuple[float, Snapshot, dict] | None:
+        """The last frame at or before ``t_s`` (the first frame before the recording starts):
+        (its sim time, the Snapshot, the context). ``memo``: see ``views.snapshot.from_json``."""
+        kept = self._kept("frames")
+        row = self._db.execute(
+            f"SELECT t_s, snapshot, context FROM frames WHERE t_s <= ? AND {kept}"
+            " ORDER BY t_s DESC, seq DESC LIMIT 1",
             (t_s,),
         ).fetchone()
         if row is None:
             row = self._db.execute(
-                f"SELECT t_s, picture, truth FROM frames WHERE {self._kept('frames')}"
-                " ORDER BY t_s LIMIT 1"
+                f"SELECT t_s, snapshot, context FROM frames WHERE {kept} ORDER BY t_s, seq LIMIT 1"
             ).fetchone()
         if row is None:
             return None
-        return row["t_s"], json.loads(zlib.decompress(row["picture"])), json.loads(row["truth"])
+        return row["t_s"], self._snapshot(row["snapshot"], memo), _unpack(row["context"])
 
-    def truth(self, t0_s: float = -1e18, t1_s: float = 1e18) -> Iterator[tuple[float, dict]]:
+    def snapshots(self, t0_s: float = -1e18, t1_s: float = 1e18) -> Iterator[Snapshot]:
+        """The frames' snapshots between two sim times, in time order."""
         for row in self._db.execute(
-            f"SELECT t_s, truth FROM frames WHERE t_s BETWEEN ? AND ? AND {self._kept('frames')}"
-            " ORDER BY t_s",
+            f"SELECT snapshot FROM frames WHERE t_s BETWEEN ? AND ? AND {self._kept('frames')}"
+            " ORDER BY t_s, seq",
             (t0_s, t1_s),
         ):
-            yield row["t_s"], json.loads(row["truth"])
+            yield self._snapshot(row["snapshot"])
+
+    def _snapshot(self, blob: bytes, memo: dict | None = None) -> Snapshot:
+        try:
+            return snapshots.from_json(_unpack(blob), memo)
+        except SnapshotFormatError as exc:
+            raise RecordingError(f"{self.path.name}: a frame cannot be read: {exc}") from None
 
     def events(self, kinds: tuple[str, ...] | None = None) -> list[Event]:
         sql = "SELECT seq, t_s, wall, kind, actor, data FROM events"
@@ -314,6 +346,18 @@ class Recording:
             (t_s,),
         ).fetchone()
         return None if row is None else (row[0], bytes(row[1]))
+
+
+def _pack(data) -> bytes:
+    """JSON data, compressed (frames repeat routes and search plans: they compress well)."""
+    return zlib.compress(json.dumps(data, separators=(",", ":")).encode(), 6)
+
+
+def _unpack(blob: bytes):
+    try:
+        return json.loads(zlib.decompress(blob))
+    except (zlib.error, ValueError) as exc:
+        raise RecordingError(f"a frame is damaged ({exc})") from None
 
 
 def _maybe_json(value: str):

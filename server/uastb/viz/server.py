@@ -38,9 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from uastb.scenario.schema import Scenario
-from uastb.sim.snapshot import Snapshot
-from uastb.viz import replay as rp
-from uastb.viz import scene as sc
+from uastb.views import scene as sc
+from uastb.views.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
 
@@ -728,7 +727,9 @@ class View3DServer:
         if spec is None:
             return
         pal = sc.sensor_palette(spec.sensor, spec.polarity)
-        frame = feed.frame(snap, sc.ViewFlags(sensor=False, truth=False), self.extrapolate)
+        frame = feed.frame(
+            snap, sc.ViewFlags(map=True, sensor=False, truth=False), self.extrapolate
+        )
         with v.client.atomic():
             if v.built != pal.name:
                 if v.built is not None:
@@ -799,7 +800,6 @@ class _ReplayFeed:
         self.session_id = session_id
         self.rec = Recording(path)
         scenario = Scenario.model_validate(self.rec.meta["scenario"])
-        self.frame = scenario.frame()
         self.trail_length = trail_length
         self.feed = _SessionFeed(sc.static_scene(scenario), trail_length)
         self.memo: dict = {}  # equal commands → one object (routes are redrawn only on change)
@@ -812,20 +812,23 @@ class _ReplayFeed:
         """The snapshot of the last frame at or before ``t_s`` and the UAVs whose trail grew."""
         if t_s == self.asked and self.snap is not None:
             return self.snap, set()
-        got = self.rec.frame_at(t_s)
+        if self.frame_t is not None and self.snap is not None:
+            t = self.rec.frame_time_at(t_s)  # the same frame as before: no need to read it
+            if t == self.frame_t:
+                self.asked = t_s
+                return self.snap, set()
+        got = self.rec.frame_at(t_s, self.memo)
         if got is None:
             return None
         self.asked = t_s
-        t, picture, truth = got
-        if t == self.frame_t and self.snap is not None:
-            return self.snap, set()
+        t, snap, _context = got
         if self.frame_t is not None and not 0.0 <= t - self.frame_t <= REPLAY_JUMP_S:
             self.feed.restart_trails()
             self.epoch += 1
         if len(self.memo) > 4096:
             self.memo.clear()
         self.frame_t = t
-        self.snap = rp.snapshot_of(t, picture, truth, self.frame, self.memo)
+        self.snap = snap
         return self.snap, self.feed.advance(self.snap)
 
     def close(self) -> None:

@@ -3,8 +3,9 @@ websocket (play, pause, seek, 0.25–32× forwards or backwards), bookmarks, the
 review (JSON and an HTML hand-out) and track exports (CSV, KML).
 
 Recordings outlive the server process: a session of before a restart is replayed from its file.
-What a replay shows is tailored like the live picture (planners get no sensor data, only roles
-with VIEW_TRUTH get ground truth and the truth exports). While a session has not ended, its
+A replay builds each frame's picture from the recorded snapshot with the live code
+(views.picture) for the caller's view (views.flags: planners get no sensor data, only roles with
+VIEW_TRUTH get ground truth and the truth exports). While a session has not ended, its
 recording is its current picture: every read of it follows the live stream's seat rule
 (``deps.seat_refusal``: a trainee needs a seat in the session); after the end, the role alone.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import math
 import time
@@ -22,12 +24,12 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, WebSocket
-from fastapi.responses import HTMLResponse, PlainTextResponse
+from fastapi.responses import HTMLResponse, PlainTextResponse, Response
 from pydantic import Field
 from starlette.requests import HTTPConnection
 from starlette.websockets import WebSocketDisconnect
 
-from uastb.portal import picture
+from uastb.geo import FastLocalMap
 from uastb.portal.deps import (
     ApiModel,
     AuthUser,
@@ -42,6 +44,9 @@ from uastb.portal.sessions import ENDED, SessionError, TrainingSession
 from uastb.portal.state import PortalState, StateDep
 from uastb.record import aar
 from uastb.record.store import Recorder, Recording, RecordingError
+from uastb.scenario.schema import Scenario
+from uastb.views import picture
+from uastb.views.flags import ViewFlags
 
 router = APIRouter(prefix="/api/sessions", tags=["replay"])
 SPEEDS = (0.25, 32.0)  # |speed| bounds of the replay clock
@@ -140,12 +145,25 @@ def _may_see(role: Role, kind: str, data: dict) -> bool:
     return data.get("channel") == "all" or has_perm(role, Perm.VIEW_TRUTH)
 
 
-def _frame(rec: Recording, t_s: float, view: picture.View, span: tuple[float, float]) -> dict:
-    got = rec.frame_at(t_s)
+@functools.lru_cache(maxsize=16)
+def _scenario_of(path: str, meta_scenario: str) -> tuple[Scenario, FastLocalMap]:
+    """A recording's scenario and its map projection (built once per recording)."""
+    scenario = Scenario.model_validate(json.loads(meta_scenario))
+    return scenario, FastLocalMap(scenario.frame())
+
+
+def _frame(rec: Recording, t_s: float, view: ViewFlags, span: tuple[float, float]) -> dict:
+    """The picture of the recorded frame at ``t_s`` for ``view``, built like the live one."""
+    try:
+        got = rec.frame_at(t_s)
+    except RecordingError as exc:
+        raise Invalid(str(exc)) from None
     if got is None:
         return {"type": "picture", "replay": {"t_s": t_s, "span_s": list(span)}}
-    t, pic, _truth = got
-    out = picture.tailor(pic, view)
+    t, snap, context = got
+    scenario, local = _scenario_of(str(rec.path), json.dumps(rec.meta["scenario"]))
+    stations = {int(k): str(v) for k, v in (context.get("stations") or {}).items()}
+    out = picture.build(snap, scenario, local, context.get("session", {}), view, stations)
     out["replay"] = {"t_s": round(t_s, 3), "frame_t_s": t, "span_s": list(span)}
     return out
 
@@ -181,10 +199,11 @@ def recording_frame(
     request: Request,
     user: Watcher,
     t_s: float = Query(0.0, description="sim time; the last frame at or before it"),
-) -> dict[str, Any]:
+) -> Response:
     """The recorded picture at a sim time, tailored to the caller's role."""
     with _open(request, session_id) as rec:
-        return _frame(rec, t_s, picture.View.of(Role(user.role)), rec.span())
+        frame = _frame(rec, t_s, ViewFlags.of(Role(user.role)), rec.span())
+    return Response(picture.to_json(frame), media_type="application/json")
 
 
 @router.post("/{session_id}/bookmarks", response_model=EventOut, status_code=201)
@@ -359,7 +378,7 @@ async def replay(
         PortalState.of(websocket.app).sockets().require(
             websocket, lambda: seat_refusal(user, sess) if sess.state not in ENDED else None
         )
-    view = picture.View.of(role)
+    view = ViewFlags.of(role)
     clock = ReplayClock(rec.span(), t_s, speed if SPEEDS[0] <= abs(speed) <= SPEEDS[1] else 1.0)
     loop = asyncio.get_running_loop()
     receiver = asyncio.ensure_future(websocket.receive_text())
@@ -369,7 +388,7 @@ async def replay(
             clock.span = await asyncio.to_thread(rec.span)  # a live recording grows
             frame = await asyncio.to_thread(_frame, rec, clock.t_s, view, clock.span)
             frame["replay"] |= {"speed": clock.speed, "playing": clock.playing}
-            await websocket.send_text(json.dumps(frame, separators=(",", ":")))
+            await websocket.send_text(picture.to_json(frame))
             done, _ = await asyncio.wait({receiver}, timeout=TICK_S)
             if receiver in done:
                 text = receiver.result()
@@ -381,6 +400,9 @@ async def replay(
             now = loop.time()
             clock.advance(now - last)
             last = now
+    except PortalError as exc:  # a damaged frame: say so and end the replay
+        with contextlib.suppress(Exception):
+            await websocket.send_text(json.dumps({"type": "error", "reason": exc.detail()}))
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:

@@ -14,8 +14,6 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, WebSocket, WebSocketDisconnect
 from pydantic import Field
 
-from uastb.portal import picture
-from uastb.portal.channels import COMMAND_ROLES
 from uastb.portal.deps import (
     ApiModel,
     AuthUser,
@@ -29,7 +27,7 @@ from uastb.portal.deps import (
 from uastb.portal.errors import Forbidden, NotFound, Refused
 from uastb.portal.livehub import LiveHub, Subscriber
 from uastb.portal.models import ControlOut, SessionOut
-from uastb.portal.roles import Perm, Role, has_perm
+from uastb.portal.roles import COMMAND_ROLES, Perm, Role, has_perm
 from uastb.portal.sessions import (
     RESUMABLE,
     SessionError,
@@ -38,6 +36,8 @@ from uastb.portal.sessions import (
     TrainingSession,
 )
 from uastb.portal.state import PortalState, StateDep
+from uastb.views import picture
+from uastb.views.flags import ViewFlags
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -383,7 +383,9 @@ async def live(websocket: WebSocket, session_id: int, rate_hz: float = Query(2.0
 
         state.sockets().require(websocket, still_seated)
     hub = _live_hub(websocket, sess)
-    sub = hub.subscribe(role, 1.0 / rate_hz, websocket.send_text)
+    seat = sess.seats.seat_of(user.name)
+    view = ViewFlags.of(role, None if seat is None else seat.position)
+    sub = hub.subscribe(view, 1.0 / rate_hz, websocket.send_text)
     try:
         await _until_disconnect(websocket, sub)
     except (WebSocketDisconnect, RuntimeError, OSError):

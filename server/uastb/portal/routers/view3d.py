@@ -28,7 +28,7 @@ from uastb.portal.deps import ApiModel, BodyModel, CurrentUser, user_from_websoc
 from uastb.portal.errors import NotFound, PortalError
 from uastb.portal.state import PortalState, StateDep
 from uastb.portal.view3d_service import KEY_RE, PAGE_HEADERS, Kind
-from uastb.viz import scene as sc
+from uastb.views import scene as sc
 from uastb.viz.server import Binding
 
 router = APIRouter(tags=["view3d"])

@@ -17,20 +17,13 @@ import numpy as np
 from uastb.domain.defaults import DEFAULT_ALT_M, LINK_LOST_S
 from uastb.domain.messages import FormationCommand, LoiterCommand, PayloadStatus, SearchCommand
 from uastb.scenario.schema import Scenario
-from uastb.sim.snapshot import Snapshot
-from uastb.viz import camera
+from uastb.views import camera
+from uastb.views.flags import ViewFlags
+from uastb.views.snapshot import Snapshot
 
 OBSTACLE_HEIGHT_M = 600.0
 TARGET_HEIGHT_M = 8.0
 DEFAULT_GIMBAL = (0.0, -math.pi / 2, math.radians(60.0))  # the agent's initial az, el, hfov
-
-
-@dataclass(frozen=True)
-class ViewFlags:
-    """What a viewer may see beyond the GCS picture: payload/sensor data, ground truth."""
-
-    sensor: bool
-    truth: bool
 
 
 @dataclass(frozen=True)

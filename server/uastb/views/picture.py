@@ -1,9 +1,10 @@
-"""The live GCS picture of a session, built from a simulation snapshot and tailored to a role.
+"""The GCS picture of a session (live and replayed), built from a snapshot for a viewer.
 
 What the picture shows is what the data link delivered to the GCS (state reports, payload
 status, authorisation responses) plus what the GCS itself commanded; ground truth is added for
-roles with VIEW_TRUTH, sensor data only for roles with VIEW_SENSOR. Pure: a snapshot in, a dict
-out (no simulation object is touched, so any thread may build it).
+viewers with ``truth``, sensor data only for viewers with ``sensor`` (views.flags). Pure: a
+snapshot in, a dict out (no simulation object is touched, so any thread may build it). A replay
+builds each frame's picture with this same code, from the recorded snapshot.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,9 +20,9 @@ from uastb.domain.defaults import LINK_LOST_S
 from uastb.domain.messages import FormationCommand, LoiterCommand, SearchCommand
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.jsonsafe import replace_non_finite
-from uastb.portal.roles import Perm, Role, has_perm
 from uastb.scenario.schema import Scenario, SearchAreaSpec
-from uastb.sim.snapshot import Snapshot
+from uastb.views.flags import ViewFlags
+from uastb.views.snapshot import Snapshot
 
 MODE_LABELS = {
     "idle": "holding (loiter here)",
@@ -36,23 +36,6 @@ MODE_LABELS = {
     "manual": "manual steering",
 }
 """What an operator reads for each reported flight mode (the wire value stays in ``mode``)."""
-
-
-@dataclass(frozen=True)
-class View:
-    """What a role may see; pictures are cached per view, not per role."""
-
-    map: bool
-    sensor: bool
-    truth: bool
-
-    @classmethod
-    def of(cls, role: Role) -> View:
-        return cls(
-            has_perm(role, Perm.VIEW_MAP),
-            has_perm(role, Perm.VIEW_SENSOR),
-            has_perm(role, Perm.VIEW_TRUTH),
-        )
 
 
 def _ll(frame: FastLocalMap, x: float, y: float) -> list[float]:
@@ -134,7 +117,7 @@ def _uav(
     snap: Snapshot,
     frame: FastLocalMap,
     uid: int,
-    view: View,
+    view: ViewFlags,
     names: dict[int, str],
     bingo_pct: dict[int, float],
     outside: frozenset[int] = frozenset(),
@@ -201,7 +184,7 @@ def build(
     scenario: Scenario,
     frame: FastLocalMap,
     summary: dict,
-    view: View,
+    view: ViewFlags,
     names: dict[int, str] | None = None,
 ) -> dict:
     """The picture: the session summary, and (for map viewers) UAVs, obstacles, targets …
@@ -354,16 +337,3 @@ def to_json(pic: dict) -> str:
         finite = replace_non_finite(pic, lambda _x: None)
         text = json.dumps(finite, separators=(",", ":"), allow_nan=False)
     return text
-
-
-def tailor(full: dict, view: View) -> dict:
-    """A picture built for the full view (instructors: truth and sensor data), cut down to
-    ``view`` — for recorded pictures, which are kept in the full view only."""
-    if not view.map:
-        return {"type": full.get("type", "picture"), "session": full.get("session", {})}
-    out = dict(full)
-    if not view.truth:
-        out.pop("truth", None)
-    if not view.sensor:
-        out["uavs"] = [{k: v for k, v in u.items() if k != "payload"} for u in full.get("uavs", [])]
-    return out
