@@ -3,7 +3,7 @@
 
 import { api, get, hasRoute, post } from "./api.js";
 import { AckLog, clock, el, field, reallyDo } from "./ui.js";
-import { label } from "./roles.js";
+import { label, parseSeat, seatKey } from "./roles.js";
 
 const numberInput = (attrs) => el("input", { type: "number", inputmode: "decimal", ...attrs });
 
@@ -101,14 +101,14 @@ function positionsPanel(ctx, acks) {
       if (next === sig) return;
       sig = next;
       const seat = (p, id) => {
-        const h = s.positions[`${p}:${id}`];
+        const h = s.positions[seatKey(p, id)];
         if (!h) return el("td.muted", {}, "free");
         return el("td", {}, h, " ", el("button.small", { type: "button", "aria-label": `release ${label(p)} of UAV ${id}`, onclick: () => release(p, id, h) }, "✕"));
       };
       table.replaceChildren(...ctx.scene.uavs.map((u) => el("tr", { dataset: { uavId: u.id } },
         el("td", {}, u.name), seat("vehicle_operator", u.id), seat("sensor_operator", u.id))));
-      const others = Object.entries(s.positions).filter(([k]) => k.startsWith("observer:") || k.startsWith("planner:"))
-        .map(([k, v]) => `${v} (${label(k.split(":")[0])})`);
+      const others = Object.entries(s.positions).filter(([k]) => ["observer", "planner"].includes(parseSeat(k).position))
+        .map(([k, v]) => `${v} (${label(parseSeat(k).position)})`);
       node.querySelector(".others").textContent = others.length ? `Also: ${others.join(", ")}` : "";
     },
   };

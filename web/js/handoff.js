@@ -3,7 +3,7 @@
 
 import { post } from "./api.js";
 import { AckLog, el, field } from "./ui.js";
-import { has, isCommand, label } from "./roles.js";
+import { has, isCommand, label, parseSeat } from "./roles.js";
 
 export function handoffPanel(root, ctx) {
   const position = ctx.position?.kind === "sensor_operator" || ctx.user.role === "sensor_operator" ? "sensor_operator" : "vehicle_operator";
@@ -49,7 +49,7 @@ export function handoffPanel(root, ctx) {
       }
       const items = [];
       for (const [seat, users] of Object.entries(requests || {})) {
-        const [kind, uid] = seat.split(":");
+        const { position: kind, of: uid } = parseSeat(seat);
         const holder = session.positions[seat];
         if (!isCommand(ctx.user.role) && holder !== ctx.user.name) continue;
         const as = { position: kind };

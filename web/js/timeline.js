@@ -2,6 +2,7 @@
 // span with a marker per event, and a filterable list of events; both seek when clicked.
 
 import { META } from "./meta.js";
+import { parseSeat } from "./roles.js";
 import { clock, el, field, num } from "./ui.js";
 
 /** Event categories shown on the timeline, in filter order: key → label. */
@@ -55,7 +56,7 @@ function commandOk(answers) {
 
 /** "vehicle_operator:3" → "the vehicle seat of UAV 3"; "observer:obs" → "an observer seat". */
 export function seatPhrase(key) {
-  const [kind, rest] = String(key || "").split(":");
+  const { position: kind, of: rest } = parseSeat(key);
   if (kind === "vehicle_operator") return `the vehicle seat of UAV ${rest}`;
   if (kind === "sensor_operator") return `the sensor seat of UAV ${rest}`;
   if (kind === "observer") return "an observer seat";

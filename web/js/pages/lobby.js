@@ -3,7 +3,7 @@
 // a seat held is opened, not joined again); commanders open any session directly.
 
 import { ApiError, get, logout, me, post } from "../api.js";
-import { PER_UAV, canTake, has, isCommand, label, seatKey } from "../roles.js";
+import { PER_UAV, canTake, has, isCommand, label, parseSeat, seatKey } from "../roles.js";
 import { $, clock, el, field, reallyDo, userBadge } from "../ui.js";
 
 let user = null;
@@ -11,7 +11,7 @@ let shown = "";
 
 /** "the vehicle operator seat of UAV 3", "the observer seat": a position key for messages. */
 function seatName(key) {
-  const [kind, rest] = key.split(":");
+  const { position: kind, of: rest } = parseSeat(key);
   return PER_UAV.includes(kind) ? `the ${label(kind)} seat of UAV ${rest}` : `the ${label(kind)} seat`;
 }
 
@@ -38,7 +38,7 @@ async function join(s, position, uavId) {
 const FLYING = new Set(["created", "running", "paused"]);
 
 function seat(s, position, uavId) {
-  const key = `${position}:${uavId}`;
+  const key = seatKey(position, uavId);
   const holder = s.positions[key];
   const open = FLYING.has(s.state);
   if (holder && holder !== user.name) return el("td.taken", { dataset: { position: key } }, holder);
@@ -55,10 +55,10 @@ function seat(s, position, uavId) {
 
 function card(s) {
   const open = FLYING.has(s.state);
-  const others = Object.entries(s.positions).filter(([k]) => !PER_UAV.includes(k.split(":")[0]))
-    .map(([k, v]) => `${v} (${label(k.split(":")[0])})`);
+  const others = Object.entries(s.positions).filter(([k]) => !PER_UAV.includes(parseSeat(k).position))
+    .map(([k, v]) => `${v} (${label(parseSeat(k).position)})`);
   const joinOther = ["observer", "planner"].filter((p) => canTake(user.role, p) && open).map((p) =>
-    (s.positions[`${p}:${user.name}`] === user.name
+    (s.positions[seatKey(p, user.name)] === user.name
       ? el("a.button.primary", { href: `/hci/${s.id}`, dataset: { held: p }, "aria-label": `Open session ${s.id} as ${p} (your seat)` }, "Open")
       : el("button", { type: "button", onclick: () => join(s, p) }, `Join as ${p}`)));
   return el("article.session", { dataset: { sessionId: s.id, state: s.state } },
