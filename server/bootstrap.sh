@@ -57,10 +57,15 @@ case "$cmd" in
             DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq chromium
         fi
         if [ $# -gt 0 ]; then exec "$VENV/bin/python" -m pytest "$@"; fi
-        # The whole suite: the browser tests in a process of their own, so what the earlier
-        # tests' in-process portals leave behind cannot slow their page waits.
+        # The whole suite: the non-browser tests on up to 2 workers (pytest-xdist; a module's
+        # tests stay together, see tests/conftest.py), then the browser tests in a process of
+        # their own, so what the earlier tests' in-process portals leave behind cannot slow
+        # their page waits.
         rc=0
-        "$VENV/bin/python" -m pytest --ignore=tests/web || rc=$?
+        workers=$(nproc 2>/dev/null || echo 1)
+        [ "$workers" -gt 2 ] && workers=2
+        [ "$workers" -lt 2 ] && workers=0
+        "$VENV/bin/python" -m pytest -n "$workers" --dist loadgroup --ignore=tests/web || rc=$?
         "$VENV/bin/python" -m pytest tests/web || rc=$?
         exit $rc ;;
     *)     echo "usage: server/bootstrap.sh {run|test|setup} [args...]" >&2; exit 2 ;;

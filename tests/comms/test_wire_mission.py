@@ -18,6 +18,8 @@ from uastb.scenario.loader import load_scenario
 from uastb.stanag.pcap import read_pcap
 from uastb.stanag.wrapper import decode_datagram
 
+XDIST_SPREAD = True  # independent whole-mission tests (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parents[2]
 KABUL = load_scenario(ROOT / "scenarios" / "kabul.xml")
 CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")

@@ -16,6 +16,8 @@ from uastb.sim import injects
 from uastb.sim.gcs import LOST_AFTER_S
 from uastb.sim.simulation import Simulation
 
+XDIST_SPREAD = True  # independent whole-mission tests (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parents[2]
 CROSSING = load_scenario(ROOT / "scenarios" / "crossing.xml")
 KABUL = load_scenario(ROOT / "scenarios" / "kabul.xml")

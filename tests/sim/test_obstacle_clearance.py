@@ -19,6 +19,7 @@ from uastb.sim.simulation import Simulation
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 pytestmark = pytest.mark.timeout(180)
+XDIST_SPREAD = True  # six independent whole missions (tests/conftest.py)
 
 
 @pytest.mark.parametrize(

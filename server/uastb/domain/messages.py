@@ -266,11 +266,29 @@ class AuthorisationResponse:
     in_control: bool
 
 
+class AckResult(enum.IntEnum):
+    """What a UAV answers a command (#17000's acknowledgement type, a test-bed definition)."""
+
+    ACCEPTED = 0
+    REJECTED = 1
+    NOT_AUTHORISED = 2  # the station lacks the level of interoperability the command needs
+    MALFORMED = 3
+
+    @property
+    def label(self) -> str:
+        """The name operators, the API and the recording use: "accepted", "not_authorised" …"""
+        return self.name.lower()
+
+
+ACK_LABELS: dict[int, str] = {r.value: r.label for r in AckResult}
+"""Acknowledgement code → its label (the one table; stanag's field and the portal read it)."""
+
+
 @dataclass(frozen=True, slots=True)
 class CommandAck:
     """UAV → control station: a command accepted or rejected (STANAG #17000).
 
-    ``result``: 0 accepted, 1 rejected, 2 not authorised (the station lacks the LOI), 3 malformed.
+    ``result``: an ``AckResult`` value (0 accepted, 1 rejected, 2 not authorised, 3 malformed).
     """
 
     t_s: float

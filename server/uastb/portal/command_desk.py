@@ -16,12 +16,10 @@ import dataclasses
 import time
 from collections.abc import Callable
 
-from uastb.domain.messages import GCS_ID, CommandAck
+from uastb.domain.messages import ACK_LABELS, GCS_ID, CommandAck
 from uastb.domain.seat import Seat
 from uastb.portal.control import SENSOR_SEAT, VEHICLE_SEAT, ControlDesk, slot_of
 from uastb.record.events import EventKind
-
-ACK_NAMES = {0: "accepted", 1: "rejected", 2: "not_authorised", 3: "malformed"}
 
 
 def command_fields(msg) -> dict:
@@ -103,7 +101,7 @@ class CommandDesk:
                     continue
                 ack = _ack_for(sim, source, uid, number, t, gcs_start, inbox_start)
                 if ack is not None:
-                    answers[uid] = {"result": ACK_NAMES.get(ack.result, str(ack.result))}
+                    answers[uid] = {"result": ACK_LABELS.get(ack.result, str(ack.result))}
                     answered_wall[uid] = time.monotonic()
         self.publish()
         for uid in sent:

@@ -138,6 +138,16 @@ class SeatBoard:
             self.note(EventKind.LEAVE, user, positions=left)
 
     # -- handoff of a UAV between operators ------------------------------------------------------
+    def _holder_or_override(
+        self, user: str, may_override: bool, uav_id: int, position: Position, act: str
+    ) -> str | None:
+        """The seat's holder, after checking that ``user`` is it or may override (an
+        instructor); Forbidden saying who may ``act`` otherwise."""
+        holder = self.holder(position, uav_id)
+        if holder != user and not may_override:
+            raise Forbidden(f"only the holder ({holder}) or an instructor may {act}")
+        return holder
+
     def request_handoff(
         self, user: str, role: Role, uav_id: int, position: Position = Position.VEHICLE_OPERATOR
     ) -> dict:
@@ -165,11 +175,8 @@ class SeatBoard:
         position: Position = Position.VEHICLE_OPERATOR,
     ) -> dict:
         """The holder (or an instructor) hands the UAV to a requester; the holder loses it."""
-        holder = self.holder(position, uav_id)
-        if holder != granter and not may_override:
-            raise Forbidden(
-                f"only the holder ({holder}) or an instructor may hand over UAV {uav_id}"
-            )
+        act = f"hand over UAV {uav_id}"
+        holder = self._holder_or_override(granter, may_override, uav_id, position, act)
         seat = Seat.for_uav(position, uav_id).key
         queue = self.handoff_requests.get(seat, [])
         if to not in queue:
@@ -189,11 +196,9 @@ class SeatBoard:
         position: Position = Position.VEHICLE_OPERATOR,
     ) -> dict:
         """Empty a seat: its holder releases it, or an instructor takes it from them."""
-        holder = self.holder(position, uav_id)
-        if holder is None:
+        if self.holder(position, uav_id) is None:
             raise SessionError(f"nobody holds {position} of UAV {uav_id}")
-        if holder != by and not may_override:
-            raise Forbidden(f"only the holder ({holder}) or an instructor may release it")
+        holder = self._holder_or_override(by, may_override, uav_id, position, "release it")
         seat = Seat.for_uav(position, uav_id).key
         self.positions.pop(seat, None)
         queue = self.handoff_requests.get(seat, [])
@@ -208,9 +213,7 @@ class SeatBoard:
         to: str,
         position: Position = Position.VEHICLE_OPERATOR,
     ) -> dict:
-        holder = self.holder(position, uav_id)
-        if holder != granter and not may_override:
-            raise Forbidden(f"only the holder ({holder}) or an instructor may deny")
+        self._holder_or_override(granter, may_override, uav_id, position, "deny")
         seat = Seat.for_uav(position, uav_id).key
         queue = self.handoff_requests.get(seat, [])
         if to in queue:

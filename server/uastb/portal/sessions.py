@@ -28,11 +28,11 @@ from pathlib import Path
 from uastb.domain.messages import GCS_ID
 from uastb.domain.seat import PER_UAV, Position
 from uastb.geo import FastLocalMap
-from uastb.portal.command_desk import ACK_NAMES, CommandDesk
+from uastb.portal.command_desk import CommandDesk
 from uastb.portal.control import ControlDesk
 from uastb.portal.publication import Publication
-from uastb.portal.roles import Role
 from uastb.portal.seats import SeatBoard, SessionError
+from uastb.portal.session_alerts import SessionAlerts
 from uastb.portal.session_recorder import SessionRecorder
 from uastb.portal.simthread import SimulationThread
 from uastb.record.events import EventKind
@@ -45,11 +45,11 @@ from uastb.sim import checkpoint, injects
 from uastb.sim.checkpoint import Checkpoint, CheckpointError
 from uastb.sim.injects import Inject
 from uastb.views import picture
+from uastb.views.alerts import facts_of
 from uastb.views.flags import ViewFlags
 from uastb.views.snapshot import Snapshot
 
 __all__ = [
-    "ACK_NAMES",
     "ENDED",
     "PER_UAV",
     "RESUMABLE",
@@ -164,6 +164,7 @@ class TrainingSession:
     commands: CommandDesk = field(init=False)
     recorder: SessionRecorder = field(init=False)
     publication: Publication = field(init=False)
+    alerts: SessionAlerts = field(init=False)
     _map: object = None  # FastLocalMap of the scenario frame (the picture converts many points)
     _task: asyncio.Task | None = None
     _reconciler: asyncio.Future | None = None
@@ -181,6 +182,12 @@ class TrainingSession:
         self.seats = SeatBoard((u.id for u in self.scenario.uavs), self.note)
         self.recorder = SessionRecorder(self.id, None, self.frame_period_s, self.checkpoint_every_s)
         self.publication = Publication(f"session {self.id}")
+        self.alerts = SessionAlerts(
+            facts_of(self.scenario, self.scenario.frame()),
+            self.seats,
+            self.note,
+            self.publication.notify,
+        )
         self.commands = CommandDesk(
             lambda: self.seats.positions,
             self.desk,
@@ -252,7 +259,8 @@ class TrainingSession:
         sim = self.mission.sim
         if self.snapshot is None or self.snapshot.t_s < sim.t_s:
             self._publish()
-        return self.snapshot, {"session": self.summary(), "stations": self.desk.names()}
+        context = {"session": self.summary(), "stations": self.desk.names()}
+        return self.snapshot, context | {"alerts": self.alerts.listing()}
 
     def _record(self, final: bool = False) -> None:
         self.recorder.record(self.mission, self._frame, self.checkpoint_state, final)
@@ -305,6 +313,7 @@ class TrainingSession:
             "injects": [dataclasses.asdict(i) for i in self.injects],
             "parent": self.parent,
             "seq": self.publication.seq,
+            "alerts": self.alerts.state(),
         }
 
     def restore_state(self, state: dict) -> None:
@@ -315,6 +324,7 @@ class TrainingSession:
         self.desk.pool_size = int(state["pool_size"])
         self.injects = [Inject(**i) for i in state["injects"]]
         self.publication.seq = int(state["seq"])
+        self.alerts.restore(state.get("alerts"))
 
     # -- the data link: its supervised Prosody (comms.supervisor), up or down ------------------
     def _link_kw(self) -> dict:
@@ -558,63 +568,6 @@ class TrainingSession:
     def _name(self, station_id: int | None) -> str | None:
         return self.commands.name(station_id)
 
-    # -- seats and handoffs (portal.seats) ------------------------------------------------------
-    def join(self, user: str, role: Role, position: str, uav_id: int | None = None) -> str:
-        return self.seats.join(user, role, position, uav_id)
-
-    def remove_user(self, user: str, keep=lambda position: False) -> list[str]:
-        """The account leaves the seats ``keep`` does not keep (call ``sync_control`` after)."""
-        return self.seats.remove_user(user, keep)
-
-    def assign(
-        self, user: str, role: Role, position: str, uav_id: int | None = None, by: str | None = None
-    ) -> dict:
-        return self.seats.assign(user, role, position, uav_id, by)
-
-    def leave(self, user: str) -> None:
-        self.seats.leave(user)
-
-    def holds(self, user: str, position: Position, uav_id: int) -> bool:
-        return self.seats.holds(user, position, uav_id)
-
-    def holder(self, position: Position, uav_id: int) -> str | None:
-        return self.seats.holder(position, uav_id)
-
-    def request_handoff(
-        self, user: str, role: Role, uav_id: int, position: Position = Position.VEHICLE_OPERATOR
-    ) -> dict:
-        return self.seats.request_handoff(user, role, uav_id, position)
-
-    def grant_handoff(
-        self,
-        granter: str,
-        may_override: bool,
-        uav_id: int,
-        to: str,
-        role_of_to: Role,
-        position: Position = Position.VEHICLE_OPERATOR,
-    ) -> dict:
-        return self.seats.grant_handoff(granter, may_override, uav_id, to, role_of_to, position)
-
-    def revoke(
-        self,
-        by: str,
-        may_override: bool,
-        uav_id: int,
-        position: Position = Position.VEHICLE_OPERATOR,
-    ) -> dict:
-        return self.seats.revoke(by, may_override, uav_id, position)
-
-    def deny_handoff(
-        self,
-        granter: str,
-        may_override: bool,
-        uav_id: int,
-        to: str,
-        position: Position = Position.VEHICLE_OPERATOR,
-    ) -> dict:
-        return self.seats.deny_handoff(granter, may_override, uav_id, to, position)
-
     # -- commands to the UAVs (portal.command_desk) ----------------------------------------------
     async def command(
         self, uav_ids: list[int], make, timeout_s: float = 3.0, user: str | None = None
@@ -677,6 +630,7 @@ class TrainingSession:
     def _publish(self) -> None:
         """Take a snapshot of the world for readers on other threads (on the simulation loop)."""
         self.publication.publish(self.mission.sim)
+        self.alerts.update(self.publication.snapshot)
 
     def watch_publish(self, notify) -> None:
         """Call ``notify()`` after every new snapshot — on the simulation thread, so it must be
@@ -698,13 +652,22 @@ class TrainingSession:
             self.summary(),
             view,
             self.desk.names(),
+            self.alerts.listing(),
         )
 
     def picture_json(self, view: ViewFlags) -> str:
-        """``picture(view)`` serialised; built once per snapshot and view, shared by clients."""
-        return self.publication.cached(
-            self.state.value, view, lambda: picture.to_json(self.picture(view))
-        )
+        """``picture(view)`` serialised; built once per snapshot, state, alerts and view, shared
+        by clients."""
+        shown = f"{self.state.value}#{self.alerts.version}"
+        return self.publication.cached(shown, view, lambda: picture.to_json(self.picture(view)))
+
+    def acknowledge_alert(self, alert_id: int, user: str) -> dict:
+        """``user`` acknowledges an active alert (SessionError when none has that id)."""
+        snap = self.snapshot
+        try:
+            return self.alerts.acknowledge(alert_id, user, snap.t_s if snap is not None else 0.0)
+        except KeyError:
+            raise SessionError(f"no active alert {alert_id} in session {self.id}") from None
 
 
 class SessionManager:

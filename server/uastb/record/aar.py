@@ -202,6 +202,40 @@ def _trainees(events, end_s: float = 0.0) -> dict:
     return out
 
 
+def _alerts(events, end_s: float) -> list[dict]:
+    """Each operator alert of the session: what, which UAVs and obstacle, from when to when (an
+    alert still on at the end lasts to ``end_s``), its worst severity, who acknowledged it."""
+    by_id: dict[int, dict] = {}
+    for ev in events:
+        if ev.kind not in (K.ALERT, K.ALERT_END, K.ALERT_ACK):
+            continue
+        aid = ev.data.get("id")
+        a = by_id.setdefault(
+            aid,
+            {"id": aid, "kind": ev.data.get("alert_kind"), "severity": "caution", "acked_by": None},
+        )
+        if ev.kind == K.ALERT_ACK:
+            if a["acked_by"] is None:
+                a["acked_by"], a["acked_s"] = ev.actor, ev.t_s
+            continue
+        for k in ("uavs", "obstacle", "to", "start_s"):
+            a.setdefault(k, ev.data.get(k))
+        a.setdefault("text", ev.data.get("text"))
+        if ev.data.get("severity") == "warning":
+            a["severity"] = "warning"
+        if ev.kind == K.ALERT_END:
+            a["end_s"] = ev.data.get("end_s")
+    out = []
+    for a in by_id.values():
+        start = a.get("start_s") or 0.0
+        end = a.get("end_s")
+        a["ongoing"] = end is None
+        a["duration_s"] = round((end if end is not None else end_s) - start, 2)
+        a.setdefault("acked_s", None)
+        out.append(a)
+    return sorted(out, key=lambda a: (a.get("start_s") or 0.0, a["id"] or 0))
+
+
 def review(rec: Recording) -> dict:
     """The after-action review of a recording (JSON-ready)."""
     s = _series(rec)
@@ -215,7 +249,8 @@ def review(rec: Recording) -> dict:
         "frames": len(t),
     }
     if not len(t):
-        return out | {"trainees": _trainees(events, rec.span()[1])}
+        end = rec.span()[1]
+        return out | {"alerts": _alerts(events, end), "trainees": _trainees(events, end)}
     sep = _separation(s["xy"], s["alive"])
     clear = _clearance(s["xy"], s["alive"], s["obstacles"])
     first_found: dict[str, float] = {}
@@ -275,6 +310,7 @@ def review(rec: Recording) -> dict:
             ],
             "injects": [e.as_dict() for e in events if e.kind == K.INJECT],
             "bookmarks": [e.as_dict() for e in events if e.kind == K.BOOKMARK],
+            "alerts": _alerts(events, float(t[-1])),
             "trainees": _trainees(events, float(t[-1])),
         }
     )
@@ -388,6 +424,25 @@ def report_html(aar: dict) -> str:
             f"{h['denied']}</td><td>{p['injects']}</td></tr>"
         )
     parts.append("</table>")
+    alerts = aar.get("alerts") or []
+    parts.append(f"<h2>Alerts ({len(alerts)})</h2>")
+    if alerts:
+        parts.append(
+            "<table><tr><th>from (s)</th><th>for (s)</th><th>kind</th><th>severity</th>"
+            "<th>UAVs</th><th>obstacle</th><th>what</th><th>acknowledged by</th></tr>"
+        )
+        for a in alerts:
+            ack = "—" if a["acked_by"] is None else f"{e(a['acked_by'])} at {a['acked_s']:.1f} s"
+            parts.append(
+                f"<tr><td>{(a.get('start_s') or 0.0):.1f}</td><td>{a['duration_s']:.1f}"
+                f"{' (still on)' if a['ongoing'] else ''}</td><td>{e(str(a['kind']))}</td>"
+                f"<td>{e(a['severity'])}</td><td>{e(', '.join(map(str, a.get('uavs') or [])))}"
+                f"</td><td>{e(str(a.get('obstacle') or '—'))}</td><td>{e(str(a.get('text')))}</td>"
+                f"<td>{ack}</td></tr>"
+            )
+        parts.append("</table>")
+    else:
+        parts.append("<p>No alerts were raised.</p>")
     if aar.get("bookmarks"):
         parts.append("<h2>Bookmarks</h2><ul>")
         for b in aar["bookmarks"]:

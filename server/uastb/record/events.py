@@ -14,6 +14,9 @@ Each event is ``(t_s, wall, kind, actor, data)``; the fields of ``data`` per kin
 - ``inject`` {inject, args, id, detail} · ``time_scale`` {time_scale}
 - ``data_link`` {state: up|down, endpoints? | down_s?} · ``data_link_server`` {event, detail}
 - ``chat`` {channel, text, via, id} · ``bookmark`` {label}
+- ``alert`` {id, alert_kind, severity, uavs, text, start_s, obstacle, to, escalated?} — an
+  operator alert started (or got worse) · ``alert_end`` {… end_s, acked_by, acked_s} ·
+  ``alert_ack`` {id, alert_kind} (views.alerts)
 - ``resume`` {from_t_s} · ``branch`` {parent} · ``sim`` {text} — the world's own log
 """
 
@@ -42,6 +45,12 @@ class EventKind(StrEnum):
     RESUME = "resume"
     BRANCH = "branch"
     SIM = "sim"
+    ALERT = "alert"
+    ALERT_END = "alert_end"
+    ALERT_ACK = "alert_ack"
+
+
+ALERT_KINDS = frozenset({EventKind.ALERT, EventKind.ALERT_END, EventKind.ALERT_ACK})
 
 
 HANDOFF_KINDS = frozenset(

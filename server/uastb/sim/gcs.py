@@ -177,9 +177,11 @@ class MissionController:
             self.released.add(uav_id)
 
     def link_quality(self, uav_id: int, t_s: float, rate_hz: float, window_s: float = 5.0) -> float:
-        """Fraction of the state reports expected in the last ``window_s`` that arrived."""
+        """Fraction of the state reports expected in the last ``window_s`` that arrived (in the
+        first ``window_s`` of a run, of those expected since it began)."""
         got = sum(1 for a in self.arrivals.get(uav_id, ()) if a > t_s - window_s)
-        return min(1.0, got / max(1.0, window_s * rate_hz))
+        span = min(window_s, max(t_s, 0.0))
+        return min(1.0, got / max(1.0, span * rate_hz))
 
     @property
     def done(self) -> bool:

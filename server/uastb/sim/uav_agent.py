@@ -33,6 +33,7 @@ from uastb.domain.messages import (
     FLIGHT_MODE_LOITER,
     FLIGHT_MODE_WAYPOINT,
     GCS_ID,
+    AckResult,
     AuthorisationRequest,
     AuthorisationResponse,
     CommandAck,
@@ -55,8 +56,6 @@ from uastb.domain.messages import (
 )
 from uastb.sim.authority import REQUIRED_LOI, AuthorityTable, StationMode
 from uastb.sim.formation_task import FormationTask, same_formation
-
-ACK_ACCEPTED, ACK_NOT_AUTHORISED = 0, 2
 
 
 @dataclass(frozen=True)
@@ -158,7 +157,7 @@ class UavAgent:
         kind = type(msg)
         if kind in REQUIRED_LOI:  # a command: the ack names it by its message number
             decision = self.authority.check_command(source, self.uav_id, kind)
-            ack = ACK_ACCEPTED if decision.granted else ACK_NOT_AUTHORISED
+            ack = int(AckResult.ACCEPTED if decision.granted else AckResult.NOT_AUTHORISED)
             number = kind.MESSAGE_NUMBER
             self.outbox.append((source, CommandAck(t_s, number, msg.t_s, ack)))
             if not decision.granted:

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 
+from uastb.domain.messages import ACK_LABELS
 from uastb.stanag.types import (
     I1,
     I2,
@@ -147,7 +148,7 @@ POINTING_MODE = {
 }
 FIRST_LAST_PULSE = {1: "first", 2: "last"}
 PREPLAN_MODE = {0: "operate_in_preplan", 1: "manual"}
-ACK_TYPE = {0: "accepted", 1: "rejected", 2: "not_authorised", 3: "malformed"}  # test-bed def.
+ACK_TYPE = ACK_LABELS  # a test-bed definition (domain.messages.AckResult)
 FLAG = {0: "false", 1: "true"}
 
 

@@ -186,8 +186,10 @@ def build(
     summary: dict,
     view: ViewFlags,
     names: dict[int, str] | None = None,
+    alerts: list[dict] | None = None,
 ) -> dict:
-    """The picture: the session summary, and (for map viewers) UAVs, obstacles, targets …
+    """The picture: the session summary, and (for map viewers) UAVs, obstacles, targets,
+    the active alerts (views.alerts listings, newest first) …
 
     ``names`` maps control-station ids to who sits there (the GCS, an operator), to show who
     holds each UAV's vehicle and payload."""
@@ -222,6 +224,7 @@ def build(
     ]
     out["phase"] = snap.phase
     out["search"] = _search(snap, frame)
+    out["alerts"] = list(alerts or [])
     if view.truth:
         out["truth"] = _truth(snap, frame)
     return out

@@ -4,6 +4,7 @@
 
 import { get, me, openLive } from "../api.js";
 import { has, heldSeat } from "../roles.js";
+import { mountAlerts } from "../panels/alerts.js";
 import { mountConsoles } from "../panels/consoles.js";
 import { mountAccount, mountHealth, mountLegend, mountMap, mountStates, select, selectedOf } from "../panels/situation.js";
 import { mountBanners, mountHeader, mountToasts } from "../panels/status.js";
@@ -44,6 +45,7 @@ async function main() {
   mountConsoles($("#side"), store, { map, toast, health });
   mountHeader(store);
   mountBanners(store);
+  mountAlerts(store, { map, toast });
   // the first UAV is picked when nothing is (and no seat names one)
   store.subscribe("picture", (pic) => {
     const state = store.get();

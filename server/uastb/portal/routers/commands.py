@@ -122,8 +122,8 @@ def _holds_position(
     """The user commands the swarm, or holds ``position`` of this UAV; else 403 with a reason."""
     if has_perm(Role(user.role), Perm.COMMAND_SWARM):
         return user
-    if not sess.holds(user.name, position, uav_id):
-        holder = sess.holder(position, uav_id) or "nobody"
+    if not sess.seats.holds(user.name, position, uav_id):
+        holder = sess.seats.holder(position, uav_id) or "nobody"
         name = position.value.replace("_", "-")
         raise Forbidden(
             f"{user.name} does not hold the {name} position of UAV {uav_id} (held by {holder})"
@@ -352,9 +352,9 @@ async def handoff(
     position = Position(body.position)
     try:
         if body.action == "request":
-            out = sess.request_handoff(user.name, role, uav_id, position)
+            out = sess.seats.request_handoff(user.name, role, uav_id, position)
         elif body.action == "release":
-            out = sess.revoke(user.name, override, uav_id, position)
+            out = sess.seats.revoke(user.name, override, uav_id, position)
         elif not body.to:
             raise SessionError("grant/deny need 'to': the requesting user")
         elif body.action == "grant":
@@ -365,9 +365,9 @@ async def handoff(
                 to_role = Role(target.role) if target is not None else None
             if to_role is None:
                 raise SessionError(f"no user {body.to}")
-            out = sess.grant_handoff(user.name, override, uav_id, body.to, to_role, position)
+            out = sess.seats.grant_handoff(user.name, override, uav_id, body.to, to_role, position)
         else:
-            out = sess.deny_handoff(user.name, override, uav_id, body.to, position)
+            out = sess.seats.deny_handoff(user.name, override, uav_id, body.to, position)
     except SessionError as exc:
         raise Refused(str(exc)) from None
     if body.action != "deny":

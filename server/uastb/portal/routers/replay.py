@@ -163,7 +163,8 @@ def _frame(rec: Recording, t_s: float, view: ViewFlags, span: tuple[float, float
     t, snap, context = got
     scenario, local = _scenario_of(str(rec.path), json.dumps(rec.meta["scenario"]))
     stations = {int(k): str(v) for k, v in (context.get("stations") or {}).items()}
-    out = picture.build(snap, scenario, local, context.get("session", {}), view, stations)
+    summary, alerts = context.get("session", {}), context.get("alerts", [])
+    out = picture.build(snap, scenario, local, summary, view, stations, alerts)
     out["replay"] = {"t_s": round(t_s, 3), "frame_t_s": t, "span_s": list(span)}
     return out
 

@@ -265,7 +265,7 @@ async def set_time_scale(body: TimeScale, user: CurrentUser, sess: SessionDep):
 @router.post("/{session_id}/join", response_model=JoinOut)
 async def join_session(body: Join, user: CurrentUser, sess: SessionDep):
     try:
-        key = sess.join(user.name, Role(user.role), body.position, body.uav_id)
+        key = sess.seats.join(user.name, Role(user.role), body.position, body.uav_id)
     except SessionError as exc:
         raise Refused(str(exc)) from None
     control = await sess.sync_control()  # the seat's UAV station moves to the user's station
@@ -299,7 +299,7 @@ async def assign_position(
     if role is None:
         raise NotFound(f"no user {body.user}")
     try:
-        out = sess.assign(body.user, role, body.position, body.uav_id, by=user.name)
+        out = sess.seats.assign(body.user, role, body.position, body.uav_id, by=user.name)
     except SessionError as exc:
         raise Refused(str(exc)) from None
     control = await sess.sync_control()
@@ -309,9 +309,50 @@ async def assign_position(
 
 @router.post("/{session_id}/leave", response_model=SessionOut)
 async def leave_session(user: CurrentUser, sess: SessionDep):
-    sess.leave(user.name)
+    sess.seats.leave(user.name)
     await sess.sync_control()  # control of a seat left empty goes back to the GCS
     return sess.summary()
+
+
+class AlertOut(ApiModel):
+    id: int
+    kind: str = Field(description="separation, obstacle, link, energy, area, handoff")
+    severity: str = Field(description="caution or warning")
+    uavs: list[int]
+    text: str
+    start_s: float
+    end_s: float | None = None
+    obstacle: str | None = None
+    to: str | None = Field(None, description="who must answer (a handoff request's holder)")
+    by: str | None = Field(None, description="who raised it (a handoff request's requester)")
+    acked_by: str | None = None
+    acked_s: float | None = None
+
+
+@router.get("/{session_id}/alerts", response_model=list[AlertOut])
+async def list_alerts(user: CurrentUser, sess: SessionDep):
+    """The session's active alerts, newest first (the live picture carries them too)."""
+    _may_watch(user, sess)
+    return sess.alerts.listing()
+
+
+@router.post("/{session_id}/alerts/{alert_id}/ack", response_model=AlertOut)
+async def acknowledge_alert(alert_id: int, user: CurrentUser, sess: SessionDep):
+    """Acknowledge an active alert (recorded with who and when); anyone watching the session
+    live may (instructors and commanders, or a trainee holding a seat in it)."""
+    _may_watch(user, sess)
+    try:
+        return sess.acknowledge_alert(alert_id, user.name)
+    except SessionError as exc:
+        raise NotFound(str(exc)) from None
+
+
+def _may_watch(user: AuthUser, sess: TrainingSession) -> None:
+    if not has_perm(user.role, Perm.VIEW_MAP):
+        raise Forbidden(f"a {user.role} may not view the map", required=str(Perm.VIEW_MAP))
+    why = seat_refusal(user, sess)
+    if why is not None:
+        raise Forbidden(why, required="a seat in the session")
 
 
 def _live_hub(websocket: WebSocket, sess: TrainingSession) -> LiveHub:
@@ -321,7 +362,7 @@ def _live_hub(websocket: WebSocket, sess: TrainingSession) -> LiveHub:
     def make(on_empty) -> LiveHub:
         def version() -> tuple:
             snap = sess.snapshot
-            return (snap.seq if snap is not None else -1, sess.state)
+            return (snap.seq if snap is not None else -1, sess.state, sess.alerts.version)
 
         return LiveHub(
             version,

@@ -154,7 +154,7 @@ async def _unseat(app, name: str, keep=lambda position: False) -> None:
     manager = getattr(PortalState.of(app), "sessions", None)  # none: the accounts layer alone
     if manager is None:
         return
-    left = [sess for sess in list(manager.sessions.values()) if sess.remove_user(name, keep)]
+    left = [sess for sess in list(manager.sessions.values()) if sess.seats.remove_user(name, keep)]
     await asyncio.gather(*(sess.sync_control() for sess in left), return_exceptions=True)
 
 
