@@ -173,6 +173,9 @@ def test_handoff_between_operators(client, running):
         f"/api/sessions/{sid}/uavs/2/handoff", headers=op1, json={"action": "grant", "to": "op2"}
     ).json()
     assert g["granted"] and g["previous"] == "op1" and g["pending"] == ["op3"]
+    assert g["watching"] == "observer:op1"  # the giver sits on as an observer (page stays)
+    positions = client.get(f"/api/sessions/{sid}", headers=op1).json()["positions"]
+    assert positions["observer:op1"] == "op1" and positions["vehicle_operator:2"] == "op2"
     assert (
         client.post(
             f"/api/sessions/{sid}/uavs/2/steer", headers=op1, json={"speed_mps": 25}
@@ -462,3 +465,18 @@ def test_instructors_assign_seats_and_control_follows(client, running):
     assert by_op.status_code == 403  # trainees do not assign
     nobody = client.post(url, headers=inst, json={"user": "ghost", "position": "observer"})
     assert nobody.status_code == 404
+
+
+def test_return_to_launch_loiters_over_the_start_point(client, running):
+    sid, _inst = running
+    op1 = h(client, "op1")
+    seat = {"position": "vehicle_operator", "uav_id": 1}
+    assert client.post(f"/api/sessions/{sid}/join", headers=op1, json=seat).status_code == 200
+    assert client.post(f"/api/sessions/{sid}/uavs/2/return", headers=op1).status_code == 403
+    (answer,) = client.post(f"/api/sessions/{sid}/uavs/1/return", headers=op1).json()
+    assert answer["result"] == "accepted" and answer["message"] == 800
+    sess = client.app.state.sessions.get(sid)
+    start = next(u for u in sess.scenario.uavs if u.id == 1).start
+    loiter = uav(client, sid, op1, 1)["loiter"]
+    assert loiter["centre"] == pytest.approx([start.lon_deg, start.lat_deg], abs=1e-5)
+    assert loiter["radius_m"] == sess.scenario.control.loiter_radius_m

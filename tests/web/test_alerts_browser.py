@@ -90,10 +90,18 @@ def test_a_popup_obstacle_on_the_course_alerts_the_operator_with_sound(
     assert count.get_attribute("data-severity") in ("caution", "warning")
     assert alert.first.is_visible()  # on the first screen at 1366×768
     page.screenshot(path=str(artifacts / "hci-alerts-1366x768.png"))
+    alert_id = int(alert.first.get_attribute("data-alert-id"))
     alert.first.get_by_role("button", name="Ack").click()
-    page.locator('li.alert.acked[data-alert-kind="obstacle"]:has-text("ack pilot")').first.wait_for(
-        timeout=10_000
-    )
+    # acknowledged on the server (recorded with who); the list shows it while it is listed
+    deadline = time.monotonic() + 10
+    acks = []
+    while not acks and time.monotonic() < deadline:
+        events = portal.api.get(f"/api/sessions/{sid}/recording", headers=inst).json()["events"]
+        acks = [e for e in events if e["kind"] == "alert_ack" and e["data"]["id"] == alert_id]
+        time.sleep(0.3)
+    assert acks and acks[0]["actor"] == "pilot", acks
+    mine_now = page.locator(f'li.alert[data-alert-id="{alert_id}"]')
+    assert mine_now.count() == 0 or "ack pilot" in mine_now.text_content()
     # mute is per user and kept: the next cue is not played
     page.click("#alert-mute")
     assert page.evaluate("() => localStorage.getItem('uastb.alerts.mute.pilot')") == "1"
@@ -117,3 +125,96 @@ def test_a_handoff_request_alerts_the_holder_who_answers_in_the_alert(tabs, port
     alert.get_by_role("button", name="Deny").click()
     alert.wait_for(state="detached", timeout=10_000)  # the request is gone, and its alert
     assert "vehicle operator" in holder.text_content("#position")  # still holds UAV 3
+
+
+def test_asking_for_a_second_uav_asks_before_giving_up_the_held_one(tabs, portal, session):
+    sid, inst = session
+    page = _open(tabs(), portal, sid, "pilot", {"position": "vehicle_operator", "uav_id": 3})
+    asked = []
+
+    def dismiss(dialog):
+        asked.append(dialog.message)
+        dialog.dismiss()
+
+    page.on("dialog", dismiss)
+    page.locator("select[name=handoff_uav]").select_option("4")
+    page.get_by_role("button", name="Request control").click()
+    page.wait_for_timeout(500)
+    assert asked and "You hold vehicle operator of UAV 3" in asked[0], asked
+    positions = portal.api.get(f"/api/sessions/{sid}", headers=inst).json()["positions"]
+    assert positions.get("vehicle_operator:3") == "pilot"  # kept: nothing was sent
+    assert "vehicle_operator:4" not in positions
+
+
+def test_quick_commands_return_to_launch_and_fly_here(tabs, portal, session):
+    sid, _inst = session
+    tab = tabs()
+    page = _open(tab, portal, sid, "pilot", {"position": "vehicle_operator", "uav_id": 2})
+    page.get_by_role("button", name="Return to launch").click()
+    ack = page.locator('#vehicle-console ol.acklog li[data-result="accepted"]').first
+    ack.wait_for(timeout=15_000)
+    assert "return to launch → UAV-2" in ack.text_content()
+    assert "return to launch accepted by UAV-2" in page.text_content("#toasts")
+    page.get_by_role("button", name="Fly here…").click()
+    box = page.locator("#map").bounding_box()
+    page.mouse.click(box["x"] + box["width"] * 0.45, box["y"] + box["height"] * 0.6)
+    page.locator('#vehicle-console ol.acklog li:has-text("fly to")').first.wait_for(timeout=15_000)
+    fly = page.get_by_role("button", name="Fly here…")
+    assert fly.get_attribute("aria-pressed") == "false"  # one use
+    page.get_by_role("button", name="Hold here").click()
+    page.locator('#vehicle-console ol.acklog li:has-text("hold here")').first.wait_for(
+        timeout=15_000
+    )
+    tab.errors = [e for e in tab.errors if "422" not in e]  # a map point in an obstacle
+    tab.clean()
+
+
+def test_instruments_show_the_commanded_heading_progress_and_units(tabs, portal, session):
+    sid, _inst = session
+    tab = tabs()
+    page = _open(tab, portal, sid, "pilot", {"position": "vehicle_operator", "uav_id": 2})
+    page.set_viewport_size({"width": 1366, "height": 768})
+    box = page.locator('#instruments[data-uav-id="2"]')
+    box.wait_for(timeout=10_000)
+    assert box.is_visible()  # on the first screen
+    page.wait_for_function(
+        "() => /^WP \\d+\\/\\d+ · .* · ETA .* · \\d+ % flown$/"
+        ".test(document.querySelector('#instr-route').textContent)",
+        timeout=15_000,
+    )  # the search tour's next waypoint, distance, time to it and progress
+    assert page.text_content("#instr-alt").endswith(" m")
+    page.get_by_label("Heading °").fill("90")
+    page.get_by_label("Altitude m").fill("1200")
+    page.get_by_role("button", name="Steer", exact=True).click()
+    page.wait_for_selector('svg.hsi[data-commanded="90"]', timeout=15_000)
+    assert "→ 090°" in page.locator("#instruments").text_content()
+    assert "→ 1200 m" in page.locator("#instruments").text_content()
+    page.click("#units")
+    assert page.text_content("#instr-alt").endswith(" ft")
+    assert "kt" in page.text_content("#instr-spd")
+    assert page.evaluate("() => localStorage.getItem('uastb.units.pilot')") == "aviation"
+    tab.clean()
+
+
+def test_keyboard_shortcuts_steer_select_and_show_their_help(tabs, portal, session):
+    sid, _inst = session
+    tab = tabs()
+    page = _open(tab, portal, sid, "pilot", {"position": "vehicle_operator", "uav_id": 2})
+    page.keyboard.press("?")
+    help_box = page.locator("#shortcut-help")
+    assert help_box.is_visible() and "push to talk" in help_box.text_content()
+    page.keyboard.press("Escape")
+    assert help_box.is_hidden()
+    page.keyboard.press("ArrowRight")
+    page.wait_for_function(
+        "() => /heading \\d{3}° accepted by UAV-2/"
+        ".test(document.querySelector('#toasts').textContent)",
+        timeout=15_000,
+    )
+    page.keyboard.press("3")
+    page.locator('.uav-marker.selected[data-uav-id="3"]').wait_for(timeout=5_000)
+    page.get_by_label("Heading °").fill("12")  # typing in a field is not a shortcut
+    page.get_by_label("Heading °").press("4")
+    assert page.get_by_label("Heading °").input_value() == "124"
+    assert page.locator('.uav-marker.selected[data-uav-id="3"]').count() == 1
+    tab.clean()

@@ -279,6 +279,10 @@ def test_vehicle_operator_heading_turns_the_icon(tab, portal, artifacts):
     ack = page.locator("#vehicle-console ol.acklog li").first
     ack.wait_for()
     assert ack.get_attribute("data-result") == "accepted", ack.text_content()
+    # in words where the eye is (a toast over the map), the STANAG number only in the details
+    assert f"heading {target:03d}° accepted by UAV-1" in page.text_content("#toasts")
+    assert ack.locator(".what").text_content() == f"heading {target:03d}° → UAV-1"
+    assert ack.locator(".detail").text_content() == "STANAG #43"
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and off(icon_bearing(page, 1), target) > 10:
         page.wait_for_timeout(250)
@@ -347,6 +351,10 @@ def test_drawn_route_and_loiter_zone(tab, portal):
     for fx, fy in ((0.3, 0.3), (0.5, 0.4), (0.6, 0.6)):
         page.mouse.click(*screen.pixel(*screen.clear_point(fx, fy)))
     assert "3 waypoint(s)" in page.text_content("#vehicle-console")
+    draw = page.get_by_role("button", name="Draw route on map")
+    assert draw.get_attribute("aria-pressed") == "true"  # drawing stays armed: many points
+    page.keyboard.press("Escape")  # … until Esc
+    assert draw.get_attribute("aria-pressed") == "false" and page.text_content("#tool-hint") == ""
     page.get_by_role("button", name="Execute drawn route").click()
     ack = page.locator("#vehicle-console ol.acklog li").first
     ack.wait_for()
@@ -367,10 +375,15 @@ def test_sensor_operator_looks_at_a_point_and_selects_ir(tab, portal):
     page = open_hci(tab, portal, "sop", "sensor_operator:5")
     page.get_by_role("button", name="Look at point on map").click()
     box = page.locator("#map").bounding_box()
-    page.mouse.click(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
+    # not the centre: the map follows the operator's UAV there, and a click on its icon
+    # selects it instead of pointing the payload
+    page.mouse.click(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.25)
     ack = page.locator("#sensor-console ol.acklog li").first
     ack.wait_for()
     assert ack.get_attribute("data-result") == "accepted", ack.text_content()
+    # a point tool disarms after its click: a later click on the map does not re-point
+    look = page.get_by_role("button", name="Look at point on map")
+    assert look.get_attribute("aria-pressed") == "false" and page.text_content("#tool-hint") == ""
     assert page.locator("#sensor-canvas").is_visible()
     # the payload readout in whole degrees (a look-at gives fractional angles)
     page.wait_for_function(
@@ -563,12 +576,16 @@ def test_handoff_request_granted_by_holder(tabs, portal, artifacts):
     assert "You now hold the vehicle seat of UAV 6" in ap.text_content("#toasts")
     assert "null" not in hp.text_content("#handoff-panel")
     hp.screenshot(path=str(artifacts / "hci-handoff-granted.png"))
-    # with no seat left, the former holder's live picture ends (the server re-checks every 2 s)
-    # and the page says so, with the way back to the lobby
-    hp.wait_for_selector('#link-status[data-status="refused"]', timeout=10_000)
-    warning = hp.locator("#picture-warning")
-    assert warning.is_visible() and "no longer holds a seat" in warning.text_content()
-    assert warning.get_by_role("link", name="Back to the lobby").get_attribute("href") == "/lobby"
+    # the former holder sits on as an observer: their live picture goes on (past the server's
+    # 2 s seat re-check), the map and the "all" channel stay, and the page says what happened
+    hp.wait_for_function(
+        "() => document.getElementById('position').textContent.includes('observer')",
+        timeout=10_000,
+    )
+    assert "You now hold an observer seat" in hp.text_content("#toasts")
+    hp.wait_for_timeout(3_000)
+    assert hp.get_attribute("#link-status", "data-status") == "open"
+    assert hp.locator("#picture-warning").is_hidden()
     holder.clean()
     asker.clean()
 
@@ -636,10 +653,11 @@ def test_instructor_assigns_a_seat_and_injects_wind_from_the_console(tab, portal
     )
     # the formation to the swarm: UAV 4's refusal says why (its vehicle is held by pilot2)
     page.get_by_role("button", name="Send formation").click()
-    refused = log.filter(has_text="→ UAV 4 (#").first
+    refused = log.filter(has_text="→ UAV-4").first
     refused.wait_for()
     assert refused.get_attribute("data-result") == "refused"
-    assert "vehicle is held by pilot2" in refused.locator(".detail").text_content()
+    detail = refused.locator(".detail").text_content()
+    assert "vehicle is held by pilot2" in detail and "STANAG #50001" in detail  # number: details
     # a slow assignment shows its pending state, then the server's warning (not "ok")
     release = "UAV 2 did not answer the release in 4 s"
 
@@ -729,7 +747,9 @@ def test_hci_opens_the_3d_view_and_the_sensor_camera(tab, portal, artifacts):
         assert abs(frame[k] - area[k]) <= 2, (k, frame, area)
     assert not any(page.locator(c).is_visible() for c in two_d)
     assert page.get_by_role("button", name="2D map").is_visible()
-    page.get_by_role("button", name="2D map").click()
+    # the viser page renders in software GL: on a loaded 2-core machine the page's main thread
+    # can be busy for seconds, so the click gets the same margin as the 3D waits
+    page.get_by_role("button", name="2D map").click(timeout=30_000)
     assert not pane.is_visible()
     assert all(page.locator(c).is_visible() for c in two_d)
     page.get_by_role("button", name="Open sensor camera").click()

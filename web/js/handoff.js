@@ -2,7 +2,7 @@
 // pending requests and grants or denies them. The console follows the session's positions.
 
 import { post } from "./api.js";
-import { AckLog, el, field } from "./ui.js";
+import { AckLog, el, field, reallyDo } from "./ui.js";
 import { has, isCommand, label, parseSeat } from "./roles.js";
 
 export function handoffPanel(root, ctx) {
@@ -24,6 +24,13 @@ export function handoffPanel(root, ctx) {
       ctx.refresh();
       return r;
     });
+  /** Ask for a UAV; a seat held for another UAV is given up when it is granted: ask first, as
+   * the lobby does. */
+  const request = (uid) => {
+    if (mine && mine.uav !== uid && !reallyDo(`Ask for UAV ${uid}? You hold ${label(mine.kind)} of UAV ${mine.uav}: `
+      + `when the request is granted you give it up (one seat per trainee).`)) return null;
+    return call(uid, { action: "request" }, `request control of UAV ${uid}`);
+  };
   const canRequest = has(ctx.user.role, "request_handoff");
   const canGrant = has(ctx.user.role, "grant_handoff");
   const mine = ctx.position && ctx.position.uav !== null ? ctx.position : null;
@@ -31,7 +38,7 @@ export function handoffPanel(root, ctx) {
     mine ? el("div.row", {}, el("span", {}, `You hold ${label(mine.kind)} of UAV ${mine.uav}.`),
       el("button", { type: "button", onclick: () => call(mine.uav, { action: "release", position: mine.kind }, `release UAV ${mine.uav}`) }, "Release")) : null,
     canRequest ? el("div.row", {}, field("UAV", uav),
-      el("button", { type: "button", onclick: () => call(Number(uav.value), { action: "request" }, `request control of UAV ${uav.value}`) }, "Request control")) : null,
+      el("button", { type: "button", onclick: () => request(Number(uav.value)) }, "Request control")) : null,
     canGrant ? el("div", {}, el("h4", {}, "Requests to you"), pending) : null,
     logRoot,
   ].filter(Boolean)); // (append would write "null" for a part not shown)

@@ -17,12 +17,16 @@ export function sensorConsole(root, ctx, view) {
   const sensor = el("select", { name: "sensor" }, el("option", { value: "eo" }, "EO (daylight)"), el("option", { value: "ir" }, "IR (thermal)"));
   const polarity = el("select", { name: "ir_polarity" }, el("option", { value: "white_hot" }, "white hot"), el("option", { value: "black_hot" }, "black hot"));
   const logRoot = el("div");
-  const acks = new AckLog(logRoot);
+  const acks = new AckLog(logRoot, {
+    toast: ctx.toast,
+    uavName: (id) => ctx.name(id),
+    report: (what, reason, uav) => post(`/api/sessions/${ctx.sid}/refusals`, { what, reason, uav: uav ?? ctx.target() }),
+  });
   const send = (what, path, body) => acks.run(what, post(`${base()}${path}`, body));
 
   const lookBtn = el("button.tool", { type: "button", "aria-pressed": "false", onclick: () => {
     const on = lookBtn.getAttribute("aria-pressed") !== "true";
-    ctx.tool(on ? "look" : null, on ? (lon, lat) => send(`look at ${lat.toFixed(4)}, ${lon.toFixed(4)}`, "/payload", { look_at: [lon, lat] }) : null);
+    ctx.tool(on ? "look" : null, on ? (lon, lat) => send(`look at ${lat.toFixed(4)}, ${lon.toFixed(4)}`, "/payload", { look_at: [lon, lat] }) : null, { once: true });
   } }, "Look at point on map");
   ctx.onTool((name) => lookBtn.setAttribute("aria-pressed", String(name === "look")));
 
@@ -30,7 +34,7 @@ export function sensorConsole(root, ctx, view) {
     const body = {};
     if (az.value !== "") body.azimuth_deg = Number(az.value);
     if (elev.value !== "") body.elevation_deg = Number(elev.value);
-    if (!Object.keys(body).length) return acks.add("point payload", "refused", "give an azimuth or elevation");
+    if (!Object.keys(body).length) return acks.refuse("point payload", "give an azimuth or elevation");
     send(`point az ${body.azimuth_deg ?? "–"} el ${body.elevation_deg ?? "–"}`, "/payload", body);
   };
   const setSensor = async () => {

@@ -54,10 +54,20 @@ export function clock(t_s) {
 const OK = new Set(["accepted", "ok", "granted"]);
 const CLASS = { pending: "pending", warning: "warn" };
 
-/** The list of command outcomes (acknowledgements or refusals) shown under a console. */
+/** How an answer reads: "accepted", "not authorised", "no answer" … */
+const RESULT_WORDS = { not_authorised: "not authorised", no_answer: "no answer" };
+export const resultWords = (result) => RESULT_WORDS[result] || String(result).replaceAll("_", " ");
+
+/** The list of command outcomes (acknowledgements or refusals) shown under a console.
+ * Options: `toast(text, kind)` shows each UAV's answer over the map too (where the eye is);
+ * `report(what, reason)` records the page's own refusals (the session's timeline and AAR);
+ * `uavName(id)` names the UAVs in the answers. */
 export class AckLog {
-  constructor(root) {
+  constructor(root, { toast = null, report = null, uavName = (id) => `UAV-${id}` } = {}) {
     this.list = el("ol.acklog", { "aria-live": "polite", "aria-label": "command acknowledgements" });
+    this.toast = toast;
+    this.report = report;
+    this.uavName = uavName;
     root.append(this.list);
   }
 
@@ -66,7 +76,7 @@ export class AckLog {
     const cls = OK.has(result) ? "ok" : CLASS[result] || "bad";
     const time = new Date().toLocaleTimeString([], { hour12: false });
     const item = el(`li.${cls}`, { dataset: { result } },
-      el("span.time", {}, time), el("span.what", {}, what), el("span.result", {}, result),
+      el("span.time", {}, time), el("span.what", {}, what), el("span.result", {}, resultWords(result)),
       detail ? el("span.detail", {}, detail) : null);
     if (replace && replace.parentNode === this.list) replace.replaceWith(item);
     else this.list.prepend(item);
@@ -74,9 +84,18 @@ export class AckLog {
     return item;
   }
 
+  /** The page refuses an attempt by its own checks: logged, shown, and recorded. */
+  refuse(what, reason, uav = null) {
+    const item = this.add(what, "refused", reason);
+    if (this.toast) this.toast(`${what}: ${reason}`, "warn");
+    if (this.report) Promise.resolve(this.report(what, reason, uav)).catch(() => {});
+    return item;
+  }
+
   /**
    * Log the acks of one command (a list of {uav, message, result, reason}) or its refusal
-   * (ApiError). `pending`: show "pending" while the request runs (replaced by the outcome);
+   * (ApiError): "heading 090 accepted by UAV-2", the STANAG message in the details line.
+   * `pending`: show "pending" while the request runs (replaced by the outcome);
    * `warn(answer)`: a text when a 200 answer is not a plain success (logged as a warning).
    */
   async run(what, promise, { quiet = false, pending = false, warn = null } = {}) {
@@ -86,7 +105,11 @@ export class AckLog {
       if (Array.isArray(answer)) {
         if (wait) wait.remove();
         for (const a of answer) {
-          this.add(`${what} → UAV ${a.uav} (#${a.message})`, a.result, OK.has(a.result) ? "" : a.reason || a.detail || "");
+          const who = this.uavName(a.uav);
+          const why = OK.has(a.result) ? "" : a.reason || a.detail || "";
+          const stanag = a.message ? `STANAG #${a.message}` : "";
+          this.add(`${what} → ${who}`, a.result, [why, stanag].filter(Boolean).join(" · "));
+          if (this.toast) this.toast(`${what} ${resultWords(a.result)} by ${who}${why ? `: ${why}` : ""}`, OK.has(a.result) ? "ok" : "warn");
         }
       } else {
         const warning = warn ? warn(answer) : "";
@@ -96,6 +119,7 @@ export class AckLog {
       return answer;
     } catch (err) {
       this.add(what, err.status ? `refused ${err.status}` : "error", err.reason || String(err), wait);
+      if (this.toast) this.toast(`${what} refused: ${err.reason || String(err)}`, "warn");
       return null;
     }
   }

@@ -9,10 +9,12 @@ const numberInput = (attrs) => el("input", { type: "number", inputmode: "decimal
 export function vehicleConsole(root, ctx) {
   const base = () => `/api/sessions/${ctx.sid}/uavs/${ctx.target()}`;
   const target = el("p.target");
+  // what each mode does, in words (the API's values stay: waypoint, loiter, autopilot)
+  const MODES = { waypoint: "resume mission (waypoints)", loiter: "hold here (loiter)", autopilot: "hold heading" };
   const mode = el("select", { name: "mode" },
-    ["waypoint", "loiter", "autopilot"].map((m) => el("option", { value: m }, m)));
+    Object.entries(MODES).map(([m, text]) => el("option", { value: m }, text)));
   const heading = numberInput({ name: "heading_deg", min: 0, max: 359, step: 1, placeholder: "0–359" });
-  const altitude = numberInput({ name: "altitude_m", min: 100, max: 10000, step: "any", placeholder: "100–10000 m" });
+  const altitude = numberInput({ name: "altitude_m", min: 100, max: 10000, step: "any", placeholder: "e.g. 1200", title: "altitude 100–10 000 m" });
   const speed = numberInput({ name: "speed_mps", min: 5, max: 99, step: "any", placeholder: "m/s" });
   const accept = numberInput({ name: "accept_radius_m", min: 10, max: 2000, step: "any", value: "100" });
   const radius = numberInput({ name: "loiter_radius_m", min: 100, max: 5000, step: "any", value: String(ctx.scene.loiter_radius_m || 450) });
@@ -35,7 +37,11 @@ export function vehicleConsole(root, ctx) {
   const routesList = el("ul.routes", { "aria-label": "uploaded routes" });
   const draft = { points: [], loiter: null };
   const logRoot = el("div");
-  const acks = new AckLog(logRoot);
+  const acks = new AckLog(logRoot, {
+    toast: ctx.toast,
+    uavName: (id) => ctx.name(id),
+    report: (what, reason, uav) => post(`/api/sessions/${ctx.sid}/refusals`, { what, reason, uav: uav ?? ctx.target() }),
+  });
   const send = (what, path, body) => acks.run(what, post(`${base()}${path}`, body));
 
   const drawBtn = el("button.tool", { type: "button", "aria-pressed": "false", onclick: () => {
@@ -47,12 +53,25 @@ export function vehicleConsole(root, ctx) {
     ctx.tool(on ? "loiter" : null, on ? (lon, lat) => {
       draft.loiter = { centre: [lon, lat], radius_m: Number(radius.value) || 450 };
       redraw();
-    } : null);
+    } : null, { once: true });
   } }, "Pick loiter centre on map");
   ctx.onTool((name) => {
     drawBtn.setAttribute("aria-pressed", String(name === "route"));
     loiterBtn.setAttribute("aria-pressed", String(name === "loiter"));
   });
+  // the commands operators reach for first: hold here, resume the mission, go home, fly there
+  const flyBtn = el("button.tool", { type: "button", "aria-pressed": "false", title: "Click the map: the UAV flies there and loiters", onclick: () => {
+    const on = flyBtn.getAttribute("aria-pressed") !== "true";
+    ctx.tool(on ? "fly here" : null, on ? (lon, lat) => send(`fly to ${lat.toFixed(4)}, ${lon.toFixed(4)}`, "/loiter",
+      { lon_deg: lon, lat_deg: lat, radius_m: Number(radius.value) || 450, direction: direction.value }) : null, { once: true });
+  } }, "Fly here…");
+  ctx.onTool((name) => flyBtn.setAttribute("aria-pressed", String(name === "fly here")));
+  const quick = el("fieldset.quick", {}, el("legend", {}, "Quick commands"),
+    el("div.row", {},
+      el("button", { type: "button", title: "Abort: orbit where it is now", onclick: () => send("hold here", "/mode", { mode: "loiter" }) }, "Hold here"),
+      el("button", { type: "button", title: "Go back to the mission's route or search tour", onclick: () => send("resume mission", "/mode", { mode: "waypoint" }) }, "Resume mission"),
+      el("button", { type: "button", title: "Fly back to the launch point and loiter there", onclick: () => send("return to launch", "/return", {}) }, "Return to launch"),
+      flyBtn));
   const draftInfo = el("span.hint");
   const redraw = () => {
     ctx.map.drawDraft(draft.points, draft.loiter ? { loiter: draft.loiter } : {});
@@ -63,12 +82,12 @@ export function vehicleConsole(root, ctx) {
   radius.addEventListener("input", () => { if (draft.loiter) { draft.loiter.radius_m = Number(radius.value); redraw(); } });
 
   const executeDrawn = () => {
-    if (!draft.points.length) return acks.add("execute route", "refused", "draw at least one waypoint first");
+    if (!draft.points.length) return acks.refuse("execute route", "draw at least one waypoint first");
     send("execute drawn route", "/route", { waypoints: draft.points, accept_radius_m: Number(accept.value) || 100 })
       .then((a) => { if (a) { draft.points = []; ctx.tool(null); redraw(); } });
   };
   const sendLoiter = () => {
-    if (!draft.loiter) return acks.add("loiter zone", "refused", "pick the loiter centre on the map first");
+    if (!draft.loiter) return acks.refuse("loiter zone", "pick the loiter centre on the map first");
     const [lon, lat] = draft.loiter.centre;
     send("loiter zone", "/loiter", { lon_deg: lon, lat_deg: lat, radius_m: Number(radius.value) || 450, direction: direction.value })
       .then((a) => { if (a) { draft.loiter = null; ctx.tool(null); redraw(); } });
@@ -80,16 +99,21 @@ export function vehicleConsole(root, ctx) {
     if (speed.value !== "") {
       const v = Number(speed.value);
       if (v < Number(speed.min) || v > Number(speed.max)) {
-        return acks.add("steer", "refused", `speed ${speed.value} m/s is outside this UAV's ${speed.min}–${speed.max} m/s`);
+        return acks.refuse(`speed ${speed.value} m/s`, `outside this UAV's ${speed.min}–${speed.max} m/s`);
       }
       body.speed_mps = v;
     }
-    if (!Object.keys(body).length) return acks.add("steer", "refused", "give a heading, altitude or speed");
-    send(`steer ${JSON.stringify(body).replaceAll('"', "")}`, "/steer", body);
+    if (!Object.keys(body).length) return acks.refuse("steer", "give a heading, altitude or speed");
+    const words = [
+      body.heading_deg !== undefined ? `heading ${String(Math.round(body.heading_deg)).padStart(3, "0")}°` : null,
+      body.altitude_m !== undefined ? `altitude ${body.altitude_m} m` : null,
+      body.speed_mps !== undefined ? `speed ${body.speed_mps} m/s` : null,
+    ].filter(Boolean).join(", ");
+    send(words, "/steer", body);
   };
   const upload = async () => {
     const f = file.files[0];
-    if (!f) return acks.add("upload route", "refused", "choose a route XML file");
+    if (!f) return acks.refuse("upload route", "choose a route XML file");
     file.value = ""; // sent once: a failed file is not sent again by the next click
     try {
       const out = await api("POST", `/api/sessions/${ctx.sid}/routes`, undefined, { raw: await f.text(), contentType: "application/xml" });
@@ -112,8 +136,9 @@ export function vehicleConsole(root, ctx) {
 
   root.append(
     target,
+    quick,
     el("fieldset", {}, el("legend", {}, "Flight mode"),
-      el("div.row", {}, field("Mode", mode), el("button", { type: "button", onclick: () => send(`mode ${mode.value}`, "/mode", { mode: mode.value }) }, "Set mode"))),
+      el("div.row", {}, field("Mode", mode), el("button", { type: "button", onclick: () => send(`mode ${MODES[mode.value]}`, "/mode", { mode: mode.value }) }, "Set mode"))),
     el("fieldset", {}, el("legend", {}, "Steering"),
       el("div.row", {}, field("Heading °", heading), field("Altitude m", altitude), field("Speed m/s", speed)),
       el("button.primary", { type: "button", onclick: steer }, "Steer")),

@@ -218,8 +218,11 @@ def current_user(
     settings: Annotated[PortalSettings, Depends(get_settings)],
     db: Annotated[Database, Depends(get_db)],
 ) -> AuthUser:
-    """Dependency: the user behind the bearer token or session cookie; 401 if none is valid."""
-    return authenticate(conn, settings, db)
+    """Dependency: the user behind the bearer token or session cookie; 401 if none is valid.
+    Kept on the request's state too (routes that record refusals name who tried)."""
+    user = authenticate(conn, settings, db)
+    conn.state.user = user
+    return user
 
 
 @dataclass

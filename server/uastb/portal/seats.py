@@ -173,8 +173,11 @@ class SeatBoard:
         to: str,
         role_of_to: Role,
         position: Position = Position.VEHICLE_OPERATOR,
+        role_of_holder: Role | None = None,
     ) -> dict:
-        """The holder (or an instructor) hands the UAV to a requester; the holder loses it."""
+        """The holder (or an instructor) hands the UAV to a requester; the holder loses it and,
+        given ``role_of_holder`` (and a role that may observe), sits on as an observer — their
+        page, the map and the "all" channel stay with them (``watching``: that seat's key)."""
         act = f"hand over UAV {uav_id}"
         holder = self._holder_or_override(granter, may_override, uav_id, position, act)
         seat = Seat.for_uav(position, uav_id).key
@@ -186,7 +189,18 @@ class SeatBoard:
             self.positions.pop(seat, None)
         key = self.join(to, role_of_to, position, uav_id)
         self.note(EventKind.HANDOFF_GRANT, granter, seat=key, to=to, previous=holder)
-        return {"granted": True, "position": key, "previous": holder, "pending": list(queue)}
+        out = {"granted": True, "position": key, "previous": holder, "pending": list(queue)}
+        watching = self._watch_on(holder, role_of_holder)
+        return out | ({"watching": watching} if watching else {})
+
+    def _watch_on(self, user: str | None, role: Role | None) -> str | None:
+        """Seat ``user``, who just lost a seat and holds none, as an observer (if their role
+        may take it); the observer seat's key, or None."""
+        if user is None or role is None or user in self.positions.values():
+            return None
+        if not can_take(role, Position.OBSERVER.value):
+            return None
+        return self.join(user, role, Position.OBSERVER.value)
 
     def revoke(
         self,
@@ -194,8 +208,10 @@ class SeatBoard:
         may_override: bool,
         uav_id: int,
         position: Position = Position.VEHICLE_OPERATOR,
+        role_of_holder: Role | None = None,
     ) -> dict:
-        """Empty a seat: its holder releases it, or an instructor takes it from them."""
+        """Empty a seat: its holder releases it, or an instructor takes it from them; the
+        holder sits on as an observer, as after a handoff (``role_of_holder``)."""
         if self.holder(position, uav_id) is None:
             raise SessionError(f"nobody holds {position} of UAV {uav_id}")
         holder = self._holder_or_override(by, may_override, uav_id, position, "release it")
@@ -203,7 +219,9 @@ class SeatBoard:
         self.positions.pop(seat, None)
         queue = self.handoff_requests.get(seat, [])
         self.note(EventKind.HANDOFF_RELEASE, by, seat=seat, previous=holder)
-        return {"granted": False, "previous": holder, "pending": list(queue)}
+        out = {"granted": False, "previous": holder, "pending": list(queue)}
+        watching = self._watch_on(holder, role_of_holder)
+        return out | ({"watching": watching} if watching else {})
 
     def deny_handoff(
         self,

@@ -156,6 +156,7 @@ class TrainingSession:
     frame_period_s: float = 0.5  # sim time between recorded frames
     checkpoint_every_s: float = 10.0  # sim time between checkpoints in the recording [PROP]
     parent: dict | None = None  # a branch's origin: {"session": id, "t_s": sim time}
+    refusals_noted: dict[str, int] = field(default_factory=dict)  # user → refused attempts
     supervisor: object = None  # comms.supervisor.Supervisor of its data-link server (xmpp)
     link_run_dir: Path | None = None  # where its data-link Prosody lives (None: a temp dir)
     link_down_since_s: float | None = None  # sim time the data link went down (None: it is up)

@@ -120,12 +120,14 @@ def _incursions(t: np.ndarray, clearance: np.ndarray, ids: list[int]) -> list[di
 
 
 def _trainees(events, end_s: float = 0.0) -> dict:
-    """Per user: commands and their answers and latencies, seats, handoffs, injects."""
+    """Per user: commands and their answers and latencies, attempts refused before reaching a
+    UAV (by the portal or the page), seats, handoffs, injects."""
     people: dict[str, dict] = defaultdict(
         lambda: {
             "commands": 0,
             "accepted": 0,
             "refused": 0,
+            "attempts_refused": [],
             "latencies_s": [],
             "by_type": defaultdict(int),
             "seats": [],
@@ -149,6 +151,11 @@ def _trainees(events, end_s: float = 0.0) -> dict:
                     p["refused"] += 1
                 if "latency_s" in answer:
                     p["latencies_s"].append(answer["latency_s"])
+        elif e.kind == K.REFUSED and who:
+            people[who]["refused"] += 1
+            people[who]["attempts_refused"].append(
+                {"t_s": e.t_s, "what": e.data.get("what"), "reason": e.data.get("reason")}
+            )
         elif e.kind == K.JOIN and who:
             for (user, seat), t0 in list(open_seats.items()):
                 if user == who:
@@ -184,6 +191,7 @@ def _trainees(events, end_s: float = 0.0) -> dict:
             "commands": p["commands"],
             "accepted": p["accepted"],
             "refused": p["refused"],
+            "attempts_refused": p["attempts_refused"],
             "by_type": dict(p["by_type"]),
             "latency_s": (
                 {

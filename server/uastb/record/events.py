@@ -11,6 +11,8 @@ Each event is ``(t_s, wall, kind, actor, data)``; the fields of ``data`` per kin
 - ``handoff_release`` {seat, previous} · ``handoff_deny`` {seat, to}
 - ``control`` {moves: [{uav, station, holder, result}]} — UAV stations followed the seats
 - ``command`` {message, type, fields, answers: {uav: {result, reason?, latency_s?}}}
+- ``refused`` {what, reason, status?, uav?, via: portal|page} — an attempt refused before it
+  reached a UAV: by the portal (403/409/422) or by the page's own checks
 - ``inject`` {inject, args, id, detail} · ``time_scale`` {time_scale}
 - ``data_link`` {state: up|down, endpoints? | down_s?} · ``data_link_server`` {event, detail}
 - ``chat`` {channel, text, via, id} · ``bookmark`` {label}
@@ -36,6 +38,7 @@ class EventKind(StrEnum):
     HANDOFF_DENY = "handoff_deny"
     CONTROL = "control"
     COMMAND = "command"
+    REFUSED = "refused"
     INJECT = "inject"
     TIME_SCALE = "time_scale"
     DATA_LINK = "data_link"

@@ -17,11 +17,12 @@ import numpy as np
 
 from uastb.autonomy.polygon import points_in_polygon
 from uastb.domain.defaults import LINK_LOST_S
-from uastb.domain.messages import FormationCommand, LoiterCommand, SearchCommand
+from uastb.domain.messages import FormationCommand, LoiterCommand, SearchCommand, SteeringCommand
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.jsonsafe import replace_non_finite
 from uastb.scenario.schema import Scenario, SearchAreaSpec
 from uastb.views.flags import ViewFlags
+from uastb.views.progress import route_progress
 from uastb.views.snapshot import Snapshot
 
 MODE_LABELS = {
@@ -90,6 +91,36 @@ def task_of(snap: Snapshot, frame: FastLocalMap, uid: int) -> dict:
     return {}
 
 
+def commanded_of(snap: Snapshot, frame: FastLocalMap, uid: int) -> dict:
+    """What the operator last asked for beside what the UAV does: the steering command's
+    heading, speed and altitude (for the instruments); progress along a commanded route or
+    tour (next waypoint, distance, time to it, fraction flown: views.progress)."""
+    msg = snap.commanded.get(uid)
+    rep = snap.reports.get(uid)
+    out: dict = {}
+    if isinstance(msg, SteeringCommand):
+        out["commanded"] = {
+            "heading_deg": None
+            if msg.heading_rad is None
+            else round(float(theta_rad_to_bearing_deg(msg.heading_rad)), 1),
+            "speed_mps": msg.speed_mps,
+            "altitude_m": msg.altitude_m,
+        }
+    elif isinstance(msg, SearchCommand | FormationCommand) and rep is not None:
+        p = route_progress(msg.waypoints_m, (rep.x_m, rep.y_m), rep.speed_mps)
+        if p is not None:
+            out["progress"] = {
+                "next_index": p.next_index,
+                "waypoints": len(msg.waypoints_m),
+                "next": _ll(frame, *p.next_xy_m),
+                "distance_m": round(p.distance_m, 1),
+                "eta_s": None if p.eta_s is None else round(p.eta_s, 1),
+                "fraction": round(p.fraction, 3),
+                "remaining_m": round(p.remaining_m, 1),
+            }
+    return out
+
+
 def payload_of(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float) -> dict:
     """Where the UAV's EO/IR payload looks and its ground footprint (sensor data)."""
     p = snap.payload.get(uid)
@@ -153,6 +184,7 @@ def _uav(
         "climb_mps": round(rep.climb_mps, 2),
         "bearing_deg": round(float(theta_rad_to_bearing_deg(rep.theta_rad)), 2),
         "speed_mps": round(rep.speed_mps, 2),
+        "turn_rate_dps": round(-math.degrees(rep.turn_rate_rps), 2),  # clockwise positive
         "mode": rep.mode.value,
         "mode_label": MODE_LABELS.get(rep.mode.value, rep.mode.value),
         "link_age_s": round(age, 2),
@@ -171,6 +203,7 @@ def _uav(
             "warnings": warnings,
         },
         **task_of(snap, frame, uid),
+        **commanded_of(snap, frame, uid),
         **(payload_of(snap, frame, uid, alt_m) if view.sensor else {}),
     }
 
@@ -225,6 +258,12 @@ def build(
     out["phase"] = snap.phase
     out["search"] = _search(snap, frame)
     out["alerts"] = list(alerts or [])
+    east, north = snap.wind_mps
+    speed = math.hypot(east, north)
+    out["wind"] = {
+        "speed_mps": round(speed, 2),
+        "from_deg": round(math.degrees(math.atan2(-east, -north)) % 360.0, 1) if speed else None,
+    }
     if view.truth:
         out["truth"] = _truth(snap, frame)
     return out

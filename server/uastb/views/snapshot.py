@@ -64,6 +64,7 @@ class Snapshot:
     planner_fallbacks: np.ndarray | None = None  # (n,) planner fallbacks so far, per agent
     obstacle_ids: tuple[str, ...] = ()  # ids of the rows of ``obstacles``
     formation_rms_m: float | None = None  # the formation's shape error now (None: none flying)
+    wind_mps: tuple[float, float] = (0.0, 0.0)  # the wind (east, north) the air mass moves at
 
     def controller(self, uav_id: int, station: int = 0) -> int | None:
         return self.controllers.get((uav_id, station))
@@ -171,6 +172,7 @@ def take(sim: Any, seq: int, controllers: dict[tuple[int, int], int | None]) -> 
             if on
         ),
         formation_rms_m=None if rms is None else float(rms),
+        wind_mps=(float(world.wind_mps[0]), float(world.wind_mps[1])),
     )
 
 
@@ -287,6 +289,7 @@ def to_json(snap: Snapshot) -> dict:
         "targets": {"ids": list(snap.target_ids), "rows": snap.targets.tolist()},
         "coverage_fraction": snap.coverage_fraction,
         "formation_rms_m": snap.formation_rms_m,
+        "wind_mps": list(snap.wind_mps),
     }
 
 
@@ -351,4 +354,5 @@ def _from_json(obj: dict, memo: dict | None) -> Snapshot:
         formation_rms_m=None
         if obj.get("formation_rms_m") is None
         else float(obj["formation_rms_m"]),
+        wind_mps=tuple(float(w) for w in obj.get("wind_mps", (0.0, 0.0))),
     )

@@ -6,6 +6,8 @@ import { get, me, openLive } from "../api.js";
 import { has, heldSeat } from "../roles.js";
 import { mountAlerts } from "../panels/alerts.js";
 import { mountConsoles } from "../panels/consoles.js";
+import { mountInstruments } from "../panels/instruments.js";
+import { mountShortcuts } from "../panels/shortcuts.js";
 import { mountAccount, mountHealth, mountLegend, mountMap, mountStates, select, selectedOf } from "../panels/situation.js";
 import { mountBanners, mountHeader, mountToasts } from "../panels/status.js";
 import { createStore } from "../store.js";
@@ -46,6 +48,8 @@ async function main() {
   mountHeader(store);
   mountBanners(store);
   mountAlerts(store, { map, toast });
+  mountInstruments(wrap, store);
+  mountShortcuts(store, { map, toast });
   // the first UAV is picked when nothing is (and no seat names one)
   store.subscribe("picture", (pic) => {
     const state = store.get();

@@ -182,7 +182,11 @@ export function mountAlerts(store, { map, toast = () => {} }) {
     return li;
   }
 
-  let shownKey = "";
+  // keyed by alert id: an alert whose text only changes ("in 12 s" → "in 11 s") keeps its
+  // element (a click on its button is never lost to a re-render); one whose state changes is
+  // rebuilt in place
+  const shown = new Map(); // id → {li, shape}
+  const shapeOf = (a) => JSON.stringify([a.severity, a.acked_by, a.end_s, a.kind, a.to, a.by]);
   store.subscribe("picture", (pic) => {
     const alerts = (pic.alerts || []).filter((a) => mine(a, user));
     // a cue for each new alert and each one that got worse, unless already acknowledged
@@ -192,12 +196,23 @@ export function mountAlerts(store, { map, toast = () => {} }) {
       if (!a.acked_by && !over && (was === undefined || RANK[a.severity] > RANK[was])) cues.play(a);
       heard.set(a.id, a.severity);
     }
-    const key = JSON.stringify(alerts.map((a) => [a.id, a.severity, a.text, a.acked_by]));
-    if (key !== shownKey) {
-      shownKey = key;
-      list.replaceChildren(...alerts.map(item));
-      box.hidden = alerts.length === 0;
-    }
+    const keep = new Set(alerts.map((a) => a.id));
+    for (const [id, v] of shown) if (!keep.has(id)) { v.li.remove(); shown.delete(id); }
+    alerts.forEach((a, i) => {
+      let v = shown.get(a.id);
+      const shape = shapeOf(a);
+      if (!v || v.shape !== shape) {
+        const li = item(a);
+        if (v) v.li.replaceWith(li);
+        v = { li, shape };
+        shown.set(a.id, v);
+      } else {
+        const text = v.li.querySelector(".alert-text");
+        if (text.textContent !== a.text) text.textContent = a.text;
+      }
+      if (list.children[i] !== v.li) list.insertBefore(v.li, list.children[i] || null);
+    });
+    box.hidden = alerts.length === 0;
     const open = alerts.filter((a) => !a.acked_by);
     const worst = alerts.reduce((w, a) => Math.max(w, RANK[a.severity] || 0), 0);
     count.textContent = `⚠ ${alerts.length}`;

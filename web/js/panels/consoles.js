@@ -47,9 +47,13 @@ export function mountConsoles(side, store, { map, toast, health }) {
   const ended = () => ENDED.has(store.get().session.state);
 
   // tools on map clicks: one at a time, every console shows which is armed
+  // a point tool (look at, loiter centre) disarms after its click; any tool on Esc
   store.subscribe("tool", (t) => {
     map.setClickTool(t ? t.fn : null);
-    $("#tool-hint").textContent = t ? `Click on the map: ${t.name}` : "";
+    $("#tool-hint").textContent = t ? `Click on the map: ${t.name}${t.once ? "" : " (click again to add)"} — Esc to cancel` : "";
+  });
+  document.addEventListener("keydown", (e) => {
+    if (e.key === "Escape" && store.get().tool) store.set({ tool: null });
   });
   let toolListeners = [];
   // the handoff log outlives the consoles: a holder who grants is rebuilt at once
@@ -61,7 +65,11 @@ export function mountConsoles(side, store, { map, toast, health }) {
     get position() { return store.get().seat; },
     target: () => null,
     name: names,
-    tool(name, fn) { store.set({ tool: fn ? { name, fn } : null }); },
+    tool(name, fn, { once = false } = {}) {
+      if (!fn) return store.set({ tool: null });
+      const run = once ? (...args) => { store.set({ tool: null }); return fn(...args); } : fn;
+      store.set({ tool: { name, fn: run, once } });
+    },
     onTool(l) { toolListeners.push(store.subscribe("tool", (t) => l(t ? t.name : null))); },
     refresh: () => get(`/api/sessions/${sid}`).then((s) => store.set({ session: s })).catch(() => {}),
   };

@@ -16,7 +16,9 @@ import math
 from typing import Annotated, Literal
 
 import numpy as np
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.routing import APIRoute
 from pydantic import Field, model_validator
 
 from uastb.domain.messages import (
@@ -32,15 +34,113 @@ from uastb.domain.messages import (
     SteeringCommand,
 )
 from uastb.geo import bearing_deg_to_theta_rad
-from uastb.portal.deps import ApiModel, AuthUser, BodyModel, CurrentUser, SessionDep, require
-from uastb.portal.errors import Forbidden, Invalid, NotFound, Refused
+from uastb.portal.deps import (
+    ApiModel,
+    AuthUser,
+    BodyModel,
+    CurrentUser,
+    SessionDep,
+    require,
+    seat_refusal,
+)
+from uastb.portal.errors import Forbidden, Invalid, NotFound, PortalError, Refused
 from uastb.portal.models import ControlOut
 from uastb.portal.roles import Perm, Role, has_perm
 from uastb.portal.sessions import Position, SessionError, TrainingSession
-from uastb.portal.state import StateDep
+from uastb.portal.state import PortalState, StateDep
+from uastb.record.events import EventKind
 from uastb.scenario.routes import point_problems
 
-router = APIRouter(prefix="/api/sessions/{session_id}", tags=["commands"])
+
+class RecordsRefusals(APIRoute):
+    """A command route whose refusals (403 forbidden, 409 refused, 422 invalid) are recorded in
+    the session's recording (``refused`` events: who tried what, and why), so the timeline and
+    the after-action review count the attempts that never reached a UAV."""
+
+    RECORDED = frozenset({403, 409, 422})
+
+    def get_route_handler(self):
+        handler = super().get_route_handler()
+        name = self.name
+
+        async def recorded(request: Request):
+            try:
+                return await handler(request)
+            except (PortalError, HTTPException, RequestValidationError) as exc:
+                _note_refusal(request, name, exc, self.RECORDED)
+                raise
+
+        return recorded
+
+
+def _note_refusal(request: Request, what: str, exc: Exception, statuses) -> None:
+    if isinstance(exc, PortalError):
+        status, reason = exc.status, exc.reason
+    elif isinstance(exc, HTTPException):
+        status, reason = exc.status_code, str(exc.detail)
+    else:  # RequestValidationError
+        status = 422
+        reason = "; ".join(
+            f"{'.'.join(str(x) for x in e.get('loc', ())[1:])}: {e.get('msg')}"
+            for e in exc.errors()[:3]
+        )
+    user = getattr(request.state, "user", None)
+    if status not in statuses or user is None:
+        return
+    try:
+        sid = int(request.path_params.get("session_id"))
+        sess = PortalState.of(request.app).sessions.sessions.get(sid)
+    except (TypeError, ValueError):
+        return
+    if sess is None:
+        return
+    data = {"what": what, "reason": str(reason)[:300], "status": status, "via": "portal"}
+    uav = request.path_params.get("uav_id")
+    if uav is not None:
+        data["uav"] = int(uav) if str(uav).isdigit() else str(uav)[:20]
+    note_refused(sess, user.name, data)
+
+
+REFUSALS_RECORDED = 200  # [PROP] per user and session: a flood of refusals cannot bloat it
+
+
+def note_refused(sess: TrainingSession, user: str, data: dict) -> None:
+    """Record a refused attempt of ``user`` (the first REFUSALS_RECORDED of each user; the
+    last one recorded says that later ones are not)."""
+    counts = sess.refusals_noted
+    n = counts[user] = counts.get(user, 0) + 1
+    if n > REFUSALS_RECORDED:
+        return
+    if n == REFUSALS_RECORDED:
+        data = data | {"more": "later refusals of this user are not recorded"}
+    sess.note(EventKind.REFUSED, user, **data)
+
+
+router = APIRouter(
+    prefix="/api/sessions/{session_id}", tags=["commands"], route_class=RecordsRefusals
+)
+
+
+class PageRefusal(BodyModel):
+    what: str = Field(min_length=1, max_length=120, description="what the trainee tried")
+    reason: str = Field(min_length=1, max_length=300, description="why the page refused it")
+    uav: int | None = None
+
+
+@router.post("/refusals", status_code=204)
+async def page_refusal(body: PageRefusal, user: CurrentUser, sess: SessionDep):
+    """The page refused an attempt by its own checks (an out-of-range field, a map point off
+    the area …): recorded like the portal's refusals (``via: page``) for the timeline and AAR.
+    Only from someone watching the session live (a seat, or a command role)."""
+    why = seat_refusal(user, sess)
+    if why is not None:
+        raise Forbidden(why)
+    data = {"what": body.what, "reason": body.reason, "via": "page"}
+    if body.uav is not None:
+        data["uav"] = body.uav
+    note_refused(sess, user.name, data)
+
+
 LonLat = tuple[Annotated[float, Field(ge=-180, le=180)], Annotated[float, Field(ge=-90, le=90)]]
 """A point as [lon_deg, lat_deg]."""
 
@@ -92,6 +192,9 @@ class HandoffOut(ApiModel):
     denied: str | None = None
     pending: list[str] = Field(default_factory=list)
     control: list[ControlOut] = Field(default_factory=list)
+    watching: str | None = Field(
+        None, description="the observer seat the previous holder sits on in (their page stays)"
+    )
 
 
 class Payload(BodyModel):
@@ -241,6 +344,22 @@ async def loiter(
     )
 
 
+@router.post("/uavs/{uav_id}/return", response_model=list[Answer])
+async def return_to_launch(
+    uav_id: int,
+    user: Annotated[AuthUser, Depends(vehicle_commander)],
+    sess: SessionDep,
+):
+    """Return to launch: the UAV flies back to where it started and loiters there (a #800
+    loiter at its scenario start point, the scenario's loiter radius)."""
+    spec = next((u for u in sess.scenario.uavs if u.id == uav_id), None)
+    if spec is None:
+        raise NotFound(f"no UAV {uav_id}")
+    home = _local(sess, spec.start.lon_deg, spec.start.lat_deg)
+    radius = sess.scenario.control.loiter_radius_m
+    return await _send(sess, [uav_id], lambda t: LoiterCommand(t, home, radius, 1, None), user)
+
+
 @router.post("/uavs/{uav_id}/route", response_model=list[Answer])
 async def execute_route(
     uav_id: int,
@@ -350,22 +469,31 @@ async def handoff(
         raise NotFound(f"no UAV {uav_id}")
     db = state.db
     position = Position(body.position)
+
+    def role_of(name: str | None) -> Role | None:
+        from uastb.portal.db import find_user
+
+        if name is None:
+            return None
+        with db.session() as s:
+            found = find_user(s, name)
+            return Role(found.role) if found is not None else None
+
     try:
+        holder_role = role_of(sess.seats.holder(position, uav_id))  # sits on as an observer
         if body.action == "request":
             out = sess.seats.request_handoff(user.name, role, uav_id, position)
         elif body.action == "release":
-            out = sess.seats.revoke(user.name, override, uav_id, position)
+            out = sess.seats.revoke(user.name, override, uav_id, position, holder_role)
         elif not body.to:
             raise SessionError("grant/deny need 'to': the requesting user")
         elif body.action == "grant":
-            from uastb.portal.db import find_user
-
-            with db.session() as s:
-                target = find_user(s, body.to)
-                to_role = Role(target.role) if target is not None else None
+            to_role = role_of(body.to)
             if to_role is None:
                 raise SessionError(f"no user {body.to}")
-            out = sess.seats.grant_handoff(user.name, override, uav_id, body.to, to_role, position)
+            out = sess.seats.grant_handoff(
+                user.name, override, uav_id, body.to, to_role, position, holder_role
+            )
         else:
             out = sess.seats.deny_handoff(user.name, override, uav_id, body.to, position)
     except SessionError as exc:
