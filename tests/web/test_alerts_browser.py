@@ -74,6 +74,9 @@ def test_a_popup_obstacle_on_the_course_alerts_the_operator_with_sound(
     alert = page.locator(f'li.alert[data-alert-kind="obstacle"][data-uav-id="2"]:has-text("{pop}")')
     alert.first.wait_for(timeout=10_000)
     shown_s = time.monotonic() - t0
+    # a pop-up obstacle has a symbol of its own (not the loiter zones' or moving obstacles')
+    assert page.locator("path.obstacle.popup").count() >= 1
+    assert page.locator(".popup-tag").count() >= 1
     # 2 s is the requirement (measured ~0.5 s on an idle machine); a loaded CI machine gets slack
     assert shown_s < 5.0, f"the obstacle alert took {shown_s:.1f} s"
     cues = page.evaluate("() => window.uastbAlerts.cues")

@@ -29,7 +29,8 @@ const ITEMS = [
   ]],
   ["Obstacles", [
     ["obstacle-static", "obstacle (fixed)", [circle({ fill: "#f56565", "fill-opacity": 0.35, stroke: "#f56565", "stroke-width": 1.5 })]],
-    ["obstacle-dynamic", "moving / pop-up obstacle, live", [circle({ fill: "#ed8936", "fill-opacity": 0.35, stroke: "#ed8936", "stroke-width": 1.5, "stroke-dasharray": "3 2" })]],
+    ["obstacle-dynamic", "moving obstacle (line: where it goes in 60 s)", [circle({ fill: "#ed8936", "fill-opacity": 0.35, stroke: "#ed8936", "stroke-width": 1.5, "stroke-dasharray": "3 2" })]],
+    ["obstacle-popup", "pop-up or injected obstacle (POP)", [circle({ fill: "#d53f8c", "fill-opacity": 0.35, stroke: "#d53f8c", "stroke-width": 2.5 })]],
     ["obstacle-plan", "moving / pop-up obstacle, where the scenario starts it", [circle({ fill: "none", stroke: "#fc8181", "stroke-width": 1, "stroke-dasharray": "2 3" })]],
   ]],
   ["Targets", [
@@ -39,7 +40,7 @@ const ITEMS = [
   ["Tasks", [
     ["route", "commanded route and waypoints", [["path", { d: "M2,11 L12,4 L22,9", fill: "none", stroke: "#4fd1c5", "stroke-width": 2 }],
       ["circle", { cx: 12, cy: 4, r: 2, fill: "#4fd1c5" }], ["circle", { cx: 22, cy: 9, r: 2, fill: "#4fd1c5" }]]],
-    ["loiter", "loiter zone (↺ / ↻ direction)", [circle({ fill: "#4fd1c5", "fill-opacity": 0.08, stroke: "#4fd1c5", "stroke-width": 1.5, "stroke-dasharray": "4 2" })]],
+    ["loiter", "loiter zone, a dotted ring (↺ / ↻ direction)", [circle({ fill: "none", stroke: "#4fd1c5", "stroke-width": 2, "stroke-dasharray": "1 3", "stroke-linecap": "round" })]],
     ["plan", "uploaded route (not flown until executed)", [["path", { d: "M2,10 L22,4", stroke: "#e9d8fd", "stroke-width": 2, "stroke-dasharray": "5 3" }]]],
     ["scenario-route", "scenario route", [["path", { d: "M2,7 L22,7", stroke: "#a0aec0", "stroke-width": 1.5, "stroke-dasharray": "1 3" }]]],
   ]],

@@ -357,7 +357,7 @@ export class MissionMap {
       }
       if (u.loiter) {
         L.circle(ll(u.loiter.centre), {
-          radius: u.loiter.radius_m, color: colour, weight: 2, dashArray: "8 4", fillOpacity: 0.06, interactive: false, pane: this.panes.tasks,
+          radius: u.loiter.radius_m, color: colour, weight: 2, dashArray: "2 6", lineCap: "round", fill: false, interactive: false, pane: this.panes.tasks,
           className: "loiter-zone",
         }).addTo(g);
         L.marker(ll(u.loiter.centre), {
@@ -375,10 +375,10 @@ export class MissionMap {
       const fp = u.payload?.footprint;
       if (!fp) continue;
       L.polyline([[u.lat_deg, u.lon_deg], ll(fp.centre)], { color: "#f6e05e", weight: 1, opacity: 0.5, interactive: false }).addTo(g);
-      L.circle(ll(fp.centre), {
-        radius: fp.radius_m, color: "#f6e05e", weight: this.selected === u.id ? 2 : 1, fillOpacity: 0.08, interactive: false,
-        className: "footprint",
-      }).addTo(g);
+      const style = { color: "#f6e05e", weight: this.selected === u.id ? 2 : 1, fillOpacity: 0.08, interactive: false, className: "footprint" };
+      // the oblique footprint (the image corners on the ground) when the server gives it
+      if (fp.polygon && fp.polygon.length >= 3) L.polygon(fp.polygon.map(ll), style).addTo(g);
+      else L.circle(ll(fp.centre), { radius: fp.radius_m, ...style }).addTo(g);
     }
   }
 
@@ -393,13 +393,25 @@ export class MissionMap {
   drawObstacles(obstacles) {
     const g = this.layers.obstacles;
     g.clearLayers();
+    // three kinds, three symbols: fixed (red, solid), moving (orange, dashed, with its
+    // velocity), popped up / injected (magenta, thick, "POP"); loiter zones are rings without fill
     for (const o of obstacles) {
       const fixed = this.isStatic(o);
-      const colour = fixed ? "#f56565" : "#ed8936";
+      const kind = fixed ? "static" : o.moving ? "moving" : "popup";
+      const colour = { static: "#f56565", moving: "#ed8936", popup: "#d53f8c" }[kind];
       L.circle([o.lat_deg, o.lon_deg], {
-        radius: o.radius_m, color: colour, weight: 1.5, dashArray: fixed ? null : "6 3", fillColor: colour, fillOpacity: 0.22,
-        interactive: false, className: fixed ? "obstacle static" : "obstacle dynamic",
+        radius: o.radius_m, color: colour, weight: kind === "popup" ? 3 : 1.5, dashArray: kind === "moving" ? "6 3" : null,
+        fillColor: colour, fillOpacity: kind === "popup" ? 0.3 : 0.22,
+        interactive: false, className: `obstacle ${fixed ? "static" : "dynamic"} ${kind}`,
       }).addTo(g);
+      if (kind === "moving") {
+        const ahead = 60; // s of motion drawn as an arrow
+        const to = L.latLng(o.lat_deg + (o.velocity_north_mps * ahead) / 111320,
+          o.lon_deg + (o.velocity_east_mps * ahead) / (111320 * Math.cos((o.lat_deg * Math.PI) / 180)));
+        L.polyline([[o.lat_deg, o.lon_deg], to], { color: colour, weight: 2, interactive: false, className: "obstacle-velocity" }).addTo(g);
+      } else if (kind === "popup") {
+        L.marker([o.lat_deg, o.lon_deg], { interactive: false, icon: L.divIcon({ className: "popup-tag", html: "<span>POP</span>", iconSize: null }) }).addTo(g);
+      }
     }
   }
 

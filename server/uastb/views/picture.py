@@ -21,9 +21,13 @@ from uastb.domain.messages import FormationCommand, LoiterCommand, SearchCommand
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.jsonsafe import replace_non_finite
 from uastb.scenario.schema import Scenario, SearchAreaSpec
+from uastb.views import camera
 from uastb.views.flags import ViewFlags
 from uastb.views.progress import route_progress
 from uastb.views.snapshot import Snapshot
+
+FOOTPRINT_RANGE_M = 8000.0
+"""Image corners looking above the horizon (or farther) are drawn out to this range."""
 
 MODE_LABELS = {
     "idle": "holding (loiter here)",
@@ -133,14 +137,20 @@ def payload_of(snap: Snapshot, frame: FastLocalMap, uid: int, alt_m: float) -> d
         "sensor": p.sensor,
         "ir_polarity": p.ir_polarity,
     }
+    rep = snap.reports.get(uid)
     if p.centre_m is not None:
-        rep = snap.reports.get(uid)
         ground = math.dist(p.centre_m, (rep.x_m, rep.y_m)) if rep is not None else 0.0
         slant = math.hypot(alt_m, ground)
         out["footprint"] = {
             "centre": _ll(frame, *p.centre_m),
             "radius_m": round(slant * math.tan(p.hfov_rad / 2), 1),
         }
+        if rep is not None:  # the oblique footprint: the image corners on the ground
+            pose = camera.gimbal_pose(
+                rep.x_m, rep.y_m, alt_m, rep.theta_rad, p.azimuth_rad, p.elevation_rad, p.hfov_rad
+            )
+            corners = camera.ground_footprint(pose, FOOTPRINT_RANGE_M)
+            out["footprint"]["polygon"] = [_ll(frame, x, y) for x, y, _z in corners]
     return {"payload": out}
 
 
