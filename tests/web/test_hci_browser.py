@@ -259,6 +259,27 @@ def test_each_role_sees_its_view(tab, portal, artifacts, role):
     assert "running" in text and "object HTMLElement" not in text
     page.wait_for_timeout(600)  # let the icons settle for the screenshot
     page.screenshot(path=str(artifacts / f"hci-{role}.png"))
+    # the first screen at 1366×768 (and 1920×1080) shows the role's main controls unscrolled
+    main = {
+        "instructor": "Pause",
+        "mission_commander": "Pause",
+        "vehicle_operator": "Steer",
+        "sensor_operator": "Point payload",
+    }.get(role)
+    for w, h in ((1366, 768), (1920, 1080)):
+        page.set_viewport_size({"width": w, "height": h})
+        page.evaluate("document.querySelector('#side').scrollTop = 0")
+        page.wait_for_timeout(400)
+        shown = [page.locator("#logout"), page.locator("#alert-count"), page.locator("#map")]
+        if main:
+            shown.append(page.get_by_role("button", name=main, exact=True))
+        for loc in shown:
+            box = loc.bounding_box()
+            assert box and box["x"] >= 0 and box["x"] + box["width"] <= w + 1, (role, w, loc)
+            assert box["y"] >= 0 and box["y"] + box["height"] <= h + 1, (role, w, loc)
+        map_h = page.locator("#map").bounding_box()["height"]
+        assert map_h >= 0.6 * h, (role, w, map_h)  # the map keeps most of the height
+        page.screenshot(path=str(artifacts / f"hci-{role}-{w}x{h}.jpg"), quality=60)
     tab.clean()
 
 

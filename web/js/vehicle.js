@@ -14,7 +14,7 @@ export function vehicleConsole(root, ctx) {
   const mode = el("select", { name: "mode" },
     Object.entries(MODES).map(([m, text]) => el("option", { value: m }, text)));
   const heading = numberInput({ name: "heading_deg", min: 0, max: 359, step: 1, placeholder: "0–359" });
-  const altitude = numberInput({ name: "altitude_m", min: 100, max: 10000, step: "any", placeholder: "e.g. 1200", title: "altitude 100–10 000 m" });
+  const altitude = numberInput({ name: "altitude_m", min: 100, max: 10000, step: "any", placeholder: "1200", title: "altitude 100–10 000 m" });
   const speed = numberInput({ name: "speed_mps", min: 5, max: 99, step: "any", placeholder: "m/s" });
   const accept = numberInput({ name: "accept_radius_m", min: 10, max: 2000, step: "any", value: "100" });
   const radius = numberInput({ name: "loiter_radius_m", min: 100, max: 5000, step: "any", value: String(ctx.scene.loiter_radius_m || 450) });
