@@ -8,6 +8,7 @@ import { clock, el, field, num } from "./ui.js";
 /** Event categories shown on the timeline, in filter order: key → label. */
 export const CATEGORIES = {
   command: "Commands",
+  alert: "Alerts",
   seat: "Seats & handoffs",
   inject: "Injects",
   chat: "Chat",
@@ -22,6 +23,8 @@ const HANDOFF_KINDS = META.events.handoff;
 
 export function category(kind) {
   if (kind === "command" || kind === "inject" || kind === "chat" || kind === "bookmark" || kind === "sim") return kind;
+  if (kind === "refused") return "command";
+  if (kind === "alert" || kind === "alert_end" || kind === "alert_ack") return "alert";
   if (SEAT_KINDS.includes(kind) || HANDOFF_KINDS.includes(kind)) return "seat";
   return "session";
 }
@@ -131,6 +134,18 @@ export function describe(e) {
     const said = detail.toLowerCase().startsWith(what) ? detail : `${what}: ${detail}`; // "wind 3.0 m/s from 270°"
     return { cat, text: `${actor || "instructor"} injected ${said}`, status: "" };
   }
+  if (e.kind === "refused") {
+    return { cat, text: `${who}${d.what} refused${d.via === "page" ? " by the page" : ""}: ${d.reason}`, status: "bad" };
+  }
+  if (e.kind === "alert") {
+    const what = `${d.severity}${d.escalated ? " (worse)" : ""}: ${d.text}`;
+    return { cat, text: `alert ${what}`, status: d.severity === "warning" ? "bad" : "pending" };
+  }
+  if (e.kind === "alert_end") {
+    const lasted = d.end_s != null && d.start_s != null ? ` after ${num(d.end_s - d.start_s, 1)} s` : "";
+    return { cat, text: `alert over${lasted}: ${d.text}${d.acked_by ? ` (acknowledged by ${d.acked_by})` : " (not acknowledged)"}`, status: "" };
+  }
+  if (e.kind === "alert_ack") return { cat, text: `${actor || "someone"} acknowledged alert ${d.id} (${d.alert_kind})`, status: "ok" };
   if (e.kind === "bookmark") return { cat, text: `bookmark “${d.label}”${actor ? ` (${actor})` : ""}`, status: "" };
   if (e.kind === "sim") return { cat, text: d.text || JSON.stringify(d), status: "" };
   if (e.kind === "chat") {
