@@ -221,3 +221,22 @@ def test_keyboard_shortcuts_steer_select_and_show_their_help(tabs, portal, sessi
     assert page.get_by_label("Heading °").input_value() == "124"
     assert page.locator('.uav-marker.selected[data-uav-id="3"]').count() == 1
     tab.clean()
+
+
+def test_the_measuring_tool_gives_distance_and_bearing(tabs, portal, session):
+    sid, _inst = session
+    tab = tabs()
+    page = _open(tab, portal, sid, "obs", {"position": "observer"})
+    page.uncheck("#follow-selected")
+    page.get_by_role("button", name="Measure").click()
+    box = page.locator("#map").bounding_box()
+    y = box["y"] + box["height"] * 0.3
+    page.mouse.click(box["x"] + box["width"] * 0.3, y)
+    page.mouse.click(box["x"] + box["width"] * 0.6, y)  # due east of the first point
+    result = page.locator("#measure-result")
+    result.wait_for(timeout=5_000)
+    distance, bearing = result.text_content().split(" · ")
+    assert distance.endswith(" km") and float(distance.split()[0]) > 0.5
+    assert 88 <= int(bearing.rstrip("°")) <= 92, result.text_content()
+    assert page.get_by_role("button", name="Measure").get_attribute("aria-pressed") == "false"
+    tab.clean()

@@ -7,6 +7,7 @@ import { has, heldSeat } from "../roles.js";
 import { mountAlerts } from "../panels/alerts.js";
 import { mountConsoles } from "../panels/consoles.js";
 import { mountInstruments } from "../panels/instruments.js";
+import { mountMeasure } from "../panels/measure.js";
 import { mountShortcuts } from "../panels/shortcuts.js";
 import { mountAccount, mountHealth, mountLegend, mountMap, mountStates, select, selectedOf } from "../panels/situation.js";
 import { mountBanners, mountHeader, mountToasts } from "../panels/status.js";
@@ -50,6 +51,7 @@ async function main() {
   mountAlerts(store, { map, toast });
   mountInstruments(wrap, store);
   mountShortcuts(store, { map, toast });
+  mountMeasure(wrap, store, map);
   // the first UAV is picked when nothing is (and no seat names one)
   store.subscribe("picture", (pic) => {
     const state = store.get();
