@@ -277,6 +277,13 @@ def test_each_role_sees_its_view(tab, portal, artifacts, role):
             box = loc.bounding_box()
             assert box and box["x"] >= 0 and box["x"] + box["width"] <= w + 1, (role, w, loc)
             assert box["y"] >= 0 and box["y"] + box["height"] <= h + 1, (role, w, loc)
+        overflowing = page.evaluate(
+            """() => { const side = document.querySelector('#side').getBoundingClientRect();
+              return [...document.querySelectorAll('#side select, #side input, #side button')]
+                .filter((e) => e.offsetParent && e.getBoundingClientRect().right > side.right + 1)
+                .map((e) => e.name || e.id || e.textContent.trim()); }"""
+        )
+        assert overflowing == [], (role, w, overflowing)  # nothing sticks out of its panel
         map_h = page.locator("#map").bounding_box()["height"]
         assert map_h >= 0.6 * h, (role, w, map_h)  # the map keeps most of the height
         page.screenshot(path=str(artifacts / f"hci-{role}-{w}x{h}.jpg"), quality=60)
