@@ -480,3 +480,21 @@ def test_return_to_launch_loiters_over_the_start_point(client, running):
     loiter = uav(client, sid, op1, 1)["loiter"]
     assert loiter["centre"] == pytest.approx([start.lon_deg, start.lat_deg], abs=1e-5)
     assert loiter["radius_m"] == sess.scenario.control.loiter_radius_m
+
+
+def test_lost_link_behaviour_is_sent_and_starts_the_heartbeats(client, running):
+    sid, _inst = running
+    op1 = h(client, "op1")
+    seat = {"position": "vehicle_operator", "uav_id": 1}
+    assert client.post(f"/api/sessions/{sid}/join", headers=op1, json=seat).status_code == 200
+    url = f"/api/sessions/{sid}/uavs/1/lost_link"
+    bad = client.post(url, headers=op1, json={"behaviour": "explode"})
+    assert bad.status_code == 422
+    (answer,) = client.post(url, headers=op1, json={"behaviour": "return", "timeout_s": 12}).json()
+    assert answer["result"] == "accepted" and answer["message"] == 50012
+    sim = client.app.state.sessions.get(sid).mission.sim
+    assert 1 in sim.gcs.heartbeat_uavs
+    agent = next(a for a in sim.agents if a.uav_id == 1)
+    assert agent.lost_link == ("return", 12.0)
+    (off,) = client.post(url, headers=op1, json={"behaviour": "continue"}).json()
+    assert off["result"] == "accepted" and 1 not in sim.gcs.heartbeat_uavs

@@ -209,7 +209,7 @@ def test_inertial_states_table_matches_ed3():
 def test_provenance_and_numbers():
     by = {d.number: d.provenance for d in ALL_MESSAGES}
     assert by[4000] is by[3002] is by[3009] is Provenance.ED3_STD
-    assert {n for n, p in by.items() if p is Provenance.PRIVATE} == set(range(50001, 50012))
+    assert {n for n, p in by.items() if p is Provenance.PRIVATE} == set(range(50001, 50013))
     assert {n for n, p in by.items() if p is Provenance.ED4_IN_ED3} == {16002, 17000}
     ed2 = {1, 20, 21, 41, 42, 43, 110, 200, 201, 302, 800, 801, 802, 803, 900}
     assert {n for n, p in by.items() if p is Provenance.ED2_IN_ED3} == ed2

@@ -66,6 +66,13 @@ export function vehicleConsole(root, ctx) {
       { lon_deg: lon, lat_deg: lat, radius_m: Number(radius.value) || 450, direction: direction.value }) : null, { once: true });
   } }, "Fly here…");
   ctx.onTool((name) => flyBtn.setAttribute("aria-pressed", String(name === "fly here")));
+  // lost link: what the UAV does after a silence of the GCS (sent to it: #50012)
+  const lostBehaviour = el("select", { name: "lost_link_behaviour" },
+    el("option", { value: "continue" }, "continue the task"), el("option", { value: "loiter" }, "hold where it is"),
+    el("option", { value: "return" }, "return to launch"));
+  const lostAfter = numberInput({ name: "lost_link_timeout_s", min: 3, max: 600, step: 1, value: "10", title: "seconds without the GCS" });
+  const setLost = () => send(`lost link: ${lostBehaviour.selectedOptions[0].textContent} after ${Number(lostAfter.value) || 10} s`, "/lost_link",
+    { behaviour: lostBehaviour.value, timeout_s: Number(lostAfter.value) || 10 });
   const quick = el("fieldset.quick", {}, el("legend", {}, "Quick commands"),
     el("div.row", {},
       el("button", { type: "button", title: "Abort: orbit where it is now", onclick: () => send("hold here", "/mode", { mode: "loiter" }) }, "Hold here"),
@@ -149,6 +156,9 @@ export function vehicleConsole(root, ctx) {
       draftInfo,
       el("div.row", {}, field("Route XML file", file), el("button", { type: "button", onclick: upload }, "Upload")),
       routesList),
+    el("fieldset", {}, el("legend", {}, "Lost link"),
+      el("div.row", {}, field("If the link is lost", lostBehaviour), field("after s", lostAfter),
+        el("button", { type: "button", onclick: setLost }, "Set"))),
     el("fieldset", {}, el("legend", {}, "Loiter zone"),
       el("div.row", {}, loiterBtn),
       el("div.row", {}, field("Radius m", radius), field("Direction", direction)),

@@ -182,6 +182,31 @@ class SteeringCommand:
     altitude_m: float | None = None
 
 
+LOST_LINK_BEHAVIOURS = ("continue", "loiter", "return")
+"""What a UAV does when it has heard no control station for a while (``LostLinkCommand``):
+fly on with what it was doing, orbit where it is, or fly back to its launch point and orbit."""
+
+
+@dataclass(frozen=True, slots=True)
+class LostLinkCommand:
+    """Operator → UAV: what to do after ``timeout_s`` without a heartbeat from the GCS (its
+    lost-link configuration; "continue", the default, needs no heartbeats)."""
+
+    MESSAGE_NUMBER: ClassVar[int] = 50012  # #50012 Lost Link Behaviour leads it on the wire
+
+    t_s: float
+    behaviour: str  # one of LOST_LINK_BEHAVIOURS
+    timeout_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    """GCS → UAV (STANAG #16002): the control station is there. Sent once a second to the
+    UAVs whose lost-link behaviour needs it."""
+
+    t_s: float
+
+
 FLIGHT_MODE_WAYPOINT, FLIGHT_MODE_LOITER, FLIGHT_MODE_AUTOPILOT = 11, 12, 15
 """#42 Select Flight Path Control Mode values used: resume the route, loiter here, hold heading."""
 
@@ -351,4 +376,6 @@ Message = (
     | PayloadCommand
     | SensorCommand
     | PayloadStatus
+    | LostLinkCommand
+    | Heartbeat
 )

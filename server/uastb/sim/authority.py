@@ -27,6 +27,7 @@ from uastb.domain.loi import Loi
 from uastb.domain.messages import (
     FormationCommand,
     LoiterCommand,
+    LostLinkCommand,
     ModeCommand,
     PayloadCommand,
     SearchCommand,
@@ -50,6 +51,7 @@ REQUIRED_LOI: dict[type, tuple[int, Loi]] = {
     # command type → (station it acts on: 0 vehicle, 1 payload; the LOI it needs)
     SearchCommand: (VEHICLE_STATION, Loi.VEHICLE),  # a mission upload
     LoiterCommand: (VEHICLE_STATION, Loi.VEHICLE),  # a mission upload (loiter waypoint)
+    LostLinkCommand: (VEHICLE_STATION, Loi.VEHICLE),  # its lost-link configuration
     FormationCommand: (VEHICLE_STATION, Loi.VEHICLE),  # route and slots
     SteeringCommand: (VEHICLE_STATION, Loi.VEHICLE),
     ModeCommand: (VEHICLE_STATION, Loi.VEHICLE),  # flight path control mode

@@ -33,7 +33,9 @@ from uastb.domain.messages import (
     CommandAck,
     FlightMode,
     FormationCommand,
+    Heartbeat,
     LoiterCommand,
+    LostLinkCommand,
     Message,
     ModeCommand,
     PayloadStatus,
@@ -49,6 +51,8 @@ from uastb.sim.formation_task import FormationTask
 
 LOST_AFTER_S = 10.0
 """A UAV that has not reported for this long is lost to the GCS (planned around) until it does."""
+HEARTBEAT_PERIOD_S = 1.0
+"""#16002 heartbeats to the UAVs that listen for one (a lost-link behaviour) [PROP]."""
 RETASK_AFTER_S = 5.0
 """A UAV still reporting no task this long after it was given one is given it again [PROP]."""
 
@@ -123,6 +127,10 @@ class MissionController:
         self._cut_off_for: set[int] = set()  # the lost UAVs _cut_off was computed for
         self._cut_off = np.zeros(len(self.uav_ids), dtype=bool)  # UAVs they cut off
         self.outbox: list[tuple[int, Message]] = []
+        # UAVs told a lost-link behaviour other than "continue": they get a #16002 heartbeat
+        # every HEARTBEAT_PERIOD_S (the others none, so a mission without one is unchanged)
+        self.heartbeat_uavs: set[int] = set()
+        self._next_heartbeat_s: dict[int, float] = {}
         self.finished_s: float | None = None
         self.lost: set[int] = set()
         self.in_control: dict[int, bool] = {}
@@ -172,6 +180,12 @@ class MissionController:
         reviewed, nor is it sent the formation's new slots."""
         if isinstance(msg, SearchCommand | LoiterCommand | FormationCommand | SteeringCommand):
             self.commanded[uav_id] = msg  # (not beacons, relays or authorisation requests)
+        if isinstance(msg, LostLinkCommand):
+            listening = self._listening()
+            if msg.behaviour == "continue":
+                listening.discard(uav_id)
+            else:
+                listening.add(uav_id)
         flight = SearchCommand | LoiterCommand | FormationCommand | SteeringCommand | ModeCommand
         if isinstance(msg, flight) and msg is not self.formation_command:
             self.released.add(uav_id)
@@ -182,6 +196,21 @@ class MissionController:
         got = sum(1 for a in self.arrivals.get(uav_id, ()) if a > t_s - window_s)
         span = min(window_s, max(t_s, 0.0))
         return min(1.0, got / max(1.0, span * rate_hz))
+
+    def _heartbeats(self, t_s: float) -> None:
+        """#16002 to the UAVs whose lost-link behaviour listens for one, once a period."""
+        if not getattr(self, "heartbeat_uavs", None):
+            return
+        for uid in sorted(self.heartbeat_uavs):
+            if t_s + 1e-9 >= self._next_heartbeat_s.get(uid, -math.inf):
+                self._next_heartbeat_s[uid] = t_s + HEARTBEAT_PERIOD_S
+                self.outbox.append((uid, Heartbeat(t_s)))
+
+    def _listening(self) -> set[int]:
+        """``heartbeat_uavs`` (made here for a GCS restored from a checkpoint without it)."""
+        if not hasattr(self, "heartbeat_uavs"):
+            self.heartbeat_uavs, self._next_heartbeat_s = set(), {}
+        return self.heartbeat_uavs
 
     @property
     def done(self) -> bool:
@@ -194,6 +223,7 @@ class MissionController:
     # -- the phase machine ---------------------------------------------------------------------
     def tick(self, t_s: float) -> None:
         """Advance the phase machine; queue commands and the virtual-leader beacons."""
+        self._heartbeats(t_s)
         lost_before = self.lost
         self.lost = {u for u, rep in self.states.items() if t_s - rep.t_s > LOST_AFTER_S}
         if self.lost - lost_before:

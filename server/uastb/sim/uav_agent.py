@@ -39,7 +39,9 @@ from uastb.domain.messages import (
     CommandAck,
     FlightMode,
     FormationCommand,
+    Heartbeat,
     LoiterCommand,
+    LostLinkCommand,
     Message,
     ModeCommand,
     ObstacleTracks,
@@ -143,6 +145,11 @@ class UavAgent:
         self._alt_cmd_m = config.altitude_m
         self._alt_t: float | None = None
         self.climb_mps = 0.0
+        # lost link: what to do after a silence of the GCS (LostLinkCommand), its heartbeats
+        self.lost_link: tuple[str, float] = ("continue", math.inf)  # behaviour, timeout_s
+        self._heard_gcs_s = -math.inf
+        self.lost_link_since_s: float | None = None  # the behaviour was applied then
+        self._home: tuple[float, float] | None = None  # the launch point (first position)
 
     # -- inbox ----------------------------------------------------------------------------------
     def receive(self, t_s: float, msg: Message, source: int = GCS_ID) -> None:
@@ -193,6 +200,12 @@ class UavAgent:
             self._steer_payload(msg)
         elif isinstance(msg, SensorCommand):
             self._sensor = (msg.sensor, msg.ir_polarity)
+        elif isinstance(msg, LostLinkCommand):
+            self.lost_link = (msg.behaviour, max(1.0, float(msg.timeout_s)))
+            self._heard_gcs_s = t_s
+        elif isinstance(msg, Heartbeat) and source == GCS_ID:
+            self._heard_gcs_s = t_s
+            self.lost_link_since_s = None  # heard again: it keeps what it is doing
 
     def _authorise(self, t_s: float, req: AuthorisationRequest, source: int) -> None:
         if req.vehicle_id != self.uav_id:
@@ -363,6 +376,9 @@ class UavAgent:
         """Speed and turn-rate command for this tick (eq. 1 inputs), within the limits."""
         if self.mode is FlightMode.LOST:
             return 0.0, 0.0
+        if getattr(self, "_home", None) is None:
+            self._home = (float(x), float(y))
+        self._check_lost_link(t_s, x, y)
         self._hold_altitude(t_s)
         self._payload_tick(t_s, x, y, theta)
         if self.mode is FlightMode.SEARCH:
@@ -389,6 +405,21 @@ class UavAgent:
             self.reflex_count += 1
             return evasive
         return float(v1), float(v2)
+
+    def _check_lost_link(self, t_s: float, x: float, y: float) -> None:
+        """After ``timeout_s`` without a GCS heartbeat, do what the lost-link behaviour says
+        (once per silence): "loiter" orbits here, "return" flies to the launch point and
+        orbits it; "continue" (the default) goes on with the task."""
+        behaviour, timeout_s = getattr(self, "lost_link", ("continue", math.inf))
+        if behaviour == "continue" or self.lost_link_since_s is not None:
+            return
+        if t_s - self._heard_gcs_s <= timeout_s:
+            return
+        self.lost_link_since_s = t_s
+        if behaviour == "loiter":
+            self._set_flight_mode(ModeCommand(t_s, FLIGHT_MODE_LOITER))
+        elif behaviour == "return" and self._home is not None:
+            self._start_loiter(LoiterCommand(t_s, self._home, self.cfg.loiter_radius_m, 1, None))
 
     def _hold_altitude(self, t_s: float) -> None:
         """Move the altitude toward the commanded one at no more than the climb rate."""

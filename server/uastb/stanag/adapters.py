@@ -55,7 +55,9 @@ from uastb.domain.messages import (
     CommandAck,
     FlightMode,
     FormationCommand,
+    Heartbeat,
     LoiterCommand,
+    LostLinkCommand,
     Message,
     ModeCommand,
     ObstacleTrack,
@@ -86,12 +88,14 @@ from uastb.stanag.tables import (
     FORMATION_COMMAND,
     FORMATION_SLOT,
     HEADING_COMMAND_TYPE,
+    HEARTBEAT,
     IMAGE_OUTPUT,
     INERTIAL_STATES,
     IR_POLARITY,
     LOCATION_TYPE,
     LOITER_DIRECTION,
     LOITER_TYPE,
+    LOST_LINK_BEHAVIOUR,
     MESSAGE_ACKNOWLEDGEMENT,
     MISSION_PLAN_MODE,
     MISSION_UPLOAD_COMMAND,
@@ -450,6 +454,21 @@ class WireAdapter:
     def _enc_ReferenceBeacon(self, m: ReferenceBeacon) -> list[tuple[int, dict]]:
         return [(REFERENCE_BEACON.number, {"time_stamp_s": self._ts(m.t_s)})]
 
+    def _enc_Heartbeat(self, m: Heartbeat) -> list[tuple[int, dict]]:
+        return [(HEARTBEAT.number, {"time_stamp_s": self._ts(m.t_s)})]
+
+    def _enc_LostLinkCommand(self, m: LostLinkCommand) -> list[tuple[int, dict]]:
+        return [
+            (
+                LOST_LINK_BEHAVIOUR.number,
+                {
+                    "time_stamp_s": self._ts(m.t_s),
+                    "behaviour": _code(LOST_LINK_BEHAVIOUR.by_name["behaviour"].enum, m.behaviour),
+                    "timeout_s": round(min(max(m.timeout_s, 0.0), 65535.0)),
+                },
+            )
+        ]
+
     def _enc_AuthorisationRequest(self, m: AuthorisationRequest) -> list[tuple[int, dict]]:
         return [
             (
@@ -672,6 +691,16 @@ class WireAdapter:
     def _dec_reference_beacon(self, envs: Sequence[Envelope]) -> ReferenceBeacon:
         return ReferenceBeacon(self._t(_alone(envs)["time_stamp_s"]))
 
+    def _dec_heartbeat(self, envs: Sequence[Envelope]) -> Heartbeat:
+        return Heartbeat(self._t(_alone(envs)["time_stamp_s"]))
+
+    def _dec_lost_link_behaviour(self, envs: Sequence[Envelope]) -> LostLinkCommand:
+        v = _alone(envs)
+        names = LOST_LINK_BEHAVIOUR.by_name["behaviour"].enum
+        return LostLinkCommand(
+            self._t(v["time_stamp_s"]), names[v["behaviour"]], float(v["timeout_s"])
+        )
+
     def _dec_agent_tick(self, envs: Sequence[Envelope]) -> AgentTick:
         _layout(envs, (AGENT_TICK, 1), (INERTIAL_STATES, 1))
         v, v4 = envs[0].values, envs[1].values
@@ -887,6 +916,8 @@ ENCODERS: dict[type, Encoder] = _registry(
         (FormationCommand, A._enc_FormationCommand),
         (TourComplete, A._enc_TourComplete),
         (ReferenceBeacon, A._enc_ReferenceBeacon),
+        (Heartbeat, A._enc_Heartbeat),
+        (LostLinkCommand, A._enc_LostLinkCommand),
         (AuthorisationRequest, A._enc_AuthorisationRequest),
         (AuthorisationResponse, A._enc_AuthorisationResponse),
         (CommandAck, A._enc_CommandAck),
@@ -911,6 +942,8 @@ DECODERS: dict[int, Decoder] = _registry(
         (FORMATION_COMMAND.number, A._dec_formation_command),  # FormationCommand
         (TOUR_COMPLETE.number, A._dec_tour_complete),
         (REFERENCE_BEACON.number, A._dec_reference_beacon),
+        (HEARTBEAT.number, A._dec_heartbeat),  # Heartbeat
+        (LOST_LINK_BEHAVIOUR.number, A._dec_lost_link_behaviour),  # LostLinkCommand
         (CUCS_AUTHORISATION_REQUEST.number, A._dec_cucs_authorisation_request),
         (VSM_AUTHORISATION_RESPONSE.number, A._dec_vsm_authorisation_response),
         (MESSAGE_ACKNOWLEDGEMENT.number, A._dec_message_acknowledgement),  # CommandAck

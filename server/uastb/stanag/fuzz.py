@@ -86,6 +86,12 @@ def domain_messages(rng: random.Random) -> list[tuple[int, int, m.Message]]:
         ),
         (uav, gcs, m.TourComplete(uav, t)),
         (gcs, uav, m.ReferenceBeacon(t)),
+        (gcs, uav, m.Heartbeat(t)),
+        (
+            gcs,
+            uav,
+            m.LostLinkCommand(t, rng.choice(m.LOST_LINK_BEHAVIOURS), float(rng.randint(5, 120))),
+        ),
         (gcs, uav, m.SteeringCommand(t, u(-3, 3), u(10, 50), u(100, 3000))),
         (gcs, uav, m.ModeCommand(t, 12)),
         (gcs, uav, m.PayloadCommand(t, u(-3, 3), u(-1.5, 0), u(0.05, 1.5), xy())),

@@ -41,6 +41,8 @@ Every message is encoded the Ed 3 way (presence vector first, field 1 = Time Sta
   50010  Agent Tick          tick U4, expected_datagrams U2, agent_key U4 (simulator → remote agent)
   50011  Agent Tick Done     tick U4, datagrams_sent U2, planner_fallbacks U4, agent_key U4 (agent →
                              simulator, with #43 commanded speed/turn rate and #3002 mode)
+  50012  Lost Link Behav.   behaviour U1 (0 continue, 1 loiter, 2 return), timeout_s U2 (after
+                             that long without a #16002 heartbeat from the GCS)
   =====  ==================  ======================================================================
 
 Angles named ``heading``/``course``/``bearing`` are bearings (clockwise from true north) as on
@@ -629,6 +631,15 @@ AGENT_TICK_DONE = _msg(
     doc="Agent → simulator: its command (#43) for the tick and how many datagrams it sent.",
 )
 
+LOST_LINK_BEHAVIOUR = _msg(
+    50012,
+    "Lost Link Behaviour",
+    PRIV,
+    enumerated("behaviour", U1, {0: "continue", 1: "loiter", 2: "return"}),
+    integer("timeout_s", U2, "s"),
+    doc="What the UAV does after timeout_s without a #16002 heartbeat from the GCS.",
+)
+
 ALL_MESSAGES: tuple[MessageDef, ...] = (
     CUCS_AUTHORISATION_REQUEST,
     VEHICLE_ID,
@@ -661,4 +672,5 @@ ALL_MESSAGES: tuple[MessageDef, ...] = (
     OBSTACLE_TRACK_SET,
     AGENT_TICK,
     AGENT_TICK_DONE,
+    LOST_LINK_BEHAVIOUR,
 )

@@ -27,6 +27,7 @@ from uastb.domain.messages import (
     FLIGHT_MODE_WAYPOINT,
     FormationCommand,
     LoiterCommand,
+    LostLinkCommand,
     ModeCommand,
     PayloadCommand,
     SearchCommand,
@@ -358,6 +359,28 @@ async def return_to_launch(
     home = _local(sess, spec.start.lon_deg, spec.start.lat_deg)
     radius = sess.scenario.control.loiter_radius_m
     return await _send(sess, [uav_id], lambda t: LoiterCommand(t, home, radius, 1, None), user)
+
+
+class LostLink(BodyModel):
+    behaviour: Literal["continue", "loiter", "return"] = Field(
+        description="after timeout_s without the GCS: fly on, orbit here, or fly home and orbit"
+    )
+    timeout_s: float = Field(10.0, ge=3, le=600)
+
+
+@router.post("/uavs/{uav_id}/lost_link", response_model=list[Answer])
+async def lost_link(
+    uav_id: int,
+    body: LostLink,
+    user: Annotated[AuthUser, Depends(vehicle_commander)],
+    sess: SessionDep,
+):
+    """The UAV's lost-link behaviour (#50012): what it does after ``timeout_s`` without a
+    #16002 heartbeat from the GCS, which the GCS sends it once a second from now on (none for
+    "continue")."""
+    return await _send(
+        sess, [uav_id], lambda t: LostLinkCommand(t, body.behaviour, body.timeout_s), user
+    )
 
 
 @router.post("/uavs/{uav_id}/route", response_model=list[Answer])
