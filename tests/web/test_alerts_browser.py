@@ -168,6 +168,16 @@ def test_quick_commands_return_to_launch_and_fly_here(tabs, portal, session):
     page.locator('#vehicle-console ol.acklog li:has-text("hold here")').first.wait_for(
         timeout=15_000
     )
+    # the lost-link behaviour goes to the UAV (#50012) and is acknowledged
+    page.locator("select[name=lost_link_behaviour]").select_option("return")
+    page.locator("input[name=lost_link_timeout_s]").fill("15")
+    lost_row = page.locator("#vehicle-console fieldset", has_text="Lost link")
+    lost_row.get_by_role("button", name="Set").click()
+    lost = page.locator(
+        '#vehicle-console ol.acklog li[data-result="accepted"]:has-text("lost link: return")'
+    )
+    lost.first.wait_for(timeout=15_000)
+    assert "after 15 s → UAV-2" in lost.first.text_content()
     tab.errors = [e for e in tab.errors if "422" not in e]  # a map point in an obstacle
     tab.clean()
 
