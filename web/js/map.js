@@ -215,13 +215,18 @@ export class MissionMap {
     const step = gridStep(Math.min(e - w, n - s));
     const digits = Math.max(0, -Math.floor(Math.log10(step) + 1e-9) + (step < 1 && String(step).includes("5") ? 1 : 0));
     const style = { color: "#2d4a5f", weight: 1, interactive: false, pane: this.panes.grid };
+    // labels clear of the zoom buttons in the top-left corner and of each other
+    const clear = (latlng, side) => {
+      const p = this.map.latLngToContainerPoint(latlng);
+      return side === "top" ? p.x > 64 : p.y > 120;
+    };
     for (let x = Math.ceil(w / step) * step; x <= e; x += step) {
       L.polyline([[s, x], [n, x]], style).addTo(g);
-      this.gridLabel(g, [n, x], `${x.toFixed(digits)}°E`, "top");
+      if (clear([n, x], "top")) this.gridLabel(g, [n, x], `${x.toFixed(digits)}°E`, "top");
     }
     for (let y = Math.ceil(s / step) * step; y <= n; y += step) {
       L.polyline([[y, w], [y, e]], style).addTo(g);
-      this.gridLabel(g, [y, w], `${y.toFixed(digits)}°N`, "left");
+      if (clear([y, w], "left")) this.gridLabel(g, [y, w], `${y.toFixed(digits)}°N`, "left");
     }
   }
 
