@@ -92,8 +92,10 @@ def test_a_killed_agent_is_a_lost_uav_and_its_restart_rejoins(tmp_path):
                     ),
                     240,
                 )
+                # an agent whose stop tick was lost stops after its 30 s idle timeout: wait
+                # past that (a loaded CI machine lost it once, and 30 s raced the timeout)
                 outs = {
-                    name: await asyncio.wait_for(p.communicate(), 30) for name, p in procs.items()
+                    name: await asyncio.wait_for(p.communicate(), 60) for name, p in procs.items()
                 }
             finally:
                 for p in procs.values():

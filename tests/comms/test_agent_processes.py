@@ -59,7 +59,8 @@ def test_two_agents_in_separate_processes(tmp_path):
                     ),
                     240,
                 )
-                outs = [await asyncio.wait_for(p.communicate(), 30) for p in procs]
+                # past the agents' 30 s idle timeout, in case a stop tick was lost
+                outs = [await asyncio.wait_for(p.communicate(), 60) for p in procs]
             finally:
                 for p in procs:
                     if p.returncode is None:
