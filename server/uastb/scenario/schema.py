@@ -10,7 +10,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from uastb.autonomy.polygon import signed_area
-from uastb.domain.defaults import DEFAULT_ALT_M
+from uastb.domain.defaults import DEFAULT_ALT_M, DEFAULT_BINGO_PCT
 from uastb.geo import LocalFrame, bearing_deg_to_theta_rad
 
 G_MPS2 = 9.80665
@@ -83,7 +83,9 @@ class UavSpec(BaseModel):
     sensor_radius_m: float = Field(default=750.0, gt=0.0)
     body_radius_m: float = Field(default=1.5, gt=0.0)
     endurance_s: float = Field(default=14400.0, gt=0.0)  # flight time at cruise, full tank
-    bingo_pct: float = Field(default=20.0, ge=0.0, lt=100.0)  # energy left to return on
+    bingo_pct: float = Field(
+        default=DEFAULT_BINGO_PCT, ge=0.0, lt=100.0
+    )  # energy left to return on
 
     @model_validator(mode="after")
     def _check(self) -> UavSpec:

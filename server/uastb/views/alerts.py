@@ -32,7 +32,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from uastb.autonomy.polygon import points_in_polygon
-from uastb.domain.defaults import LINK_LOST_S
+from uastb.domain.defaults import DEFAULT_BINGO_PCT, DEGRADED_LINK_QUALITY, LINK_LOST_S
 from uastb.views.snapshot import Snapshot
 
 SEPARATION_HORIZON_S = 15.0  # [PROP] how far ahead a loss of separation is predicted
@@ -211,7 +211,7 @@ def _per_uav(snap: Snapshot, facts: AlertFacts, entered: set[int] | None) -> lis
                     f"{name}: link lost, last report {age:.0f} s ago",
                 )
             )
-        elif quality < 0.5:
+        elif quality < DEGRADED_LINK_QUALITY:
             out.append(
                 Condition(
                     (AlertKind.LINK, uid),
@@ -221,7 +221,7 @@ def _per_uav(snap: Snapshot, facts: AlertFacts, entered: set[int] | None) -> lis
                     f"{name}: degraded link, {quality * 100:.0f} % of reports arriving",
                 )
             )
-        bingo = facts.bingo_pct.get(uid, 20.0)
+        bingo = facts.bingo_pct.get(uid, DEFAULT_BINGO_PCT)
         if rep.energy_pct <= 0.0:
             sev, text = Severity.WARNING, f"{name}: engine out, no energy left"
         elif rep.energy_pct < bingo:

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from uastb.autonomy.polygon import points_in_polygon
-from uastb.domain.defaults import LINK_LOST_S
+from uastb.domain.defaults import DEFAULT_BINGO_PCT, DEGRADED_LINK_QUALITY, LINK_LOST_S
 from uastb.domain.messages import FormationCommand, LoiterCommand, SearchCommand, SteeringCommand
 from uastb.geo import FastLocalMap, theta_rad_to_bearing_deg
 from uastb.portal.jsonsafe import replace_non_finite
@@ -173,13 +173,13 @@ def _uav(
     warnings = []
     if age > LINK_LOST_S:
         warnings.append("link lost")
-    elif quality < 0.5:
+    elif quality < DEGRADED_LINK_QUALITY:
         warnings.append("degraded link")
     if rep.mode.value == "manual":
         warnings.append("under manual steering")
     if uid in outside:
         warnings.append("outside the search area")
-    bingo = bingo_pct.get(uid, 20.0)
+    bingo = bingo_pct.get(uid, DEFAULT_BINGO_PCT)
     if rep.energy_pct <= 0.0:
         warnings.append("engine out: no energy left")
     elif rep.energy_pct < bingo:

@@ -10,12 +10,15 @@ import { selectedOf, uavName } from "./situation.js";
 
 const FT = 3.28084;
 const KT = 1.943844;
-const UNITS = {
+/** How each unit system writes altitude, speed, climb and distance. */
+export const UNITS = {
   metric: { alt: (m) => `${Math.round(m)} m`, spd: (v) => `${v.toFixed(1)} m/s`, vs: (v) => `${v >= 0 ? "+" : ""}${v.toFixed(1)} m/s`, dist: (m) => (m >= 1000 ? `${(m / 1000).toFixed(2)} km` : `${Math.round(m)} m`) },
   aviation: { alt: (m) => `${Math.round(m * FT)} ft`, spd: (v) => `${Math.round(v * KT)} kt`, vs: (v) => `${v >= 0 ? "+" : ""}${Math.round(v * FT * 60)} ft/min`, dist: (m) => `${(m / 1852).toFixed(2)} NM` },
 };
 
 const prefKey = (user) => `uastb.units.${user}`;
+/** The unit system a user chose ("metric" or "aviation"; metric until they choose). */
+export const unitsOf = (user) => (localStorage.getItem(prefKey(user)) === "aviation" ? "aviation" : "metric");
 const pad3 = (deg) => String(Math.round(((deg % 360) + 360) % 360)).padStart(3, "0");
 const mmss = (s) => `${Math.floor(s / 60)}:${String(Math.round(s % 60)).padStart(2, "0")}`;
 
@@ -78,7 +81,7 @@ function headingIndicator() {
 
 export function mountInstruments(root, store) {
   const { user, scene } = store.get();
-  let units = localStorage.getItem(prefKey(user.name)) === "aviation" ? "aviation" : "metric";
+  let units = unitsOf(user.name);
   const hsi = headingIndicator();
   const title = el("b.instr-title");
   const unitsBtn = el("button#units.quiet", { type: "button", title: "Units: metric (m, m/s) or aviation (ft, kt, ft/min)" });

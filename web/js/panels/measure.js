@@ -3,6 +3,7 @@
 // button again (or Esc) ends it; the last measurement stays until the next one.
 
 import { el } from "../ui.js";
+import { UNITS, unitsOf } from "./instruments.js";
 
 const rad = (d) => (d * Math.PI) / 180;
 
@@ -18,8 +19,7 @@ export function mountMeasure(wrap, store, map) {
   const layer = L.layerGroup().addTo(map.map);
   let first = null;
   const button = el("button#measure.tool", { type: "button", "aria-pressed": "false", title: "Distance and bearing between two points (Esc to cancel)" }, "Measure");
-  const units = () => (localStorage.getItem(`uastb.units.${user.name}`) === "aviation" ? "aviation" : "metric");
-  const say = (m) => (units() === "aviation" ? `${(m / 1852).toFixed(2)} NM` : m >= 1000 ? `${(m / 1000).toFixed(2)} km` : `${Math.round(m)} m`);
+  const say = (m) => UNITS[unitsOf(user.name)].dist(m);
   const click = (lon, lat) => {
     const p = L.latLng(lat, lon);
     if (!first) {
