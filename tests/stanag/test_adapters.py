@@ -201,3 +201,18 @@ def test_energy_beyond_the_field_range_is_clamped_to_it():
     assert got.energy_rate_pctps == pytest.approx(field.value_max)
     low = _roundtrip(3, GCS_ID, StateReport(3, 1.0, 0, 0, 0, 0, 0, FlightMode.IDLE, -5.0, -1.0))
     assert (low.energy_pct, low.energy_rate_pctps) == (0.0, 0.0)
+
+
+def test_a_lost_link_behaviour_code_nobody_defined_is_refused_clearly():
+    from uastb.domain.messages import LostLinkCommand
+    from uastb.stanag.wrapper import Envelope, encode_datagram
+
+    for behaviour in ("continue", "loiter", "return"):
+        back = _roundtrip(GCS_ID, 1, LostLinkCommand(12.0, behaviour, 15.0))
+        assert (back.behaviour, back.timeout_s) == (behaviour, 15.0)
+    ((number, values),) = ADAPTER._bodies(LostLinkCommand(12.0, "return", 15.0))
+    forged = encode_datagram(
+        [Envelope(stanag_id(GCS_ID), stanag_id(1), number, values | {"behaviour": 7})]
+    )
+    with pytest.raises(StanagDecodeError, match="behaviour code 7 is none of"):
+        ADAPTER.decode(forged)

@@ -697,6 +697,10 @@ class WireAdapter:
     def _dec_lost_link_behaviour(self, envs: Sequence[Envelope]) -> LostLinkCommand:
         v = _alone(envs)
         names = LOST_LINK_BEHAVIOUR.by_name["behaviour"].enum
+        if v["behaviour"] not in names:  # a code no behaviour has: refused, not guessed
+            raise StanagDecodeError(
+                f"#50012: behaviour code {v['behaviour']} is none of {sorted(names)}"
+            )
         return LostLinkCommand(
             self._t(v["time_stamp_s"]), names[v["behaviour"]], float(v["timeout_s"])
         )
